@@ -1,0 +1,134 @@
+"""The one Trace interface every reader implements and everything downstream uses.
+
+Frames and names (DESIGN.md): ``body`` is the IMU frame, all frames FLU, world z-up.
+``T_body_radar`` is the pose of the radar in the body (IMU) frame (the radar→IMU extrinsic: it maps radar
+coordinates to body coordinates). Ground truth is the *radar* pose in the world at radar timestamps.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from unrio.errors import DatasetError
+from unrio.radar.config import RadarConfig
+
+
+@dataclass(frozen=True)
+class ImuSamples:
+    """IMU samples: ``t_s (N,)`` seconds, ``acc (N, 3)`` specific force (m/s², gravity included, IMU
+    frame), ``gyro (N, 3)`` angular rate (rad/s, IMU frame). Timestamps strictly increasing."""
+
+    t_s: np.ndarray
+    acc: np.ndarray
+    gyro: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.t_s.shape[0])
+
+    def slice(self, t0: float, t1: float) -> ImuSamples:
+        """Samples with ``t0 < t ≤ t1`` (no interpolation; see :mod:`unrio.datasets.sync` for that)."""
+        m = (self.t_s > t0) & (self.t_s <= t1)
+        return ImuSamples(self.t_s[m], self.acc[m], self.gyro[m])
+
+
+@dataclass(frozen=True)
+class GroundTruth:
+    """Radar ground truth at radar timestamps.
+
+    ``frame_index (N,)`` maps each row to its radar frame (rows exist only inside the ground-truth span);
+    ``p_world_radar (N, 3)`` m, ``R_world_radar (N, 3, 3)``, ``v_radar (N, 3)`` radar velocity in the radar
+    frame (m/s), ``w_radar (N, 3)`` angular velocity in the radar frame (rad/s) or NaN if unknown.
+    """
+
+    t_s: np.ndarray
+    frame_index: np.ndarray
+    p_world_radar: np.ndarray
+    R_world_radar: np.ndarray
+    v_radar: np.ndarray
+    w_radar: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.t_s.shape[0])
+
+
+@dataclass(frozen=True)
+class RadarPoints:
+    """A radar point cloud (for point-cloud-only traces): ``xyz (N, 3)`` m radar frame, ``doppler (N,)``
+    m/s (positive = range increasing), ``snr (N,)`` (dB or driver intensity)."""
+
+    t_s: float
+    xyz: np.ndarray
+    doppler: np.ndarray
+    snr: np.ndarray
+
+
+@dataclass
+class TraceMeta:
+    """Free-form description: dataset kind, name, split, motion kind, simulator seed, …"""
+
+    kind: str
+    name: str
+    extra: dict = field(default_factory=dict)
+
+
+class Trace(ABC):
+    """A recorded (or simulated) sequence. Radar frames are read lazily by index.
+
+    Subclasses set ``path``, ``radar`` (None for point-cloud-only traces), ``meta``, ``T_body_radar``
+    (4×4), ``T_radar_lidar`` (4×4 or None) and implement the abstract methods.
+    """
+
+    path: Path
+    radar: RadarConfig | None
+    meta: TraceMeta
+    T_body_radar: np.ndarray
+    T_radar_lidar: np.ndarray | None = None
+
+    @property
+    def has_iq(self) -> bool:
+        return self.radar is not None
+
+    @property
+    @abstractmethod
+    def radar_t_s(self) -> np.ndarray:
+        """``(n_frames,)`` radar frame timestamps (s), strictly increasing."""
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.radar_t_s.shape[0])
+
+    @property
+    def valid(self) -> np.ndarray:
+        """``(n_frames,)`` bool: False for frames with dropped packets (to be skipped and counted)."""
+        return np.ones(self.n_frames, dtype=bool)
+
+    def iq(self, i: int) -> np.ndarray:
+        """Complex64 IQ ``(chirp, tx, rx, sample)`` of frame ``i``."""
+        raise DatasetError(f"{self.path}: trace kind '{self.meta.kind}' has no raw IQ")
+
+    def points(self, i: int) -> RadarPoints:
+        """The radar point cloud of frame ``i`` (point-cloud traces)."""
+        raise DatasetError(f"{self.path}: trace kind '{self.meta.kind}' has no radar point clouds")
+
+    @abstractmethod
+    def imu(self) -> ImuSamples:
+        """All IMU samples of the trace (cleaned: sorted, de-duplicated, finite)."""
+
+    def ground_truth(self) -> GroundTruth | None:
+        """Ground truth at radar timestamps, or None if the trace has none."""
+        return None
+
+    def depth(self, i: int, elevation_size: int, azimuth_size: int) -> np.ndarray | None:
+        """Depth image (m) on the (elevation, azimuth) output grid of :func:`unrio.radar.spectrum.bin_directions`,
+        NaN where invalid (no return / beyond max range); None if the trace has no depth."""
+        return None
+
+    def __len__(self) -> int:
+        return self.n_frames
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.path}, {self.n_frames} frames, kind={self.meta.kind})"

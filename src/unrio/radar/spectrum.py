@@ -1,0 +1,180 @@
+"""IQ → 4-D radar spectrum ``(doppler, elevation, azimuth, range)`` and its encodings.
+
+This module is the readable numpy reference. Steps (paper §III-A, DESIGN.md conventions):
+
+1. optional DC removal: subtract the slow-time (chirp) mean per (tx, rx, sample) — removes the static
+   TX→RX coupling and zero-Doppler clutter leakage;
+2. optional Hann windows (normalised by their mean) on fast and slow time;
+3. range FFT over samples (not shifted: bin k ↔ k·Δr);
+4. Doppler FFT over chirps, fftshifted (bin N/2 ↔ 0 m/s; positive = range increasing);
+5. optional TDM-MIMO Doppler phase compensation of the later TX slots;
+6. virtual-array assembly on the antenna grid (rows top-first, columns toward the radar's right);
+7. elevation and azimuth FFTs, zero-padded to the requested sizes, fftshifted;
+8. optional range crop to the first N bins.
+
+Bin helpers give range (m), radial velocity (m/s) and the unit direction of each angle bin. Angle bins are
+uniform in sine: azimuth bin ``a`` of ``N_A`` has ``u_y = 2(a − N_A/2)/N_A``, elevation bin ``e`` of ``N_E`` has
+``u_z = 2(e − N_E/2)/N_E`` (for λ/2 spacing), so bin indices grow toward the left and upward.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from unrio.errors import FormatError
+from unrio.radar.config import AntennaArray, RadarConfig
+
+
+class SpectrumConfig(BaseModel):
+    """How to turn an IQ frame into the cube. Defaults follow the paper (DC removal on, 64 × 64 angles)."""
+
+    model_config = ConfigDict(frozen=True)
+
+    dc_removal: bool = True
+    range_window: bool = False
+    doppler_window: bool = False
+    tdm_compensation: bool = True
+    elevation_size: int = Field(64, ge=1)
+    azimuth_size: int = Field(64, ge=1)
+    range_crop: int | None = Field(None, ge=1)
+
+
+def hann(n: int) -> np.ndarray:
+    """Hann window without zero end points, normalised to unit mean."""
+    w = np.hanning(n + 2)[1:-1]
+    return (w / w.mean()).astype(np.float32)
+
+
+def check_iq(iq: np.ndarray, cfg: RadarConfig, what: str = "iq") -> np.ndarray:
+    """Validate a complex IQ frame (or batch) against the radar config; returns it as complex64."""
+    iq = np.asarray(iq)
+    if iq.shape[-4:] != cfg.iq_shape or not np.iscomplexobj(iq):
+        raise FormatError(f"{what}: expected complex (…, chirp, tx, rx, sample) = (…, "
+                          f"{', '.join(map(str, cfg.iq_shape))}) for radar '{cfg.name}', found "
+                          f"{iq.dtype} {tuple(iq.shape)}")
+    return iq.astype(np.complex64, copy=False)
+
+
+def range_doppler(iq: np.ndarray, cfg: RadarConfig, spec: SpectrumConfig = SpectrumConfig()) -> np.ndarray:
+    """Steps 1–5: complex ``(…, chirp, tx, rx, sample)`` → ``(…, doppler, tx, rx, range)`` complex64."""
+    x = check_iq(iq, cfg)
+    if spec.dc_removal:
+        x = x - x.mean(axis=-4, keepdims=True)
+    if spec.range_window:
+        x = x * hann(x.shape[-1])
+    if spec.doppler_window:
+        x = x * hann(x.shape[-4])[:, None, None, None]
+    x = np.fft.fft(x, axis=-1)
+    x = np.fft.fftshift(np.fft.fft(x, axis=-4), axes=-4)
+    if spec.tdm_compensation:
+        x = x * tdm_phase(cfg)
+    return x.astype(np.complex64, copy=False)
+
+
+def tdm_phase(cfg: RadarConfig) -> np.ndarray:
+    """TDM-MIMO compensation factors ``(doppler, tx, 1, 1)``.
+
+    The chirp of TX slot ``m`` fires ``m·(idle + ramp_end)`` after slot 0, so a target in (signed) Doppler
+    bin ``k`` carries an extra phase ``2π k m / (N_loops · N_tx)``; multiplying by the conjugate aligns the
+    TX slots before beamforming. Indexed by the tx axis of the IQ (the physical TX), via ``tx_order``.
+    """
+    n_d = cfg.chirp_loops
+    k = np.arange(n_d) - n_d // 2
+    slot = np.empty(cfg.n_tx)
+    for s, tx in enumerate(cfg.tx_order):
+        slot[tx] = s
+    ph = np.exp(-2j * np.pi * k[:, None] * slot[None, :] / (n_d * cfg.n_tx))
+    return ph[:, :, None, None].astype(np.complex64)
+
+
+def virtual_array(rd: np.ndarray, antenna: AntennaArray) -> np.ndarray:
+    """Step 6: ``(…, doppler, tx, rx, range)`` → ``(…, doppler, rows, cols, range)`` on the virtual grid."""
+    row, col, n_rows, n_cols = antenna.grid_indices
+    out = np.zeros(rd.shape[:-3] + (n_rows, n_cols, rd.shape[-1]), dtype=rd.dtype)
+    for t in range(antenna.n_tx):
+        for r in range(antenna.n_rx):
+            out[..., row[t, r], col[t, r], :] = rd[..., t, r, :]
+    return out
+
+
+def angle_fft(va: np.ndarray, elevation_size: int, azimuth_size: int) -> np.ndarray:
+    """Step 7: zero-padded, fftshifted elevation and azimuth FFTs of ``(…, doppler, rows, cols, range)``."""
+    if va.shape[-3] > elevation_size or va.shape[-2] > azimuth_size:
+        raise FormatError(f"angle_fft: expected padding ≥ array size {va.shape[-3:-1]}, found "
+                          f"({elevation_size}, {azimuth_size})")
+    x = np.fft.fft(va, n=azimuth_size, axis=-2)
+    x = np.fft.fft(x, n=elevation_size, axis=-3)
+    return np.fft.fftshift(x, axes=(-3, -2)).astype(np.complex64, copy=False)
+
+
+def spectrum_cube(iq: np.ndarray, cfg: RadarConfig, spec: SpectrumConfig = SpectrumConfig()) -> np.ndarray:
+    """The full reference pipeline: IQ ``(…, chirp, tx, rx, sample)`` → cube ``(…, D, E, A, R)`` complex64."""
+    rd = range_doppler(iq, cfg, spec)
+    if spec.range_crop is not None:
+        rd = rd[..., : spec.range_crop]
+    return angle_fft(virtual_array(rd, cfg.antenna), spec.elevation_size, spec.azimuth_size)
+
+
+def range_doppler_power(iq: np.ndarray, cfg: RadarConfig, spec: SpectrumConfig = SpectrumConfig()) -> np.ndarray:
+    """Non-coherent range–Doppler map ``(…, doppler, range)``: Σ |X|² over virtual channels (for CFAR)."""
+    rd = range_doppler(iq, cfg, spec)
+    return (np.abs(rd) ** 2).sum(axis=(-3, -2))
+
+
+# ---- bin helpers -------------------------------------------------------------------------------------
+def range_bins_m(cfg: RadarConfig, n: int | None = None) -> np.ndarray:
+    """Range (m) of the first ``n`` range bins (all by default): ``k · Δr``."""
+    n = cfg.samples_per_chirp if n is None else n
+    return np.arange(n) * cfg.range_resolution_m
+
+
+def doppler_bins_mps(cfg: RadarConfig) -> np.ndarray:
+    """Radial velocity (m/s) of each fftshifted Doppler bin: ``(k − N/2) · Δv``, spanning [−v_max, v_max)."""
+    n = cfg.chirp_loops
+    return (np.arange(n) - n // 2) * cfg.velocity_resolution_mps
+
+
+def angle_bin_sines(n: int) -> np.ndarray:
+    """Sine coordinate of each fftshifted angle bin for λ/2 spacing: ``2(k − n/2)/n`` in [−1, 1)."""
+    return 2.0 * (np.arange(n) - n // 2) / n
+
+
+def bin_directions(elevation_size: int, azimuth_size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Unit direction ``u = (u_x, u_y, u_z)`` of each (elevation, azimuth) bin, radar frame (FLU).
+
+    ``u_z = sin φ`` from the elevation bin and ``u_y = cos φ sin θ`` from the azimuth bin; ``u_x`` is the
+    positive root. Returns ``(dirs (E, A, 3) float64, valid (E, A) bool)``; bins with ``u_y² + u_z² ≥ 1``
+    (outside the visible hemisphere) are invalid and get ``u_x = 0`` and the direction renormalised.
+    With a single elevation bin (no elevation FFT resolution) ``u_z = 0``.
+    """
+    s_e = angle_bin_sines(elevation_size) if elevation_size > 1 else np.zeros(1)
+    s_a = angle_bin_sines(azimuth_size) if azimuth_size > 1 else np.zeros(1)
+    uz, uy = np.meshgrid(s_e, s_a, indexing="ij")
+    r2 = uy**2 + uz**2
+    valid = r2 < 1.0
+    ux = np.sqrt(np.clip(1.0 - r2, 0.0, None))
+    d = np.stack([ux, uy, uz], axis=-1)
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    return d, valid
+
+
+def direction_to_bin(u: np.ndarray, elevation_size: int, azimuth_size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest (fractional) angle-bin coordinates of unit directions ``u (…, 3)``: ``(e, a)``."""
+    u = np.asarray(u, dtype=np.float64)
+    e = u[..., 2] * elevation_size / 2 + elevation_size // 2
+    a = u[..., 1] * azimuth_size / 2 + azimuth_size // 2
+    return e, a
+
+
+# ---- encodings ---------------------------------------------------------------------------------------
+def encode_log_phase(cube: np.ndarray, eps: float = 1e-6) -> np.ndarray:
+    """Paper encoding: ``(log10|X|, sin∠X, cos∠X)`` as a trailing channel axis, float32."""
+    mag = np.abs(cube)
+    ang = np.angle(cube)
+    return np.stack([np.log10(mag + eps), np.sin(ang), np.cos(ang)], axis=-1).astype(np.float32)
+
+
+def encode_grt(cube: np.ndarray, scale: float = 1e-6) -> np.ndarray:
+    """GRT encoding: ``(sqrt(scale·|X|), ∠X mod 2π)`` as a trailing channel axis, float32."""
+    return np.stack([np.sqrt(scale * np.abs(cube)), np.mod(np.angle(cube), 2 * np.pi)], axis=-1).astype(np.float32)
