@@ -52,3 +52,16 @@ class Rejection:
     t_s: float
     reason: str
     source: str = ""
+
+
+class VelocityEstimator:
+    """Interface of a per-frame ego-velocity front end: ``estimator(t_s, iq) -> VelocityMeasurement | Rejection``.
+
+    ``iq`` is one complex64 frame ``(chirp, tx, rx, sample)``. Estimators are stateful objects with no I/O;
+    pipelines own the loop. Subclasses set ``name``.
+    """
+
+    name: str = "estimator"
+
+    def __call__(self, t_s: float, iq: np.ndarray) -> VelocityMeasurement | Rejection:  # pragma: no cover
+        raise NotImplementedError

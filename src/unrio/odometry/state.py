@@ -1,0 +1,71 @@
+"""What every back end (pose graph, EKF-RIO) returns: per-frame states and an estimated trajectory."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from unrio.errors import EstimationError
+
+
+@dataclass(frozen=True)
+class State:
+    """Estimated body (IMU) state at ``t_s``: ``p_world_body`` (m), ``R_world_body``, ``v_world`` (m/s),
+    ``acc_bias`` (m/s²), ``gyro_bias`` (rad/s), optional 15×15 or smaller ``cov`` (None if not cheap)."""
+
+    t_s: float
+    p_world_body: np.ndarray
+    R_world_body: np.ndarray
+    v_world: np.ndarray
+    acc_bias: np.ndarray
+    gyro_bias: np.ndarray
+    cov: np.ndarray | None = None
+
+
+@dataclass
+class EstimatedTrajectory:
+    """Timestamped poses ``t_s (N,)``, ``p (N, 3)``, ``q_wxyz (N, 4)`` of one frame (``frame``: body|radar)."""
+
+    t_s: np.ndarray
+    p: np.ndarray
+    q_wxyz: np.ndarray
+    frame: str = "body"
+
+    def __post_init__(self) -> None:
+        n = len(self.t_s)
+        if self.p.shape != (n, 3) or self.q_wxyz.shape != (n, 4):
+            raise EstimationError(f"EstimatedTrajectory: expected p (N,3), q (N,4) with N={n}, found "
+                                  f"{self.p.shape}, {self.q_wxyz.shape}")
+
+    @classmethod
+    def from_states(cls, states: list[State]) -> EstimatedTrajectory:
+        t = np.array([s.t_s for s in states], dtype=float)
+        p = np.array([s.p_world_body for s in states], dtype=float).reshape(-1, 3)
+        q = Rotation.from_matrix(np.array([s.R_world_body for s in states]).reshape(-1, 3, 3)).as_quat()
+        return cls(t, p, np.roll(q, 1, axis=1).reshape(-1, 4))
+
+    @property
+    def R(self) -> np.ndarray:
+        return Rotation.from_quat(np.roll(self.q_wxyz, -1, axis=1)).as_matrix()
+
+    def transformed(self, T_a_b: np.ndarray) -> EstimatedTrajectory:
+        """Right-compose every pose with ``T_a_b`` (e.g. body poses × T_body_radar → radar poses)."""
+        R = self.R
+        p = self.p + R @ T_a_b[:3, 3]
+        q = Rotation.from_matrix(R @ T_a_b[:3, :3]).as_quat()
+        return EstimatedTrajectory(self.t_s.copy(), p, np.roll(q, 1, axis=1), self.frame)
+
+    def to_tum(self, path: str | Path) -> None:
+        """Write TUM format: ``t x y z qx qy qz qw`` per line."""
+        q_xyzw = np.roll(self.q_wxyz, -1, axis=1)
+        np.savetxt(path, np.column_stack([self.t_s, self.p, q_xyzw]), fmt="%.9f")
+
+    @classmethod
+    def from_tum(cls, path: str | Path, frame: str = "body") -> EstimatedTrajectory:
+        d = np.loadtxt(path, ndmin=2)
+        if d.shape[1] != 8:
+            raise EstimationError(f"{path}: expected 8 TUM columns (t x y z qx qy qz qw), found {d.shape[1]}")
+        return cls(d[:, 0], d[:, 1:4], np.roll(d[:, 4:8], 1, axis=1), frame)
