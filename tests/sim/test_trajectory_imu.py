@@ -1,0 +1,94 @@
+"""Trajectories (analytic derivatives, stationary start, kinds) and the IMU simulator (integration to mm)."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from unrio.constants import GRAVITY_MPS2
+from unrio.sim.imu import IMU_PRESETS, simulate_imu
+from unrio.sim.trajectory import KINDS, make_trajectory
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_derivatives_match_finite_differences(kind):
+    tr = make_trajectory(kind, duration_s=12.0, seed=3, planar=kind != "mixed")
+    t = np.linspace(0.1, 11.9, 200)
+    h = 1e-5
+    v_fd = (tr.position(t + h) - tr.position(t - h)) / (2 * h)
+    a_fd = (tr.velocity(t + h) - tr.velocity(t - h)) / (2 * h)
+    np.testing.assert_allclose(tr.velocity(t), v_fd, atol=1e-6)
+    np.testing.assert_allclose(tr.acceleration(t), a_fd, atol=1e-5)
+    # body angular velocity: R^T dR/dt = [w]x
+    R = tr.rotation(t)
+    dR = (tr.rotation(t + h) - tr.rotation(t - h)) / (2 * h)
+    W = np.einsum("nji,njk->nik", R, dR)
+    w_fd = np.stack([W[:, 2, 1], W[:, 0, 2], W[:, 1, 0]], axis=-1)
+    np.testing.assert_allclose(tr.angular_velocity(t), w_fd, atol=1e-6)
+    # stationary start
+    t0 = np.linspace(0, 2.0, 50)
+    assert np.abs(tr.velocity(t0)).max() < 1e-9 and np.abs(tr.angular_velocity(t0)).max() < 1e-9
+
+
+def test_speed_ranges_and_lateral_look():
+    fwd = make_trajectory("forward", duration_s=20.0, seed=1)
+    fast = make_trajectory("fast", duration_s=20.0, seed=1)
+    lat = make_trajectory("lateral", duration_s=20.0, seed=1)
+    t = np.linspace(6, 20, 100)
+    assert 0.2 < np.median(fwd.speed(t)) < 1.6
+    assert 2.5 < np.median(fast.speed(t)) < 8.5
+    v_body = np.einsum("nji,nj->ni", lat.rotation(t), lat.velocity(t))
+    ang = np.degrees(np.abs(np.arctan2(v_body[:, 1], v_body[:, 0])))
+    assert np.median(ang) > 75 and np.median(ang) < 105
+    v_body_f = np.einsum("nji,nj->ni", fwd.rotation(t), fwd.velocity(t))
+    assert np.median(np.degrees(np.abs(np.arctan2(v_body_f[:, 1], v_body_f[:, 0])))) < 10
+    assert fwd.planar and np.ptp(fwd.position(t)[:, 2]) < 1e-9
+
+
+def test_long_free_space_trace():
+    tr = make_trajectory("forward", duration_s=150.0, seed=5, scene=None)
+    p = tr.position(np.linspace(0, 150, 3000))
+    assert np.linalg.norm(np.diff(p, axis=0), axis=1).sum() > 100.0
+
+
+def test_imu_at_rest_reads_gravity():
+    tr = make_trajectory("forward", duration_s=4.0, seed=0)
+    imu, truth = simulate_imu(tr, noise=IMU_PRESETS["none"], seed=0, t_end=1.5)
+    np.testing.assert_allclose(imu.acc, np.tile([0, 0, GRAVITY_MPS2], (len(imu), 1)), atol=1e-9)
+    assert np.abs(imu.gyro).max() < 1e-12 and np.abs(truth["acc_bias"]).max() == 0
+
+
+@pytest.mark.parametrize("kind", ["handheld", "mixed", "fast"])
+def test_imu_integration_reproduces_trajectory(kind):
+    tr = make_trajectory(kind, duration_s=10.0, seed=2, planar=False)
+    t0, t1 = 4.0, 6.0
+    imu, _ = simulate_imu(tr, noise=IMU_PRESETS["none"], seed=0, t_start=t0, t_end=t1, rate_hz=100.0)
+    g = np.array([0, 0, -GRAVITY_MPS2])
+    R = tr.rotation(np.array([t0]))[0]
+    p = tr.position(np.array([t0]))[0]
+    v = tr.velocity(np.array([t0]))[0]
+    for k in range(len(imu) - 1):
+        dt = imu.t_s[k + 1] - imu.t_s[k]
+        w_mid = 0.5 * (imu.gyro[k] + imu.gyro[k + 1])
+        w_dot = (imu.gyro[k + 1] - imu.gyro[k]) / dt
+        # second-order rotation increment (includes the commutation term)
+        dphi = w_mid * dt + np.cross(imu.gyro[k], w_dot) * dt**3 / 12
+        R_next = R @ Rotation.from_rotvec(dphi).as_matrix()
+        a0 = R @ imu.acc[k] + g
+        a1 = R_next @ imu.acc[k + 1] + g
+        p = p + v * dt + (a0 / 3 + a1 / 6) * dt**2
+        v = v + 0.5 * (a0 + a1) * dt
+        R = R_next
+    p_true = tr.position(np.array([t1]))[0]
+    assert np.linalg.norm(p - p_true) < 2e-3
+    assert np.linalg.norm(Rotation.from_matrix(R.T @ tr.rotation(np.array([t1]))[0]).as_rotvec()) < 1e-4
+
+
+def test_imu_noise_statistics_and_determinism():
+    tr = make_trajectory("forward", duration_s=30.0, seed=0)
+    noise = IMU_PRESETS["mti3"]
+    a, ta = simulate_imu(tr, noise=noise, seed=4, t_end=1.9, jitter_s=1e-4)
+    b, _ = simulate_imu(tr, noise=noise, seed=4, t_end=1.9, jitter_s=1e-4)
+    assert np.array_equal(a.acc, b.acc) and np.array_equal(a.t_s, b.t_s)
+    assert np.all(np.diff(a.t_s) > 0)
+    sd = np.std(a.gyro - ta["gyro_bias"], axis=0)
+    np.testing.assert_allclose(sd, noise.gyro_noise_density * 10.0, rtol=0.3)
