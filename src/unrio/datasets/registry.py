@@ -1,0 +1,69 @@
+"""Open any trace by path: guess the dataset kind from what is on disk, or take it from ``kind``.
+
+Kinds: ``roverd`` (aliases ``iq1m``, ``sim``: a folder holding ``radar/meta.json``), ``coloradar`` (a
+sequence folder holding ``single_chip/adc_samples``), ``rosbag`` (a ROS1 ``.bag`` file, or a ROS2 bag folder
+holding ``metadata.yaml``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from unrio.datasets.trace import Trace
+from unrio.errors import DatasetError
+
+KINDS = ("roverd", "coloradar", "rosbag")
+_ALIASES = {"iq1m": "roverd", "sim": "roverd", "roverd": "roverd", "coloradar": "coloradar", "rosbag": "rosbag",
+            "bag": "rosbag", "ros1": "rosbag", "ros2": "rosbag"}
+
+_LOOKED_FOR = ("roverd/IQ1M/simulated: <path>/radar/meta.json; "
+               "ColoRadar: <path>/single_chip/adc_samples/; "
+               "ROS bag: a .bag file, or a folder with metadata.yaml (ROS2)")
+
+
+def guess_kind(path: str | Path) -> str | None:
+    """The dataset kind a path looks like, or None."""
+    p = Path(path)
+    if p.is_file():
+        return "rosbag" if p.suffix in (".bag", ".db3", ".mcap") else None
+    if not p.is_dir():
+        return None
+    if (p / "radar" / "meta.json").is_file():
+        return "roverd"
+    if (p / "single_chip" / "adc_samples").is_dir():
+        return "coloradar"
+    if (p / "metadata.yaml").is_file() and (any(p.glob("*.db3")) or any(p.glob("*.mcap"))):
+        return "rosbag"
+    return None
+
+
+def open_trace(path: str | Path, kind: str | None = None, **kwargs: Any) -> Trace:
+    """Open a trace folder/file as a :class:`~unrio.datasets.trace.Trace`.
+
+    ``kind`` overrides the guess (``roverd``/``iq1m``/``sim``, ``coloradar``, ``rosbag``); ``kwargs`` go to the
+    reader (e.g. ``calib_dir`` for ColoRadar, ``calib_yaml`` for bags). Raises :class:`DatasetError` naming
+    the path and what was looked for.
+    """
+    p = Path(path)
+    if kind is None:
+        if not p.exists():
+            raise DatasetError(f"{p}: not found (expected a trace: {_LOOKED_FOR})")
+        kind = guess_kind(p)
+        if kind is None:
+            raise DatasetError(f"{p}: cannot tell the dataset kind; looked for {_LOOKED_FOR}. Pass kind= "
+                               f"({', '.join(KINDS)}) to override")
+    k = _ALIASES.get(kind.lower())
+    if k is None:
+        raise DatasetError(f"open_trace: field 'kind': expected one of {sorted(_ALIASES)}, found {kind!r}")
+    if k == "roverd":
+        from unrio.datasets.roverd import RoverdTrace
+
+        return RoverdTrace(p, **kwargs)
+    if k == "coloradar":
+        from unrio.datasets.coloradar import ColoradarTrace
+
+        return ColoradarTrace(p, **kwargs)
+    from unrio.datasets.rosbag import RosbagTrace
+
+    return RosbagTrace(p, **kwargs)

@@ -1,0 +1,181 @@
+"""Writers of tiny traces in the exact IQ1M (roverd) and ColoRadar layouts, with the truth they encode.
+
+Radar content: :func:`unrio.radar.synth.point_targets_iq` when that module exists, else a small closed-form
+generator following the beat-signal convention of the common brief (so spectra are meaningful).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from unrio.datasets.roverd import ChannelSpec, OusterInfo, SensorWriter, write_pose_npz
+from unrio.radar.config import C_MPS, RadarConfig, preset
+from unrio.radar.iq import encode_iiqq
+
+T0 = 1_700_000_000.0  #: epoch-like start time (s) of the fixture traces
+
+
+def target_iq(cfg: RadarConfig, range_m: float, velocity_mps: float, azimuth_rad: float,
+              elevation_rad: float = 0.0, amplitude: float = 1000.0, noise_std: float = 0.0,
+              seed: int = 0) -> np.ndarray:
+    """IQ ``(chirp, tx, rx, sample)`` of one point target (beat convention; positive Doppler = receding)."""
+    try:
+        from unrio.radar.synth import point_targets_iq
+    except ImportError:
+        point_targets_iq = None
+    if point_targets_iq is not None:
+        return point_targets_iq(cfg, [{"range_m": range_m, "velocity_mps": velocity_mps, "azimuth_rad": azimuth_rad,
+                                       "elevation_rad": elevation_rad, "amplitude": amplitude}],
+                                noise_std=noise_std, seed=seed)
+    u = np.array([np.cos(elevation_rad) * np.cos(azimuth_rad), np.cos(elevation_rad) * np.sin(azimuth_rad),
+                  np.sin(elevation_rad)])
+    n_c, n_t, n_r, n_s = cfg.iq_shape
+    t_s = cfg.adc_start_time_s + np.arange(n_s) / cfg.adc_sample_rate_hz
+    slot = np.empty(n_t)
+    for m, tx in enumerate(cfg.tx_order):
+        slot[tx] = m
+    t_chirp = np.arange(n_c)[:, None] * cfg.chirp_period_s + slot[None, :] * cfg.single_chirp_time_s  # (c, tx)
+    r = range_m + velocity_mps * t_chirp
+    tau = 2 * r / C_MPS
+    v = cfg.antenna.virtual_positions()  # (tx, rx, 2) (az, el)
+    ph_ant = np.pi * (v[..., 0] * u[1] - v[..., 1] * u[2])
+    ph = 2 * np.pi * (cfg.start_frequency_hz * tau[..., None, None]
+                      + cfg.frequency_slope_hz_per_s * tau[..., None, None] * t_s) + ph_ant[None, :, :, None]
+    iq = amplitude * np.exp(1j * ph)
+    if noise_std:
+        rng = np.random.default_rng(seed)
+        iq = iq + noise_std * (rng.standard_normal(iq.shape) + 1j * rng.standard_normal(iq.shape))
+    return iq.astype(np.complex64)
+
+
+def imu_signal(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Affine-in-time IMU values (so linear interpolation is exact): ``acc, gyro (N, 3)``."""
+    t = np.asarray(t, dtype=np.float64) - T0
+    acc = np.stack([0.1 + 0.5 * t, -0.2 * t, 9.81 + 0.05 * t], axis=1)
+    gyro = np.stack([0.01 * t, 0.02 + 0 * t, 0.3 - 0.1 * t], axis=1)
+    return acc, gyro
+
+
+def trajectory(t: np.ndarray, v_world=(1.0, 0.2, 0.0), yaw_rate=0.3) -> dict[str, np.ndarray]:
+    """Constant world velocity and constant yaw rate; radar pose in the world."""
+    tt = np.asarray(t, dtype=np.float64) - T0
+    v = np.asarray(v_world, dtype=np.float64)
+    pos = np.array([0.5, -1.0, 0.3]) + tt[:, None] * v
+    rot = Rotation.from_euler("z", (0.1 + yaw_rate * tt)[:, None]).as_matrix()
+    return {"t": np.asarray(t, dtype=np.float64), "pos": pos, "vel": np.tile(v, (tt.size, 1)),
+            "acc": np.zeros((tt.size, 3)), "rot": rot}
+
+
+def synthetic_ouster(rows: int = 128, cols: int = 2048, beam_origin_m: float = 0.015) -> OusterInfo:
+    """An OS0-128-like SensorInfo: ±45° altitude, alternating beam azimuth offsets, consistent pixel shifts."""
+    alt = np.linspace(45.0, -45.0, rows)
+    az = np.tile([4.2, 1.4, -1.4, -4.2], rows // 4 + 1)[:rows]
+    shift = np.rint(az * cols / 360.0).astype(int) + 12  # constant offset, as in real units
+    return OusterInfo(alt, az, shift, cols, beam_origin_m)
+
+
+def wall_range_image(info: OusterInfo, wall_x_lidar: float) -> np.ndarray:
+    """Staggered range image (mm, uint16) of an infinite plane ``x = wall_x_lidar`` (lidar frame; negative =
+    behind the lidar, i.e. in front of a yaw-π-mounted radar). Exact ray–plane intersection of the Ouster
+    beam model (origin offset included); 0 where the beam misses."""
+    h, w = info.rows, info.columns
+    m = np.arange(w)[None, :]
+    th_e = 2 * np.pi * (1 - m / w)
+    th = th_e - np.deg2rad(info.azimuth_deg)[:, None]
+    phi = np.deg2rad(info.altitude_deg)[:, None]
+    n = info.beam_origin_m
+    dx = np.cos(th) * np.cos(phi)
+    ox = n * np.cos(th_e)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (wall_x_lidar - ox) / dx  # r - n
+    r = s + n
+    r_mm = np.where((s > 0) & (r < 60.0), np.rint(r * 1e3), 0)
+    return np.broadcast_to(r_mm, (h, w)).astype(np.uint16)
+
+
+def write_iq1m_trace(root: Path, *, cfg: RadarConfig | None = None, n_frames: int = 4, with_config_key: bool = False,
+                     targets=((3.0, 0.5, 0.3),), pose_mask: np.ndarray | None = None, radar_ts: np.ndarray | None = None,
+                     valid: np.ndarray | None = None, imu_rate_hz: float = 100.0, imu_nan_rows: tuple[int, ...] = (),
+                     imu_duplicate_rows: tuple[int, ...] = (), lidar_wall_m: float | None = None,
+                     sim: bool = False, label_grid=(8, 32), T_body_radar: np.ndarray | None = None) -> dict:
+    """Write a tiny trace: ``radar/{iq,ts,valid,radar.json}``, ``imu/{acc,avel,rot,ts}`` (100 Hz),
+    ``_radar/pose.npz`` (``mask`` default: all but the first and last frame), optional ``lidar/{rng,ts,lidar.json}``
+    (a wall ``lidar_wall_m`` in front of the radar), optional simulator extras (``radar.json`` config key,
+    ``_sim/``). ``targets`` are ``(range_m, radial_velocity_mps, azimuth_rad)``. Returns the truth."""
+    cfg = cfg or preset("iq1m-indoor")
+    root = Path(root)
+    t = T0 + np.arange(n_frames) * cfg.frame_period_s if radar_ts is None else np.asarray(radar_ts, float)
+    valid = np.ones(n_frames, bool) if valid is None else np.asarray(valid, bool)
+    iq_frames = []
+    spec = {"iq": ChannelSpec(type="i2", shape=(cfg.chirp_loops, cfg.n_tx, cfg.n_rx, 2 * cfg.samples_per_chirp)),
+            "ts": ChannelSpec(type="f8"), "valid": ChannelSpec(type="u1")}
+    with SensorWriter(root / "radar", spec) as w:
+        for i in range(n_frames):
+            iq = sum(target_iq(cfg, r + v * (t[i] - t[0]), v, az, seed=i) for r, v, az in targets)
+            raw = encode_iiqq(iq)
+            iq_frames.append(raw)
+            w.write(iq=raw, ts=t[i], valid=np.uint8(valid[i]))
+    rj = {"shape": list(cfg.iq_shape), "range_resolution": cfg.range_resolution_m,
+          "doppler_resolution": cfg.velocity_resolution_mps}
+    if with_config_key or sim:
+        rj["config"] = cfg.model_dump(mode="json")
+    (root / "radar" / "radar.json").write_text(json.dumps(rj))
+
+    t_imu = np.arange(t[0] - 0.3, t[-1] + 0.3, 1.0 / imu_rate_hz)
+    acc, gyro = imu_signal(t_imu)
+    t_imu_w, acc_w, gyro_w = t_imu.copy(), acc.copy(), gyro.copy()
+    for k in imu_nan_rows:
+        acc_w[k, 1] = np.nan
+    for k in imu_duplicate_rows:
+        t_imu_w[k] = t_imu_w[k - 1]
+    ispec = {"acc": ChannelSpec(type="f4", shape=(3,)), "avel": ChannelSpec(type="f4", shape=(3,)),
+             "rot": ChannelSpec(type="f4", shape=(3,)), "ts": ChannelSpec(type="f8")}
+    with SensorWriter(root / "imu", ispec) as w:
+        for k in range(t_imu.size):
+            w.write(acc=acc_w[k], avel=gyro_w[k], rot=np.array([0.0, 0.0, 0.1 * k / t_imu.size]), ts=t_imu_w[k])
+
+    mask = np.zeros(n_frames, bool)
+    mask[1:-1] = True
+    if pose_mask is not None:
+        mask = np.asarray(pose_mask, bool)
+    tr = trajectory(t[mask])
+    write_pose_npz(root / "_radar" / "pose.npz", tr["t"], tr["pos"], tr["vel"], tr["acc"], tr["rot"], mask,
+                   smoothing=500.0)
+    truth = {"cfg": cfg, "t": t, "valid": valid, "iq_raw": iq_frames, "t_imu": t_imu, "acc": acc, "gyro": gyro,
+             "mask": mask, "traj": tr, "targets": targets}
+
+    if lidar_wall_m is not None:
+        info = synthetic_ouster()
+        (root / "lidar").mkdir(parents=True, exist_ok=True)
+        (root / "lidar" / "lidar.json").write_text(json.dumps(info.to_json()))
+        # radar looks along +x; the lidar is yawed by π, so the wall is at x_lidar = −d
+        stag = wall_range_image(info, -lidar_wall_m)  # written staggered, as the sensor delivers it
+        t_l = T0 + np.arange(0, n_frames * cfg.frame_period_s, 0.1)
+        lspec = {"rng": ChannelSpec(format="lzmaf", type="u2", shape=(info.rows, info.columns)),
+                 "ts": ChannelSpec(type="f8")}
+        with SensorWriter(root / "lidar", lspec) as w:
+            for tl in t_l:
+                w.write(rng=stag, ts=tl)
+        truth["lidar_info"] = info
+
+    if sim:
+        e_out, a_out = label_grid
+        T = np.eye(4) if T_body_radar is None else np.asarray(T_body_radar)
+        sspec = {"depth": ChannelSpec(type="f4", shape=(e_out, a_out)),
+                 "doppler": ChannelSpec(type="f4", shape=(e_out, a_out)),
+                 "v_radar": ChannelSpec(type="f8", shape=(3,)), "w_radar": ChannelSpec(type="f8", shape=(3,)),
+                 "ts": ChannelSpec(type="f8")}
+        depth = np.arange(e_out * a_out, dtype=np.float32).reshape(e_out, a_out) / 10 + 1
+        with SensorWriter(root / "_sim", sspec) as w:
+            for i in range(n_frames):
+                w.write(depth=depth + i, doppler=-depth * 0.1 - i, v_radar=np.array([1.0, 0, 0]) * i,
+                        w_radar=np.array([0.0, 0.0, 0.3 + 0.01 * i]), ts=t[i])
+        (root / "_sim" / "sim.json").write_text(json.dumps({
+            "generator_version": "test", "seed": 0, "suite": "test", "split": "train", "scene_kind": "test",
+            "label_grid": [e_out, a_out], "T_body_radar": T.tolist(), "radar_preset": cfg.name}))
+        truth["sim_depth"] = depth
+    return truth
