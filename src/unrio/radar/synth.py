@@ -63,13 +63,14 @@ def point_targets_iq(cfg: RadarConfig, targets: Sequence[Mapping[str, float]], n
 
 
 def example_targets(cfg: RadarConfig) -> list[dict[str, float]]:
-    """A small scene for pictures and the README: three targets spread in range, velocity and angle."""
+    """A small scene for pictures and the README: three moving targets spread in range, velocity and angle
+    (all moving, so the default DC removal keeps them)."""
     r_max, v_max = cfg.max_range_m, cfg.max_velocity_mps
     return [
         {"range_m": 0.25 * r_max, "velocity_mps": 0.5 * v_max, "azimuth_rad": np.deg2rad(20.0),
          "elevation_rad": 0.0, "amplitude": 200.0},
         {"range_m": 0.5 * r_max, "velocity_mps": -0.3 * v_max, "azimuth_rad": np.deg2rad(-35.0),
          "elevation_rad": np.deg2rad(10.0), "amplitude": 120.0},
-        {"range_m": 0.7 * r_max, "velocity_mps": 0.0, "azimuth_rad": 0.0, "elevation_rad": 0.0,
+            {"range_m": 0.7 * r_max, "velocity_mps": 0.1 * v_max, "azimuth_rad": 0.0, "elevation_rad": 0.0,
          "amplitude": 80.0},
     ]
