@@ -179,3 +179,63 @@ def write_iq1m_trace(root: Path, *, cfg: RadarConfig | None = None, n_frames: in
             "label_grid": [e_out, a_out], "T_body_radar": T.tolist(), "radar_preset": cfg.name}))
         truth["sim_depth"] = depth
     return truth
+
+
+# ---- ColoRadar ----------------------------------------------------------------------------------------
+def _T(yaw: float = 0.0, t=(0.0, 0.0, 0.0), roll: float = 0.0) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("xyz", [roll, 0.0, yaw]).as_matrix()
+    T[:3, 3] = t
+    return T
+
+
+COLORADAR_T_BASE_RADAR = _T(yaw=0.05, t=(0.12, -0.03, 0.08), roll=0.02)
+COLORADAR_T_BASE_IMU = _T(yaw=np.pi / 2, t=(0.0, 0.02, -0.01))
+COLORADAR_T_BASE_LIDAR = _T(yaw=np.pi, t=(0.0, 0.0, 0.25))
+
+
+def example_coupling(cfg: RadarConfig) -> np.ndarray:
+    """A deterministic complex (tx, rx, samples/2) coupling response with energy in the first range bins."""
+    k = np.arange(cfg.samples_per_chirp // 2)
+    tx = np.arange(cfg.n_tx)[:, None, None]
+    rx = np.arange(cfg.n_rx)[None, :, None]
+    return (2e4 * np.exp(-k / 2.0) * np.exp(1j * (0.3 * tx + 0.7 * rx + 0.1 * k))).astype(np.complex64)
+
+
+def write_coloradar_fixture(seq: Path, *, n_frames: int = 4, first_index: int = 0, coupling: bool = True,
+                            target=(4.0, -0.6, -0.25), lidar_wall_m: float | None = 4.0,
+                            v_world=(0.8, -0.3, 0.05), yaw_rate=0.4) -> dict:
+    """A tiny ColoRadar sequence (``coloradar`` preset shapes, 10 Hz radar, 200 Hz IMU, 50 Hz ground truth
+    covering frames 1 … n−2, a LiDAR wall ``lidar_wall_m`` in front of the radar) in ``seq`` with ``seq/calib``."""
+    from unrio.datasets.coloradar import coupling_time_domain, write_coloradar_sequence
+    from unrio.datasets.trace import ImuSamples
+
+    cfg = preset("coloradar")
+    t = T0 + np.arange(n_frames) * cfg.frame_period_s
+    C = example_coupling(cfg) if coupling else None
+    c_td = coupling_time_domain(C, cfg.samples_per_chirp) if coupling else 0
+    r, v, az = target
+    clean = [target_iq(cfg, r + v * (ti - t[0]), v, az, amplitude=800.0) for ti in t]
+    frames = [x + c_td[None] if coupling else x for x in clean]
+    t_imu = np.arange(t[0] - 0.2, t[-1] + 0.2, 1 / 200)
+    acc, gyro = imu_signal(t_imu)
+    t_gt = np.arange(t[0] + 0.05, t[-1] - 0.05 + 1e-9, 0.02)
+    tt = t_gt - T0
+    p_wb = np.array([1.0, 2.0, 0.0]) + tt[:, None] * np.asarray(v_world)
+    R_wb = Rotation.from_euler("z", (yaw_rate * tt)[:, None])
+    lidar = lidar_t = None
+    if lidar_wall_m is not None:
+        T_radar_lidar = np.linalg.inv(COLORADAR_T_BASE_RADAR) @ COLORADAR_T_BASE_LIDAR
+        g = np.arange(-6, 6, 0.02)
+        yy, zz = np.meshgrid(g, g[(g > -3) & (g < 3)])
+        p_radar = np.stack([np.full(yy.size, lidar_wall_m), yy.ravel(), zz.ravel()], axis=1)
+        T_lr = np.linalg.inv(T_radar_lidar)
+        p_lidar = p_radar @ T_lr[:3, :3].T + T_lr[:3, 3]
+        lidar_t = T0 + np.arange(0, n_frames * cfg.frame_period_s, 0.1) + 0.01
+        lidar = [np.concatenate([p_lidar, np.ones((p_lidar.shape[0], 1))], axis=1) for _ in lidar_t]
+    write_coloradar_sequence(seq, radar=cfg, iq_frames=frames, radar_t_s=t, imu=ImuSamples(t_imu, acc, gyro),
+                             gt_t_s=t_gt, gt_p=p_wb, gt_q_xyzw=R_wb.as_quat(), T_base_radar=COLORADAR_T_BASE_RADAR,
+                             T_base_imu=COLORADAR_T_BASE_IMU, T_base_lidar=COLORADAR_T_BASE_LIDAR,
+                             lidar_points=lidar, lidar_t_s=lidar_t, coupling=C, first_index=first_index)
+    return {"cfg": cfg, "t": t, "clean_iq": clean, "frames": frames, "t_imu": t_imu, "acc": acc, "gyro": gyro,
+            "t_gt": t_gt, "v_world": np.asarray(v_world), "yaw_rate": yaw_rate, "coupling": C, "target": target}
