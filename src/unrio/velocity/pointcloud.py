@@ -140,10 +140,11 @@ class PointCloudVelocityEstimator:
         P = 0.5 * (P + P.T)
         if np.any(np.sqrt(np.clip(np.diag(P), 0.0, None)) > np.asarray(cfg.max_sigma_mps)):
             return self._reject(t_s, "sigma_gate")
+        P_lsq = P
         P = P + np.diag(np.square(cfg.sigma_offset_mps))
         meas = VelocityMeasurement(t_s, v, P, source=self.name,
                                    info={"n_points": n, "n_inliers": m, "sigma_doppler_mps": math.sqrt(sigma2),
-                                         "zero_velocity": False})
+                                         "zero_velocity": False, "cov_lsq": P_lsq})
         if not meas.is_valid():
             return self._reject(t_s, "invalid_covariance")
         self.n_accepted += 1
