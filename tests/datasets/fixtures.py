@@ -239,3 +239,67 @@ def write_coloradar_fixture(seq: Path, *, n_frames: int = 4, first_index: int = 
                              lidar_points=lidar, lidar_t_s=lidar_t, coupling=C, first_index=first_index)
     return {"cfg": cfg, "t": t, "clean_iq": clean, "frames": frames, "t_imu": t_imu, "acc": acc, "gyro": gyro,
             "t_gt": t_gt, "v_world": np.asarray(v_world), "yaw_rate": yaw_rate, "coupling": C, "target": target}
+
+
+# ---- ROS2 bag -----------------------------------------------------------------------------------------
+def write_ros2_bag(path: Path, *, n_scans: int = 5, points_per_scan: int = 7, imu_rate_hz: float = 200.0,
+                   zero_stamps: bool = False, doppler_field: str = "doppler", seed: int = 0) -> dict:
+    """A tiny ROS2 (sqlite3) bag: ``/radar/points`` PointCloud2 (x, y, z, snr, <doppler_field>; float32, one
+    padding byte block), ``/imu/data`` Imu, and with ``zero_stamps`` the scans have header stamp 0 and a
+    ``/radar/trigger`` std_msgs/Header topic carries the scan start times. Returns the truth."""
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    T = ts.types
+    Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
+    PF, PC2 = T["sensor_msgs/msg/PointField"], T["sensor_msgs/msg/PointCloud2"]
+    Imu, V3, Q = T["sensor_msgs/msg/Imu"], T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Quaternion"]
+
+    def stamp(t: float):
+        ns = int(round(t * 1e9))
+        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+    rng = np.random.default_rng(seed)
+    names = ["x", "y", "z", "snr", doppler_field]
+    fields = [PF(name=n, offset=4 * k + (4 if k >= 3 else 0), datatype=7, count=1) for k, n in enumerate(names)]
+    step = 24
+    t_radar = T0 + 0.1 * np.arange(n_scans) + 0.013
+    scans = []
+    t_imu = np.arange(T0, t_radar[-1] + 0.05, 1 / imu_rate_hz)
+    acc, gyro = imu_signal(t_imu)
+    events = []  # (bag time, kind, index)
+    for i, t in enumerate(t_radar):
+        pts = rng.normal(size=(points_per_scan, 5)).astype(np.float32)
+        scans.append(pts)
+        events.append((t + 0.03, "scan", i))  # the scan message arrives 30 ms after the trigger
+        if zero_stamps:
+            events.append((t + 0.001, "trig", i))
+    events += [(t + 0.002, "imu", k) for k, t in enumerate(t_imu)]
+    events.sort()
+    with Writer(path, version=9) as w:
+        c_pc = w.add_connection("/radar/points", "sensor_msgs/msg/PointCloud2", typestore=ts)
+        c_imu = w.add_connection("/imu/data", "sensor_msgs/msg/Imu", typestore=ts)
+        c_tr = w.add_connection("/radar/trigger", "std_msgs/msg/Header", typestore=ts) if zero_stamps else None
+        for tb, kind, i in events:
+            if kind == "scan":
+                buf = np.zeros((points_per_scan, step), np.uint8)
+                p = scans[i]
+                buf[:, :12] = p[:, :3].copy().view(np.uint8).reshape(points_per_scan, 12)
+                buf[:, 16:24] = p[:, 3:].copy().view(np.uint8).reshape(points_per_scan, 8)
+                hdr = Header(stamp=stamp(0.0) if zero_stamps else stamp(t_radar[i]), frame_id="radar")
+                msg = PC2(header=hdr, height=1, width=points_per_scan, fields=fields, is_bigendian=False,
+                          point_step=step, row_step=step * points_per_scan, data=buf.ravel(), is_dense=True)
+                w.write(c_pc, int(tb * 1e9), ts.serialize_cdr(msg, "sensor_msgs/msg/PointCloud2"))
+            elif kind == "trig":
+                w.write(c_tr, int(tb * 1e9), ts.serialize_cdr(Header(stamp=stamp(t_radar[i]), frame_id="trig"),
+                                                             "std_msgs/msg/Header"))
+            else:
+                z9 = np.zeros(9)
+                msg = Imu(header=Header(stamp=stamp(t_imu[i]), frame_id="imu"), orientation=Q(x=0, y=0, z=0, w=1),
+                          orientation_covariance=z9, angular_velocity=V3(x=gyro[i, 0], y=gyro[i, 1], z=gyro[i, 2]),
+                          angular_velocity_covariance=z9,
+                          linear_acceleration=V3(x=acc[i, 0], y=acc[i, 1], z=acc[i, 2]),
+                          linear_acceleration_covariance=z9)
+                w.write(c_imu, int(tb * 1e9), ts.serialize_cdr(msg, "sensor_msgs/msg/Imu"))
+    return {"t_radar": t_radar, "scans": scans, "t_imu": t_imu, "acc": acc, "gyro": gyro}

@@ -20,7 +20,6 @@ from unrio.datasets.registry import open_trace
 from unrio.datasets.roverd import RoverdTrace
 from unrio.datasets.sync import Synchronizer
 from unrio.errors import DatasetError
-from unrio.radar.config import preset
 from unrio.radar.spectrum import SpectrumConfig, bin_directions, doppler_bins_mps, range_bins_m, spectrum_cube
 
 

@@ -1,0 +1,247 @@
+"""ROS1 / ROS2 bags with radar point clouds (TI ``ti_mmwave_rospkg`` style) + ``sensor_msgs/Imu``.
+
+Read with the pure-Python ``rosbags`` library (``rosbags.highlevel.AnyReader``; no ROS install). The result is
+a point-cloud trace: ``radar is None``, :meth:`RosbagTrace.points` gives :class:`RadarPoints` per scan.
+
+* Point fields: ``x, y, z`` (m, radar frame); Doppler from ``velocity`` / ``doppler`` (m/s, multiplied by
+  ``doppler_sign``; TI's driver reports positive = receding, which is unrio's convention); SNR from ``snr``
+  / ``intensity`` (zeros if absent). Any PointCloud2 datatype/offset/endianness/row padding is handled.
+* Clock: message *header* stamps (the sensor clock). A scan whose header stamp is 0 takes the stamp of its
+  trigger (``std_msgs/Header`` on ``trigger_topic``): the latest trigger received before the scan, each
+  trigger used once (the trigger marks the scan start). If neither is available both radar and IMU fall back
+  to bag receive times, so they always share one clock (``meta.extra['clock']``).
+* Calibration YAML (as in christopherdoer/rio's ``calib_*.yaml``): ``topic_imu``, ``topic_radar_scan``,
+  ``topic_radar_trigger``, ``l_b_r_{x,y,z}`` (radar position in the body/IMU frame, m), ``q_b_r_{x,y,z,w}``
+  (rotation radar → body), ``radar_frame_ms``, ``radar_rate``.
+
+All scans are held in memory (point-cloud bags are small: ~40 points per scan).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from unrio.datasets.trace import ImuSamples, RadarPoints, Trace, TraceMeta, clean_imu, increasing_keep
+from unrio.errors import DatasetError
+
+#: sensor_msgs/PointField datatype codes → numpy base type
+_PF_TYPES = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
+_DOPPLER_FIELDS = ("velocity", "doppler", "v_doppler_mps", "radial_velocity")
+_SNR_FIELDS = ("snr", "intensity", "rcs", "power")
+
+
+def read_calib_yaml(path: str | Path) -> dict:
+    """Parse a RIO-style calibration YAML → ``{topics…, T_body_radar (4×4), radar_frame_ms, radar_rate}``."""
+    import yaml
+    from scipy.spatial.transform import Rotation
+
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"{path}: calibration YAML not found (expected topic_imu, topic_radar_scan, "
+                           f"l_b_r_x…, q_b_r_x…)")
+    try:
+        d = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise DatasetError(f"{path}: expected YAML, found invalid content ({exc})") from exc
+    if not isinstance(d, dict):
+        raise DatasetError(f"{path}: expected a YAML mapping, found {type(d).__name__}")
+    out: dict = {k: d.get(k) for k in ("topic_imu", "topic_radar_scan", "topic_radar_trigger")}
+    T = np.eye(4)
+    lk, qk = ["l_b_r_x", "l_b_r_y", "l_b_r_z"], ["q_b_r_x", "q_b_r_y", "q_b_r_z", "q_b_r_w"]
+    if any(k in d for k in lk + qk):
+        try:
+            T[:3, 3] = [float(d[k]) for k in lk]
+            q = np.array([float(d[k]) for k in qk])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise DatasetError(f"{path}: expected all of {lk + qk} as numbers ({exc})") from exc
+        T[:3, :3] = Rotation.from_quat(q / np.linalg.norm(q)).as_matrix()
+        out["T_body_radar"] = T
+    out["radar_frame_ms"] = d.get("radar_frame_ms")
+    out["radar_rate"] = d.get("radar_rate")
+    return out
+
+
+def pointcloud2_fields(msg) -> dict[str, np.ndarray]:
+    """Decode a ``sensor_msgs/PointCloud2`` into ``{field: (N,) array}`` (first element of each field)."""
+    big = bool(msg.is_bigendian)
+    names, formats, offsets = [], [], []
+    for f in msg.fields:
+        base = _PF_TYPES.get(int(f.datatype))
+        if base is None:
+            raise DatasetError(f"PointCloud2 field '{f.name}': expected datatype 1..8, found {f.datatype}")
+        names.append(f.name)
+        formats.append((">" if big else "<") + base)
+        offsets.append(int(f.offset))
+    dt = np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": int(msg.point_step)})
+    h, w = int(msg.height), int(msg.width)
+    raw = np.asarray(msg.data, dtype=np.uint8).tobytes()
+    if h * w == 0:
+        return {n: np.zeros(0) for n in names}
+    if int(msg.row_step) != w * int(msg.point_step):
+        rows = [np.frombuffer(raw[r * msg.row_step: r * msg.row_step + w * msg.point_step], dtype=dt)
+                for r in range(h)]
+        arr = np.concatenate(rows)
+    else:
+        arr = np.frombuffer(raw[: h * w * msg.point_step], dtype=dt)
+    return {n: arr[n].astype(np.float64) for n in names}
+
+
+def _stamp_ns(stamp) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(getattr(stamp, "nanosec", getattr(stamp, "nsec", 0)))
+
+
+class RosbagTrace(Trace):
+    """A radar point-cloud + IMU trace from a ROS1 ``.bag`` file or a ROS2 bag folder (module docstring).
+
+    Topics come from the arguments, else from ``calib_yaml``, else are auto-detected (the only
+    ``sensor_msgs/PointCloud2`` / ``sensor_msgs/Imu`` topic). ``T_body_radar`` from the argument, else the
+    calibration, else identity (``meta.extra['extrinsic_source']`` says which).
+    """
+
+    def __init__(self, bag_path: str | Path, calib_yaml: str | Path | None = None, radar_topic: str | None = None,
+                 imu_topic: str | None = None, trigger_topic: str | None = None, *,
+                 T_body_radar: np.ndarray | None = None, doppler_sign: float = 1.0):
+        try:
+            from rosbags.highlevel import AnyReader
+        except ImportError as exc:  # pragma: no cover - rosbags is a runtime dependency
+            raise DatasetError("reading ROS bags needs the 'rosbags' package: pip install rosbags") from exc
+
+        self.path = Path(bag_path)
+        if not self.path.exists():
+            raise DatasetError(f"{self.path}: ROS bag not found (expected a ROS1 .bag file or a ROS2 bag folder "
+                               f"with metadata.yaml)")
+        calib = read_calib_yaml(calib_yaml) if calib_yaml is not None else {}
+        radar_topic = radar_topic or calib.get("topic_radar_scan")
+        imu_topic = imu_topic or calib.get("topic_imu")
+        trigger_topic = trigger_topic or calib.get("topic_radar_trigger")
+        try:
+            reader = AnyReader([self.path])
+            reader.open()
+        except Exception as exc:  # rosbags raises several unrelated types (AnyReaderError, ReaderError, …)
+            raise DatasetError(f"{self.path}: cannot open as a ROS1/ROS2 bag ({type(exc).__name__}: {exc})") from exc
+        try:
+            by_topic = {c.topic: c for c in reader.connections}
+            types = {c.topic: c.msgtype for c in reader.connections}
+
+            def pick(topic: str | None, msgtype: str, what: str) -> str:
+                if topic is not None:
+                    if topic not in by_topic:
+                        raise DatasetError(f"{self.path}: {what} topic '{topic}' not in bag (has {sorted(types)})")
+                    return topic
+                cands = [t for t, m in types.items() if m == msgtype]
+                if len(cands) != 1:
+                    raise DatasetError(f"{self.path}: expected exactly one {msgtype} topic for the {what}, found "
+                                       f"{cands}; pass the topic name or a calibration YAML")
+                return cands[0]
+
+            radar_topic = pick(radar_topic, "sensor_msgs/msg/PointCloud2", "radar scan")
+            imu_topic = pick(imu_topic, "sensor_msgs/msg/Imu", "IMU")
+            if trigger_topic is not None and trigger_topic not in by_topic:
+                raise DatasetError(f"{self.path}: trigger topic '{trigger_topic}' not in bag (has {sorted(types)})")
+            conns = [by_topic[radar_topic], by_topic[imu_topic]] + ([by_topic[trigger_topic]] if trigger_topic else [])
+            scans: list[tuple[int, int, dict[str, np.ndarray]]] = []  # (bag_ns, header_ns, fields)
+            imu_rows: list[tuple[int, int, tuple[float, ...]]] = []
+            trig: list[tuple[int, int]] = []
+            for conn, t_bag, raw in reader.messages(connections=conns):
+                msg = reader.deserialize(raw, conn.msgtype)
+                if conn.topic == radar_topic:
+                    scans.append((t_bag, _stamp_ns(msg.header.stamp), pointcloud2_fields(msg)))
+                elif conn.topic == imu_topic:
+                    a, g = msg.linear_acceleration, msg.angular_velocity
+                    imu_rows.append((t_bag, _stamp_ns(msg.header.stamp), (a.x, a.y, a.z, g.x, g.y, g.z)))
+                else:
+                    trig.append((t_bag, _stamp_ns(msg.stamp)))
+        finally:
+            reader.close()
+        if not scans:
+            raise DatasetError(f"{self.path}: radar topic '{radar_topic}' has no messages")
+
+        # --- pick one clock for radar and IMU ---
+        scan_bag = np.array([s[0] for s in scans], dtype=np.int64)
+        scan_hdr = np.array([s[1] for s in scans], dtype=np.int64)
+        imu_bag = np.array([r[0] for r in imu_rows], dtype=np.int64)
+        imu_hdr = np.array([r[1] for r in imu_rows], dtype=np.int64)
+        imu_hdr_ok = imu_hdr.size > 0 and bool(np.all(imu_hdr > 0))
+        scan_t = scan_hdr.astype(np.float64)
+        n_from_trigger = 0
+        zero = scan_hdr == 0
+        if zero.any() and trig:
+            tb = np.array([x[0] for x in trig], dtype=np.int64)
+            th = np.array([x[1] for x in trig], dtype=np.int64)
+            o = np.argsort(tb, kind="stable")
+            tb, th = tb[o], th[o]
+            k = np.searchsorted(tb, scan_bag, side="left") - 1  # latest trigger received before the scan
+            used = np.zeros(tb.size, bool)
+            for i in np.flatnonzero(zero):
+                j = int(k[i])
+                if j >= 0 and not used[j]:
+                    used[j] = True
+                    scan_t[i] = th[j]
+                    n_from_trigger += 1
+                else:
+                    scan_t[i] = np.nan
+            self._count_skipped("radar_scan_without_trigger", int(np.isnan(scan_t).sum()), trigger_topic)
+        header_clock = imu_hdr_ok and not (zero.any() and not trig)
+        if header_clock:
+            clock = "header"
+            imu_t = imu_hdr
+        else:
+            clock = "bag"
+            scan_t = scan_bag.astype(np.float64)
+            imu_t = imu_bag
+        scan_t = scan_t * 1e-9
+        keep = increasing_keep(scan_t)  # NaN (no trigger) and non-increasing stamps are dropped
+        self._count_skipped("radar_ts_nonmonotonic", int(np.isfinite(scan_t).sum()) - keep.shape[0], radar_topic)
+        self._t = scan_t[keep]
+        self._scans = [scans[i][2] for i in keep]
+        self._doppler_sign = float(doppler_sign)
+        if imu_rows:
+            vals = np.array([r[2] for r in imu_rows], dtype=np.float64)
+            order = np.argsort(imu_t, kind="stable")  # bags interleave; keep per-sample order by stamp
+            imu, counts = clean_imu(imu_t[order] * 1e-9, vals[order, :3], vals[order, 3:])
+            for key, v in counts.items():
+                self._count_skipped(key, v, imu_topic)
+        else:
+            imu = ImuSamples(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
+        self._imu = imu
+
+        self.radar = None
+        if T_body_radar is not None:
+            self.T_body_radar, src = np.asarray(T_body_radar, dtype=np.float64), "argument"
+        elif "T_body_radar" in calib:
+            self.T_body_radar, src = calib["T_body_radar"], str(calib_yaml)
+        else:
+            self.T_body_radar, src = np.eye(4), "identity (no calibration given)"
+        self.T_radar_lidar = None
+        fields = sorted(self._scans[0]) if self._scans else []
+        self.meta = TraceMeta(kind="rosbag", name=self.path.stem, extra={
+            "format": "ros2" if self.path.is_dir() else "ros1", "radar_topic": radar_topic, "imu_topic": imu_topic,
+            "trigger_topic": trigger_topic, "clock": clock, "scan_stamps_from_trigger": n_from_trigger,
+            "fields": fields, "extrinsic_source": src, "radar_frame_ms": calib.get("radar_frame_ms"),
+            "radar_rate_hz": calib.get("radar_rate")})
+
+    @property
+    def radar_t_s(self) -> np.ndarray:
+        return self._t
+
+    def points(self, i: int) -> RadarPoints:
+        if not 0 <= i < self.n_frames:
+            raise DatasetError(f"{self.path}: scan {i} out of range ({self.n_frames} scans)")
+        f = self._scans[i]
+        try:
+            xyz = np.stack([f["x"], f["y"], f["z"]], axis=1)
+        except KeyError as exc:
+            raise DatasetError(f"{self.path}: scan {i}: expected PointCloud2 fields x, y, z, found {sorted(f)}") \
+                from exc
+        n = xyz.shape[0]
+        dop = next((f[k] for k in _DOPPLER_FIELDS if k in f), None)
+        if dop is None:
+            raise DatasetError(f"{self.path}: scan {i}: expected a Doppler field (one of {_DOPPLER_FIELDS}), "
+                               f"found {sorted(f)}")
+        snr = next((f[k] for k in _SNR_FIELDS if k in f), np.zeros(n))
+        return RadarPoints(t_s=float(self._t[i]), xyz=xyz, doppler=self._doppler_sign * dop, snr=snr)
+
+    def imu(self) -> ImuSamples:
+        return self._imu
