@@ -1,0 +1,280 @@
+"""From run directories to the paper-style results: tables (Markdown/CSV/JSON), figures, a one-page report.
+
+``evaluate_runs(paths, out_dir)`` is what ``unrio evaluate`` calls: it reads every run directory under
+``paths`` (:func:`unrio.pipeline.discover_runs`), builds the per-trace APE/RPE table from each run's
+``metrics.json`` (recomputing it from the TUM files when asked), the velocity-level table pooled over
+traces (from ``measurements.npz``), the trajectory / velocity-error / calibration figures, and writes them.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from unrio.eval.methods import label, sort_methods
+from unrio.eval.tables import Cell, ResultTable, json_clean, markdown_table
+
+
+def _group(rec) -> str:
+    meta = rec.config.get("trace", {}).get("meta", {}) or {}
+    sim = meta.get("sim") or {}
+    return str(sim.get("suite") or rec.config.get("trace", {}).get("kind", ""))
+
+
+def _cell(rec, mode: str) -> Cell:
+    m = rec.metrics
+    if m.get("status") != "ok":
+        return Cell.failure(m.get("error") or "failed")
+    tm = m.get(mode)
+    if not tm:
+        return Cell.failure(f"no {mode} metrics")
+    return Cell.from_metrics(tm)
+
+
+def build_table(records, *, mode: str = "2d", title: str = "", recompute: bool = False) -> ResultTable:
+    """Per-trace APE/RPE table from run records (``recompute``: evaluate the TUM files again with evo)."""
+    by_trace: dict[str, dict] = {}
+    dist: dict[str, float] = {}
+    group: dict[str, str] = {}
+    for r in records:
+        cell = _cell(r, mode)
+        if recompute and r.ok:
+            from unrio.errors import EstimationError
+            from unrio.eval.metrics import evaluate_trajectory
+
+            try:
+                cell = Cell.from_metrics(evaluate_trajectory(r.trajectory(), r.groundtruth(), mode=mode))
+            except EstimationError as exc:
+                cell = Cell.failure(exc)
+        by_trace.setdefault(r.trace, {})[r.method] = cell
+        d = r.metrics.get("distance_m")
+        if d is not None and math.isfinite(d):
+            dist[r.trace] = max(dist.get(r.trace, 0.0), float(d))
+        group[r.trace] = _group(r)
+    t = ResultTable(title=title)
+    for name in sorted(by_trace, key=lambda n: (group.get(n, ""), n)):
+        t.add(name, dist.get(name, float("nan")), by_trace[name], group.get(name, ""))
+    return t
+
+
+# ------------------------------------------------------------------------------------------- velocity
+
+@dataclass
+class VelocityRow:
+    method: str
+    metrics: dict
+
+
+def pooled_velocity(records) -> dict[str, dict]:
+    """Velocity metrics per method pooled over all its runs' frames (``measurements.npz``)."""
+    from unrio.eval.metrics import evaluate_velocity
+
+    pools: dict[str, list] = {}
+    for r in records:
+        try:
+            z = r.measurements()
+        except (OSError, KeyError, ValueError):
+            continue
+        pools.setdefault(r.method, []).append(z)
+    out = {}
+    for m, zs in pools.items():
+        v = np.concatenate([z["v_radar"] for z in zs])
+        g = np.concatenate([z["v_gt"] for z in zs])
+        c = np.concatenate([z["cov"] for z in zs])
+        out[m] = evaluate_velocity(v, g, c).to_dict()
+    return out
+
+
+def velocity_markdown(vel: dict[str, dict]) -> str:
+    def f(x, d=3):
+        return "—" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{d}f}"
+
+    rows = []
+    for m in sort_methods(vel):
+        v = vel[m]
+        cov1 = "—" if v.get("coverage_1s") is None else "/".join(f"{100 * x:.0f}" for x in v["coverage_1s"])
+        cov2 = "—" if v.get("coverage_2s") is None else "/".join(f"{100 * x:.0f}" for x in v["coverage_2s"])
+        rows.append([label(m), f"{v['n_valid']} / {v['n_frames']}", *(f(x) for x in v["rmse"]), f(v["rmse_norm"]),
+                     cov1, cov2, f(v.get("nll"), 2)])
+    return markdown_table(["Method", "frames with v", "RMSE x", "RMSE y", "RMSE z", "RMSE ‖·‖",
+                           "1σ cover % (x/y/z)", "2σ cover % (x/y/z)", "NLL"], rows) + (
+        "\n\nVelocity in the radar frame (m/s), pooled over all frames of all traces that have a measurement. "
+        "Coverage = share of per-axis errors within ±1σ / ±2σ of the reported covariance (ideal 68 / 95 %); "
+        "NLL = mean 3-D Gaussian negative log-likelihood (nats, lower is better).")
+
+
+# ------------------------------------------------------------------------------------------- figures
+
+def trajectory_figure(records, path, *, mode: str = "2d", traces: list[str] | None = None, cols=None):
+    """One panel per trace: ground truth dashed, each method aligned with its own stored alignment."""
+    from unrio.eval.metrics import TrajectoryMetrics, aligned_trajectory
+    from unrio.eval.plots import TrajectoryPanel, plot_trajectories
+
+    by: dict[str, list] = {}
+    for r in records:
+        by.setdefault(r.trace, []).append(r)
+    names = traces or sorted(by, key=lambda n: (_group(by[n][0]), n))
+    panels = []
+    for name in names:
+        recs = by.get(name, [])
+        gt = next((g for r in recs if (g := r.groundtruth()) is not None), None)
+        if gt is None:
+            continue
+        p = TrajectoryPanel(name, gt)
+        for r in recs:
+            tm = r.metrics.get(mode)
+            est = r.trajectory() if r.ok else None
+            if est is None or not tm:
+                p.failed[r.method] = r.metrics.get("error") or "failed"
+                continue
+            p.estimates[r.method] = aligned_trajectory(est, TrajectoryMetrics.from_dict(tm))
+        panels.append(p)
+    return plot_trajectories(panels, path, cols=cols)
+
+
+def velocity_figure(records, trace: str, path):
+    from unrio.eval.plots import VelocitySeries, plot_velocity_errors
+
+    series = {}
+    for r in records:
+        if r.trace != trace:
+            continue
+        try:
+            z = r.measurements()
+        except (OSError, KeyError, ValueError):
+            continue
+        err = z["v_radar"] - z["v_gt"]
+        sig = np.sqrt(np.clip(np.diagonal(z["cov"], axis1=1, axis2=2), 0, None))
+        series[r.method] = VelocitySeries(z["t_s"], err, sig if np.isfinite(sig).any() else None)
+    if not series:
+        return None
+    return plot_velocity_errors(series, path, title=trace)
+
+
+def calibration_figure(records, path):
+    from unrio.eval.metrics import reliability_curve
+    from unrio.eval.plots import plot_calibration
+
+    pools: dict[str, tuple[list, list]] = {}
+    for r in records:
+        try:
+            z = r.measurements()
+        except (OSError, KeyError, ValueError):
+            continue
+        sig = np.sqrt(np.clip(np.diagonal(z["cov"], axis1=1, axis2=2), 0, None))
+        if not np.isfinite(sig).any():
+            continue
+        e, s = pools.setdefault(r.method, ([], []))
+        e.append(z["v_radar"] - z["v_gt"])
+        s.append(sig)
+    curves = {m: reliability_curve(np.concatenate(e), np.concatenate(s)) for m, (e, s) in pools.items()}
+    if not curves:
+        return None
+    return plot_calibration(curves, path)
+
+
+# ------------------------------------------------------------------------------------------- evaluate
+
+@dataclass
+class Evaluation:
+    table: ResultTable
+    velocity: dict
+    files: dict[str, Path] = field(default_factory=dict)
+    records: list = field(default_factory=list)
+    table_3d: ResultTable | None = None
+
+    def markdown(self) -> str:
+        parts = [self.table.to_markdown(), "", "**Velocity-level metrics**", "", velocity_markdown(self.velocity)]
+        if self.table_3d is not None:
+            parts += ["", "**3-D evaluation**", "", self.table_3d.to_markdown(summary=True)]
+        return "\n".join(parts)
+
+
+def runtime_markdown(records) -> str:
+    """Per-method per-frame timings from ``timings.json`` (median over frames, averaged over traces)."""
+    acc: dict[str, dict[str, list]] = {}
+    for r in records:
+        t = r.timings or {}
+        a = acc.setdefault(r.method, {"fe": [], "be": [], "tot": [], "period": []})
+        for k, key in (("fe", "frontend"), ("be", "backend"), ("tot", "total_per_frame")):
+            v = (t.get(key) or {}).get("median_ms")
+            if v is not None:
+                a[k].append(v)
+        if t.get("frame_period_ms"):
+            a["period"].append(t["frame_period_ms"])
+    def f(xs):
+        return f"{np.mean(xs):.1f}" if xs else "—"
+
+    rows = []
+    for m in sort_methods(acc):
+        a = acc[m]
+        share = (f"{100 * np.mean(a['tot']) / np.mean(a['period']):.0f} %" if a["tot"] and a["period"] else "—")
+        rows.append([label(m), f(a["fe"]), f(a["be"]), f(a["tot"]), share])
+    return markdown_table(["Method", "front end (ms)", "back end (ms)", "total (ms)", "share of frame period"],
+                          rows) + ("\n\nMedian per-frame time in this run (2 shared CPU cores); a front end "
+                                   "shared by two methods (PC, EKF-RIO) is counted for both.")
+
+
+def evaluate_runs(paths, out_dir: str | Path | None = None, *, mode: str = "2d", title: str = "",
+                  recompute: bool = False, figures: bool = True, with_3d: bool = False,
+                  max_velocity_figures: int = 4) -> Evaluation:
+    """Read run directories, build tables and figures, write them under ``out_dir`` (if given)."""
+    from unrio.pipeline import discover_runs
+
+    records = discover_runs(paths)
+    if not records:
+        from unrio.errors import DatasetError
+
+        raise DatasetError(f"{', '.join(map(str, paths))}: no run directories found (expected folders holding "
+                           f"config.json and metrics.json, as written by `unrio run`)")
+    table = build_table(records, mode=mode, title=title, recompute=recompute)
+    ev = Evaluation(table, pooled_velocity(records), records=records,
+                    table_3d=build_table(records, mode="3d", title=title + " (3-D)") if with_3d else None)
+    if out_dir is None:
+        return ev
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "results.md").write_text(ev.markdown() + "\n\n**Runtime**\n\n" + runtime_markdown(records) + "\n")
+    (out / "results.csv").write_text(table.to_csv())
+    (out / "results.json").write_text(json.dumps(json_clean({"table": table.to_dict(), "velocity": ev.velocity,
+                                                             "mode": mode}), indent=2))
+    ev.files.update({"markdown": out / "results.md", "csv": out / "results.csv", "json": out / "results.json"})
+    if figures:
+        ev.files["trajectories"] = trajectory_figure(records, out / "trajectories.png", mode=mode)
+        cal = calibration_figure(records, out / "calibration.png")
+        if cal is not None:
+            ev.files["calibration"] = cal
+        for name in [r.trace for r in table.rows][:max_velocity_figures]:
+            p = velocity_figure(records, name, out / f"velocity_{name}.png")
+            if p is not None:
+                ev.files[f"velocity_{name}"] = p
+    return ev
+
+
+def write_report(ev: Evaluation, path: str | Path, *, title: str = "unrio results", intro: str = "",
+                 sections: list[tuple[str, str]] | None = None) -> Path:
+    """A one-page Markdown report: table, wins, velocity metrics, figures (relative links), extra sections."""
+    path = Path(path)
+    rel = {k: Path(p).relative_to(path.parent) if Path(p).is_relative_to(path.parent) else Path(p)
+           for k, p in ev.files.items() if str(p).endswith(".png")}
+    lines = [f"# {title}", ""]
+    if intro:
+        lines += [intro, ""]
+    lines += ["## Odometry (APE / RPE at 10 m)", "", ev.table.to_markdown(), ""]
+    if "trajectories" in rel:
+        lines += ["## Trajectories", "", f"![trajectories]({rel['trajectories']})", ""]
+    lines += ["## Velocity", "", velocity_markdown(ev.velocity), ""]
+    for k, p in rel.items():
+        if k.startswith("velocity_"):
+            lines += [f"![{k}]({p})", ""]
+    if "calibration" in rel:
+        lines += ["## Calibration", "", f"![calibration]({rel['calibration']})", ""]
+    lines += ["## Runtime", "", runtime_markdown(ev.records), ""]
+    for head, body in sections or []:
+        lines += [f"## {head}", "", body, ""]
+    path.write_text("\n".join(lines))
+    return path
