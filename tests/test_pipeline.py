@@ -8,11 +8,10 @@ import os
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-from unrio.datasets.trace import GroundTruth, ImuSamples, Trace, TraceMeta  # noqa: E402
+from unrio.datasets.trace import GroundTruth, Trace, TraceMeta  # noqa: E402
 from unrio.radar.config import preset  # noqa: E402
 
 DURATION_S = 5.0
