@@ -68,8 +68,11 @@ def plot_trajectories(panels: list[TrajectoryPanel], path: str | Path, *, cols: 
         ax.axis("off")
     handles = [plt.Line2D([], [], color="k", ls="--", label="ground truth")]
     handles += [plt.Line2D([], [], color=color(m), label=label(m)) for m in methods]
-    fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 4), fontsize=8, frameon=False)
-    fig.tight_layout(rect=(0, 0.08 if rows == 1 else 0.05, 1, 1))
+    ncol = max(1, min(len(handles), 2 * cols))
+    leg_rows = math.ceil(len(handles) / ncol)
+    fig_h = panel_size * rows + 0.6
+    fig.legend(handles=handles, loc="lower center", ncol=ncol, fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0, min(0.4, (0.22 * leg_rows + 0.1) / fig_h), 1, 1))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=dpi)

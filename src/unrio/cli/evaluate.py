@@ -1,0 +1,38 @@
+"""``unrio evaluate``: paper-style tables and figures from run directories (``unrio run`` output).
+
+Library API: :func:`unrio.eval.report.evaluate_runs`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("evaluate")
+    def evaluate_cmd(
+        rundirs: list[Path] = typer.Argument(..., help="Run directories or folders containing them."),
+        out: Path = typer.Option(None, "--out", "-o", help="Where to write results.{md,csv,json} and PNGs "
+                                                           "(default: <first RUNDIR>/eval)."),
+        mode: str = typer.Option("2d", "--mode", help="2d (planar, as the paper) or 3d."),
+        recompute: bool = typer.Option(False, "--recompute", help="Re-evaluate TUM files with evo instead of "
+                                                                  "reading metrics.json."),
+        title: str = typer.Option("", "--title"),
+        figures: bool = typer.Option(True, "--figures/--no-figures"),
+    ) -> None:
+        """Print the APE/RPE table (best **bold**, second _italic_), wins, medians and velocity metrics."""
+        from unrio.errors import ConfigError
+        from unrio.eval.report import evaluate_runs, write_report
+
+        if mode not in ("2d", "3d"):
+            raise ConfigError(f"--mode: expected 2d or 3d, found {mode!r}")
+        out = out or (rundirs[0] / "eval")
+        ev = evaluate_runs(rundirs, out, mode=mode, title=title, recompute=recompute, figures=figures)
+        rep = write_report(ev, out / "report.md", title=title or "unrio evaluation")
+        typer.echo(ev.markdown())
+        typer.echo("")
+        for k, p in ev.files.items():
+            typer.echo(f"  {k}: {p}")
+        typer.echo(f"  report: {rep}")
