@@ -213,3 +213,18 @@ def test_iteration_uses_memmap(iq1m):
     assert isinstance(tr._iq.array, np.memmap)
     raw = tr.raw_iq(0)
     assert raw.nbytes == 786_432
+
+
+def test_iteration_memory_is_bounded(tmp_path):
+    import tracemalloc
+
+    from unrio.datasets.sync import Synchronizer
+
+    write_iq1m_trace(tmp_path / "long", n_frames=16)
+    tr = RoverdTrace(tmp_path / "long")
+    tracemalloc.start()
+    for b in Synchronizer(tr):
+        tr.iq(b.index)
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    assert peak < 4 * 786_432 * 2  # a few decoded frames, not the 16-frame trace (25 MB decoded)

@@ -1,0 +1,12 @@
+"""Dataset readers behind one :class:`~unrio.datasets.trace.Trace` interface.
+
+``open_trace(path)`` guesses the kind (roverd/IQ1M/simulated, ColoRadar, ROS bag); ``Synchronizer(trace)``
+iterates radar frames with their IMU interval and ground truth.
+"""
+
+from unrio.datasets.registry import guess_kind, open_trace
+from unrio.datasets.sync import FrameBundle, Synchronizer
+from unrio.datasets.trace import GroundTruth, ImuSamples, RadarPoints, Trace, TraceMeta
+
+__all__ = ["FrameBundle", "GroundTruth", "ImuSamples", "RadarPoints", "Synchronizer", "Trace", "TraceMeta",
+           "guess_kind", "open_trace"]

@@ -155,8 +155,10 @@ class Synchronizer:
         if self._gt_span is None or not (self._gt_span[0] <= t <= self._gt_span[1]):
             return None, "outside_span"
         g = self.gt
-        vals, inside = interpolate_poses(g.t_s, g.p_world_radar, g.R_world_radar, np.array([t]),
-                                         v_radar=g.v_radar, w_radar=g.w_radar)
+        k = int(np.clip(np.searchsorted(g.t_s, t), 1, len(g) - 1)) if len(g) > 1 else 1
+        sl = slice(k - 1, k + 1)  # the two bracketing rows: O(log N) per frame
+        vals, inside = interpolate_poses(g.t_s[sl], g.p_world_radar[sl], g.R_world_radar[sl], np.array([t]),
+                                         v_radar=g.v_radar[sl], w_radar=g.w_radar[sl])
         return {"t_s": t, **{k: v[0] for k, v in vals.items()}}, "interpolated"
 
     def bundle(self, i: int, t_prev: float) -> FrameBundle:
