@@ -352,3 +352,26 @@ def _build(kind: str, rng: np.random.Generator, duration_s: float, scene: FreeSp
     return Trajectory(kind=kind, duration_s=float(duration_s), planar=planar and kind != "handheld",
                       x=sx, y=sy, z=chans["z"], yaw=yaw, pitch=chans["pitch"], roll=chans["roll"],
                       stationary_s=t0, info={"start_xy": pts[0].tolist(), "radar_yaw_rad": radar_yaw_rad})
+
+
+def constant_velocity_trajectory(v_world, *, start=(0.0, 0.0, 0.8), yaw_rad: float = 0.0,
+                                 duration_s: float = 3.0, yaw_rate_rps: float = 0.0) -> Trajectory:
+    """Straight-line motion at constant world velocity (and optional constant yaw rate) from ``t = 0``
+    with no stationary start — a clean fixture for physics tests (not C² at t = 0; it has no start)."""
+    v = np.asarray(v_world, float)
+    p0 = np.asarray(start, float)
+
+    def lin(i: int) -> Channel:
+        def f(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            t = np.asarray(t, float)
+            z = np.zeros_like(t)
+            return p0[i] + v[i] * t, z + v[i], z.copy()
+        return f
+
+    def yaw(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        t = np.asarray(t, float)
+        z = np.zeros_like(t)
+        return yaw_rad + yaw_rate_rps * t, z + yaw_rate_rps, z.copy()
+
+    return Trajectory(kind="constant", duration_s=float(duration_s), planar=bool(v[2] == 0), x=lin(0), y=lin(1),
+                      z=lin(2), yaw=yaw, pitch=_const(0.0), roll=_const(0.0), stationary_s=0.0)

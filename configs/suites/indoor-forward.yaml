@@ -1,0 +1,8 @@
+# Walking / cart motion along the radar boresight in rooms, corridors and halls (IQ1M indoor waveform).
+description: indoor, radar looks along travel, 0.3–1.5 m/s, static scenes
+radar_preset: iq1m-indoor
+scene_kind: indoor
+trajectory_kinds: [forward]
+duration_s: 30
+n_traces: {train: 16, val: 4, test: 4}
+imu_preset: mti3
