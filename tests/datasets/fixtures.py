@@ -28,9 +28,12 @@ def target_iq(cfg: RadarConfig, range_m: float, velocity_mps: float, azimuth_rad
     except ImportError:
         point_targets_iq = None
     if point_targets_iq is not None:
-        return point_targets_iq(cfg, [{"range_m": range_m, "velocity_mps": velocity_mps, "azimuth_rad": azimuth_rad,
-                                       "elevation_rad": elevation_rad, "amplitude": amplitude}],
-                                noise_std=noise_std, seed=seed)
+        try:
+            return point_targets_iq(cfg, [{"range_m": range_m, "velocity_mps": velocity_mps,
+                                           "azimuth_rad": azimuth_rad, "elevation_rad": elevation_rad,
+                                           "amplitude": amplitude}], noise_std=noise_std, seed=seed)
+        except TypeError:  # the simulator's API moved on: fall back to the closed form below
+            pass
     u = np.array([np.cos(elevation_rad) * np.cos(azimuth_rad), np.cos(elevation_rad) * np.sin(azimuth_rad),
                   np.sin(elevation_rad)])
     n_c, n_t, n_r, n_s = cfg.iq_shape

@@ -228,3 +228,21 @@ def test_iteration_memory_is_bounded(tmp_path):
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     assert peak < 4 * 786_432 * 2  # a few decoded frames, not the 16-frame trace (25 MB decoded)
+
+
+def test_reads_what_the_simulator_writes(tmp_path):
+    suites = pytest.importorskip("unrio.sim.suites")
+    from unrio.datasets.sync import Synchronizer
+
+    path = suites.simulate_trace(tmp_path, "indoor-forward", duration_s=0.3)
+    tr = open_trace(path)
+    assert isinstance(tr, RoverdTrace) and tr.meta.kind == "sim" and tr.skipped == {}
+    assert tr.iq(0).shape == tr.radar.iq_shape
+    sim = json.loads((path / "_sim" / "sim.json").read_text())
+    np.testing.assert_allclose(tr.T_body_radar, sim["T_body_radar"])
+    lab = tr.sim_labels(0)
+    assert lab["depth"].shape == tuple(sim["label_grid"]) and lab["doppler"].shape == lab["depth"].shape
+    gt = tr.ground_truth()
+    np.testing.assert_allclose(gt.v_radar, [tr.sim_labels(int(i))["v_radar"] for i in gt.frame_index], atol=1e-9)
+    bundles = list(Synchronizer(tr))
+    assert all(b.imu_complete for b in bundles[1:])  # frame 0 may precede the IMU stream (flagged)

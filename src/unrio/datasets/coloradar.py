@@ -291,7 +291,10 @@ class ColoradarTrace(Trace):
     def ground_truth(self) -> GroundTruth | None:
         """Radar ground truth at radar timestamps inside the GT span: ``T_world_radar = T_world_base ·
         T_base_radar`` interpolated (SLERP); ``v_radar`` from the derivative of a smoothing-spline fit of the
-        radar position, rotated into the radar frame; ``w_radar`` from the interpolated rotations."""
+        radar position, rotated into the radar frame; ``w_radar`` from the interpolated rotations.
+
+        On noise-free 20 Hz poses the fitted velocity is within ~1 mm/s inside the span and ~6 mm/s at its
+        two ends (spline end effects); sparser poses are less accurate."""
         if self._gt is not False:
             return self._gt  # type: ignore[return-value]
         from scipy.spatial.transform import Rotation

@@ -225,7 +225,10 @@ def write_pose_npz(path: str | Path, t: np.ndarray, pos: np.ndarray, vel: np.nda
 IQ1M_T_BODY_RADAR = np.array([[1.0, 0, 0, 0.006], [0, 1.0, 0, 0.0], [0, 0, 1.0, -0.011], [0, 0, 0, 1.0]])
 
 #: IQ1M default LiDAR pose in the radar frame: yaw π (URDF), zero translation (the LiDAR–radar offset is a
-#: few cm and not confirmed from public files; it shifts depth labels by at most that much).
+#: few cm and not confirmed from public files; it shifts depth labels by at most that much). Points are
+#: computed in the Ouster *lidar* frame (encoder angle 2π(1 − m/W)), where the centre columns of the
+#: destaggered image look along −x; with yaw π they become the radar's forward view, which matches nrdk
+#: cropping the central half of the azimuth columns as the radar's field of view (inferred, not verified).
 IQ1M_T_RADAR_LIDAR = np.array([[-1.0, 0, 0, 0], [0, -1.0, 0, 0], [0, 0, 1.0, 0], [0, 0, 0, 1.0]])
 
 #: IQ1M LiDAR maximum range used for depth labels when the trace has no radar range limit to apply.
