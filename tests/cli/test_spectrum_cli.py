@@ -88,3 +88,29 @@ def test_spectrum_wrong_shape_names_expected_shape(runner, tmp_path):
     result = runner.invoke(app, ["spectrum", str(bad), "--out", str(tmp_path / "x.png")])
     assert result.exit_code != 0
     assert "64, 3, 4, 256" in _text(result) and str(bad) in _text(result)
+
+
+def _trace_writer():
+    """The datasets tests' tiny-trace writer (another suite's helper; skip if it is not there)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "datasets" / "fixtures.py"
+    if not path.is_file():
+        pytest.skip(f"trace fixture writer not present at {path}")
+    spec = importlib.util.spec_from_file_location("unrio_spectrum_cli_trace_fixtures", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.write_iq1m_trace
+
+
+def test_spectrum_trace_folder_with_frame(runner, tmp_path):
+    pytest.importorskip("unrio.datasets.registry")
+    trace = tmp_path / "trace"
+    _trace_writer()(trace, n_frames=3)
+    out = tmp_path / "t.png"
+    result = runner.invoke(app, ["spectrum", str(trace), "--frame", "1", "--out", str(out)])
+    assert result.exit_code == 0, _text(result)
+    assert _is_png(out) and "frame 1" in result.output
+    result = runner.invoke(app, ["spectrum", str(trace), "--frame", "7", "--out", str(tmp_path / "u.png")])
+    assert result.exit_code != 0 and "--frame" in _text(result)

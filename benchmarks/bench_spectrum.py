@@ -1,0 +1,140 @@
+"""Spectrum front-end speed: ms per frame of IQ → cube for ``iq1m-indoor`` (64 × 3 × 4 × 256).
+
+For each angle padding (E, A) and batch size it times, in the same run:
+
+* ``numpy``  — the readable reference :func:`unrio.radar.spectrum.spectrum_cube`;
+* ``torch``  — :class:`unrio.radar.spectrum.TorchSpectrum` (``angle_method="auto"``, the DFT-matmul path);
+* ``torch-fft`` — the same module with the zero-padded FFT angle path (for comparison);
+* ``floor``  — a bare ``torch.fft.fftn`` over (D, E, A, R) of a preallocated complex64 tensor of the padded
+  output size (B, 64, E, A, 256): the cost of one FFT the size of the cube.
+
+Ratios printed: torch / floor (target at (4, 16): ≤ 1.5) and numpy / torch. Best of ≥ 7 round-robin runs.
+
+    .venv/bin/python benchmarks/bench_spectrum.py [--markdown benchmarks/RESULTS_spectrum.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+import torch
+
+from unrio.radar import spectrum as sp
+from unrio.radar.config import preset
+
+PADDINGS = ((2, 8), (4, 16), (16, 64), (64, 64))
+BATCHES = (1, 16)
+
+
+def time_ms(fns: dict, min_s: float = 2.0, min_reps: int = 7, max_reps: int = 60) -> dict[str, float]:
+    """Best-of-N wall time (ms) of each ``fn()``, after one warm-up call each.
+
+    The candidates run round-robin, so load from other jobs on a shared machine hits all of them alike,
+    and the minimum (not the mean) is reported: it is the least noisy estimate of the intrinsic cost.
+    """
+    for fn in fns.values():
+        fn()
+    best = {k: float("inf") for k in fns}
+    start, reps = time.perf_counter(), 0
+    while reps < min_reps or (time.perf_counter() - start < min_s and reps < max_reps):
+        for k, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            best[k] = min(best[k], (time.perf_counter() - t0) * 1e3)
+        reps += 1
+    return best
+
+
+def bench_case(cfg, spec, b: int, rng, fft_path: bool) -> tuple[float, float, float, float]:
+    """(numpy, torch, torch-fft, floor) ms per frame for one padding and batch size."""
+    iq = (rng.standard_normal((b,) + cfg.iq_shape)
+          + 1j * rng.standard_normal((b,) + cfg.iq_shape)).astype(np.complex64)
+    iq_t = torch.from_numpy(iq)
+    with torch.inference_mode():
+        mod = sp.TorchSpectrum(cfg, spec)
+        shape = (b, cfg.chirp_loops, spec.elevation_size, spec.azimuth_size, cfg.samples_per_chirp)
+        full = torch.zeros(shape, dtype=torch.complex64)
+        fns = {"numpy": lambda: sp.spectrum_cube(iq, cfg, spec), "torch": lambda: mod(iq_t),
+               "floor": lambda: torch.fft.fftn(full, dim=(1, 2, 3, 4))}
+        if fft_path:
+            mod_fft = sp.TorchSpectrum(cfg, spec, angle_method="fft")
+            fns["torch-fft"] = lambda: mod_fft(iq_t)
+        t = time_ms(fns)
+    t_np, t_torch, t_floor = t["numpy"] / b, t["torch"] / b, t["floor"] / b
+    t_fft = t.get("torch-fft", float("nan") * b) / b
+    return t_np, t_torch, t_fft, t_floor
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--threads", type=int, default=2, help="torch intra-op threads (default 2)")
+    ap.add_argument("--max-cube-gib", type=float, default=1.2,
+                    help="skip (padding, batch) cases whose complex64 cube exceeds this (default 1.2 GiB)")
+    ap.add_argument("--no-fft-path", action="store_true", help="skip the torch FFT angle path")
+    ap.add_argument("--markdown", help="also write the results section to this Markdown file")
+    args = ap.parse_args(argv)
+
+    torch.set_num_threads(args.threads)
+    cfg = preset("iq1m-indoor")
+    rng = np.random.default_rng(0)
+    rows = []
+    header = ("E×A", "B", "numpy", "torch", "torch-fft", "floor", "torch/floor", "numpy/torch")
+    print(f"iq1m-indoor {cfg.iq_shape}, torch {torch.__version__} ({args.threads} threads), numpy "
+          f"{np.__version__}, {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs")
+    with torch.inference_mode():  # start the thread pool and allocator before the first timed case
+        sp.TorchSpectrum(cfg, sp.SpectrumConfig(elevation_size=2, azimuth_size=8))(
+            torch.zeros(cfg.iq_shape, dtype=torch.complex64))
+    print(("{:>7} {:>3} " + "{:>10} " * 4 + "{:>12} {:>12}").format(*header))
+    for n_e, n_a in PADDINGS:
+        spec = sp.SpectrumConfig(elevation_size=n_e, azimuth_size=n_a)
+        for b in BATCHES:
+            cube_gib = b * cfg.chirp_loops * n_e * n_a * cfg.samples_per_chirp * 8 / 2**30
+            if cube_gib > args.max_cube_gib:
+                print(f"{n_e:>3}×{n_a:<3} {b:>3}  skipped: cube {cube_gib:.1f} GiB > --max-cube-gib")
+                rows.append((f"{n_e}×{n_a}", b, None, None, None, None, cube_gib))
+                continue
+            t_np, t_torch, t_fft, t_floor = bench_case(cfg, spec, b, rng, not args.no_fft_path)
+            rows.append((f"{n_e}×{n_a}", b, t_np, t_torch, t_fft, t_floor, cube_gib))
+            print(f"{n_e:>3}×{n_a:<3} {b:>3} {t_np:10.2f} {t_torch:10.2f} {t_fft:10.2f} {t_floor:10.2f} "
+                  f"{t_torch / t_floor:12.2f} {t_np / t_torch:12.2f}")
+            sys.stdout.flush()
+    if args.markdown:
+        write_markdown(args, rows)
+    return 0
+
+
+def write_markdown(args, rows) -> None:
+    cmd = "OMP_NUM_THREADS=2 .venv/bin/python benchmarks/bench_spectrum.py"
+    if args.markdown:
+        cmd += f" --markdown {args.markdown}"
+    lines = [
+        "## Spectrum front end (`benchmarks/bench_spectrum.py`)",
+        "",
+        f"`{cmd}` — iq1m-indoor frames (64 × 3 × 4 × 256 complex64) → cube (64, E, A, 256); ms per frame "
+        f"(best of ≥ 7 round-robin runs), torch {torch.__version__} with {args.threads} threads, numpy {np.__version__}, "
+        f"{os.cpu_count()} CPU cores shared with other jobs (expect ±20 % run to run). *floor* = bare "
+        "`torch.fft.fftn` over (D, E, A, R) of a preallocated complex64 tensor of the cube's padded size, "
+        "measured in the same run. *torch* = `TorchSpectrum` (auto → per-Doppler DFT matmul angle step); "
+        "*torch-fft* = its zero-padded FFT angle path.",
+        "",
+        "| E × A | batch | numpy ref | torch | torch-fft | FFT floor | torch / floor | numpy / torch |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for pad, b, t_np, t_t, t_f, t_fl, gib in rows:
+        if t_np is None:
+            lines.append(f"| {pad} | {b} | skipped: cube {gib:.1f} GiB | | | | | |")
+        else:
+            lines.append(f"| {pad} | {b} | {t_np:.2f} | {t_t:.2f} | {t_f:.2f} | {t_fl:.2f} | "
+                         f"{t_t / t_fl:.2f} | {t_np / t_t:.1f} |")
+    with open(args.markdown, "w") as fh:
+        fh.write("\n".join(lines) + "\n")
+    print(f"wrote {args.markdown}")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
