@@ -90,7 +90,7 @@ CLASSICAL = ["gt-velocity", "pc", "ekf-rio"]
 def _methods():
     ms = list(CLASSICAL)
     if _have("unrio.velocity.network"):
-        ms += ["unrio-velocity", "unrio-doppler", "grt"]
+        ms += ["unrio-velocity", "unrio-doppler", "unrio-doppler-unc", "grt"]
     return ms
 
 

@@ -141,7 +141,10 @@ class PipelineConfig(BaseModel):
     #: position norm (m) beyond which a back end counts as diverged
     divergence_m: float = 1e4
     device: str = "cpu"
+    dtype: Literal["fp32", "bf16"] = "fp32"
     num_threads: int | None = None
+    #: model preset of ``weights='random'`` checkpoints
+    random_model: str = "tiny"
 
 
 # --------------------------------------------------------------------------------------------- front ends
@@ -233,84 +236,86 @@ class CfarFrontEnd(FrontEnd):
 class NetworkFrontEnd(FrontEnd):
     """A branch of the learned front end (:class:`unrio.velocity.network.NetworkVelocityEstimator`).
 
-    Variants: ``default`` — the estimator's own measurement; for Doppler branches also ``uniform`` — the
-    same Doppler image solved with uniform weights and Σ = (DᵀD)⁻¹ (paper Table III), when the estimator
-    exposes its Doppler image.
+    Variants: ``default`` — the estimator's measurement; for Doppler branches also ``uniform`` — the same
+    predicted Doppler image solved with uniform weights and Σ = (DᵀD)⁻¹ over the visible bins (paper
+    Table III, "no learned uncertainty anywhere"). ``weights='random'`` builds a randomly initialised
+    checkpoint of model preset ``random_model`` (plumbing checks without trained weights).
     """
 
-    def __init__(self, branch: str, trace, weights=None, device: str = "cpu"):
+    def __init__(self, branch: str, trace, weights=None, device: str = "cpu", random_model: str = "tiny",
+                 seed: int = 0, dtype: str = "fp32"):
         from unrio.velocity.network import NetworkVelocityEstimator
 
         self.branch = branch
         self.name = f"net:{branch}"
-        self.weights = weights
-        kw: dict[str, Any] = {"branch": branch, "radar_cfg": trace.radar}
         if weights == "random":
-            kw.update(_random_weights_kwargs(NetworkVelocityEstimator))
-        elif weights is not None:
-            kw["weights"] = weights
-        if device != "cpu":
-            kw["device"] = device
-        self.est = NetworkVelocityEstimator(**kw)
+            weights = random_checkpoint(branch, trace.radar, model=random_model, seed=seed)
+        self.est = NetworkVelocityEstimator(branch=branch, weights=weights, radar_cfg=trace.radar, device=device,
+                                            dtype=dtype)
+        self.weights = self.est.weights
         self._uniform_cov = None
 
     def __call__(self, ctx):
-        m = self.est(ctx.t_s, ctx.iq())
-        out = {"default": m}
-        if self.branch.startswith("doppler"):
-            u = self._uniform(ctx.t_s, m)
-            if u is not None:
-                out["uniform"] = u
+        from unrio.errors import EstimationError as _EE
+
+        t = ctx.t_s
+        try:
+            r = self.est.predict(np.asarray(ctx.iq())[None])
+        except _EE as exc:
+            return {"default": Rejection(t, f"wls: {exc}", self.est.name)}
+        m = VelocityMeasurement(t, np.asarray(r["v_radar"][0], float), np.asarray(r["cov"][0], float),
+                                self.est.name)
+        out: dict[str, VelocityMeasurement | Rejection] = {
+            "default": m if m.is_valid() else Rejection(t, "non-finite or non-PD network output", self.est.name)}
+        if "doppler_mps" in r:
+            out["uniform"] = self._uniform(t, r["doppler_mps"][0])
         return out
 
-    def _uniform(self, t_s, m):
-        """OLS on the same Doppler image (weights uniform) with Σ = (DᵀD)⁻¹ over the valid bins."""
+    def _uniform(self, t_s, doppler):
+        """OLS on the predicted Doppler image (weights uniform), Σ = (DᵀD)⁻¹ over the visible bins."""
         from unrio.velocity.doppler import uniform_covariance, wls_velocity
 
-        raw = getattr(self.est, "last_output", None) or (m.info if isinstance(m, VelocityMeasurement) else None)
-        if not raw or "doppler" not in raw:
-            return None
-        d = np.asarray(raw["doppler"], dtype=float)
-        dirs = np.asarray(raw["dirs"], dtype=float) if "dirs" in raw else _bin_dirs(d.shape[-2:])
-        valid = raw.get("dirs_valid")
-        if valid is None:
-            valid = _bin_valid(d.shape[-2:])
+        dirs = self.est.dirs.double().numpy()
+        vis = self.est.visible.numpy()
         try:
-            v, _ = wls_velocity(d, np.zeros_like(d), dirs, valid=valid)
-            cov = uniform_covariance(dirs, valid)
+            v, _ = wls_velocity(np.asarray(doppler, float), np.zeros_like(doppler, dtype=float), dirs, vis)
+            if self._uniform_cov is None:
+                self._uniform_cov = uniform_covariance(dirs, vis)
         except EstimationError as exc:
-            return Rejection(t_s, f"uniform_wls:{exc}", self.name + ":uniform")
-        return VelocityMeasurement(t_s, np.asarray(v, float), np.asarray(cov, float), self.name + ":uniform")
+            return Rejection(t_s, f"uniform_wls: {exc}", self.name + ":uniform")
+        m = VelocityMeasurement(t_s, np.asarray(v, float), np.asarray(self._uniform_cov, float),
+                                self.est.name + ":uniform")
+        return m if m.is_valid() else Rejection(t_s, "non-finite uniform WLS", self.name + ":uniform")
 
     def describe(self):
-        d = {"name": self.name, "branch": self.branch, "weights": str(self.weights)}
-        for k in ("weights_path", "checkpoint", "config"):
-            v = getattr(self.est, k, None)
-            if v is not None:
-                d[k] = v.model_dump(mode="json") if hasattr(v, "model_dump") else str(v)
-        return d
+        return {"name": self.name, "branch": self.branch, "weights": str(self.weights),
+                "dtype": self.est.dtype, "cov_scale": self.est.cov_scale,
+                "model": self.est.model.cfg.model_dump(mode="json"),
+                "checkpoint": {k: self.est.meta.get(k) for k in ("branch", "stage", "git_revision", "calibration")}}
 
 
-def _random_weights_kwargs(cls) -> dict:
-    import inspect
+def random_checkpoint(branch: str, radar, *, model: str = "tiny", seed: int = 0, directory=None) -> Path:
+    """A randomly initialised checkpoint for ``branch`` on ``radar`` (cached per process in a temp folder)."""
+    import tempfile
 
-    params = inspect.signature(cls).parameters
-    for key in ("random_init", "random"):
-        if key in params:
-            return {key: True}
-    return {"weights": "random"}
+    import torch
 
+    from unrio.model.checkpoint import save_checkpoint
+    from unrio.model.config import load_model_config
+    from unrio.model.network import UnrioNet
 
-def _bin_dirs(shape):
-    from unrio.radar.spectrum import bin_directions
-
-    return bin_directions(*shape)[0]
-
-
-def _bin_valid(shape):
-    from unrio.radar.spectrum import bin_directions
-
-    return bin_directions(*shape)[1]
+    directory = Path(directory or tempfile.gettempdir()) / "unrio-random-weights"
+    path = directory / f"{branch}-{radar.name}-{model}-{seed}.safetensors"
+    if path.is_file():
+        return path
+    over = {"encoding": "grt", "uncertainty": False, "doppler_uncertainty": False} if branch == "grt" else {}
+    cfg = load_model_config(model, **over)
+    torch.manual_seed(seed)
+    net = UnrioNet(cfg)
+    trained = {"velocity": "velocity", "grt": "grt"}.get(branch, "doppler")
+    meta = {"branch": trained, "stage": 3, "random_init": True,
+            "radar_presets": {radar.name: {"radar": radar.model_dump(mode="json")}}}
+    return save_checkpoint(net, path, meta)
 
 
 # --------------------------------------------------------------------------------------------- back ends
@@ -435,7 +440,7 @@ def build_frontends(specs: list[MethodSpec], trace, cfg: PipelineConfig) -> tupl
             elif key.startswith("net:"):
                 branch = key.split(":", 1)[1]
                 w = cfg.weights.get(branch) if isinstance(cfg.weights, dict) else cfg.weights
-                fes[key] = NetworkFrontEnd(branch, trace, w, cfg.device)
+                fes[key] = NetworkFrontEnd(branch, trace, w, cfg.device, cfg.random_model, cfg.seed, cfg.dtype)
             else:
                 raise ConfigError(f"frontend: unknown front end {key!r}")
         except Exception as exc:  # noqa: BLE001 - recorded per method, not fatal for the others

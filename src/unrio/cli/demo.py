@@ -1,0 +1,36 @@
+"""``unrio demo``: simulate a small held-out suite, run every method, print the table, write a report.
+
+Library API: :func:`unrio.eval.demo.run_demo`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("demo")
+    def demo_cmd(
+        out: Path = typer.Option(Path("unrio-demo"), "--out", "-o", help="Output folder (traces, runs, report)."),
+        duration: float = typer.Option(24.0, "--duration", help="Seconds per simulated trace."),
+        method: list[str] = typer.Option(["all"], "--method", "-m", help="Methods (repeatable) or 'all'."),
+        weights: list[str] = typer.Option(None, "--weights", help="Network weights (default: shipped)."),
+        workers: int = typer.Option(1, "--workers", help="Parallel simulator processes."),
+        progress: bool = typer.Option(True, "--progress/--no-progress"),
+    ) -> None:
+        """Simulate forward, lateral, fast (aliased) and dynamic traces; run every method; report."""
+        from unrio.cli.run import parse_weights
+        from unrio.eval.demo import run_demo
+
+        res = run_demo(out, duration_s=duration, methods=method, weights=parse_weights(weights), workers=workers,
+                       progress=progress, echo=typer.echo)
+        typer.echo("")
+        typer.echo(res.evaluation.table.to_markdown())
+        typer.echo("")
+        typer.echo(f"done in {res.wall_s['total_s'] / 60:.1f} min. Results:")
+        typer.echo(f"  report:        {res.report}")
+        for k, p in res.evaluation.files.items():
+            typer.echo(f"  {k + ':':<14} {p}")
+        typer.echo(f"  run dirs:      {res.out_dir / 'runs'}  (compare again: unrio evaluate {res.out_dir / 'runs'})")

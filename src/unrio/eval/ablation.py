@@ -1,0 +1,241 @@
+"""Uncertainty ablation (paper Table III) on our data: sequences won on RPE (10 m).
+
+Arms (each a pose-graph run differing only in the velocity measurement it is fed):
+
+* velocity branch — per-frame Σ (``unrio-velocity``) vs a constant Σ̄_net (mean predicted covariance) and vs
+  Σ̄_emp (empirical covariance of the velocity residual, E[e eᵀ] with e = v̂ − v*);
+* Doppler branch — the same with the Doppler branch's WLS covariance (``unrio-doppler``);
+* Doppler least-squares weighting — depth-log-variance weights vs uniform weights, both with Σ̄_emp
+  (only v̂_d differs), and per-frame Σ vs uniform weights with Σ = (DᵀD)⁻¹ (no learned uncertainty at all).
+
+Both constants are fitted on the TRAINING split, one trace per scene (``fit_constants``), by running the
+network front ends only (no back end). On the test traces every arm runs in the same single pass
+(:func:`unrio.pipeline.run_methods` with :func:`ablation_specs`), so the network runs once per branch.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from unrio.eval.tables import markdown_table
+from unrio.pipeline import METHODS, FrameContext, MethodSpec, PipelineConfig, build_frontends
+from unrio.velocity.measurement import VelocityMeasurement
+
+#: (group, method with learned uncertainty, its description, ablated method, its description)
+ARMS: tuple[tuple[str, str, str, str, str], ...] = (
+    ("Covariance, velocity branch", "unrio-velocity", "per-frame Σ", "unrio-velocity@sigma-net", "Σ̄_net"),
+    ("Covariance, velocity branch", "unrio-velocity", "per-frame Σ", "unrio-velocity@sigma-emp", "Σ̄_emp"),
+    ("Covariance, Doppler branch", "unrio-doppler", "per-frame Σ", "unrio-doppler@sigma-net", "Σ̄_net"),
+    ("Covariance, Doppler branch", "unrio-doppler", "per-frame Σ", "unrio-doppler@sigma-emp", "Σ̄_emp"),
+    ("Least-squares weighting, Doppler branch", "unrio-doppler@sigma-emp", "depth w, Σ̄_emp",
+     "unrio-doppler@uniform-emp", "uniform w, Σ̄_emp"),
+    ("Least-squares weighting, Doppler branch", "unrio-doppler", "depth w, per-frame Σ",
+     "unrio-doppler@uniform", "uniform w, (DᵀD)⁻¹"),
+)
+
+
+@dataclass
+class Constants:
+    """Constant covariances (m/s)² fitted on training traces, per branch: ``net`` (mean predicted) and ``emp``
+    (residual second moment); ``n`` frames used; ``traces`` their names."""
+
+    net: dict[str, list] = field(default_factory=dict)
+    emp: dict[str, list] = field(default_factory=dict)
+    n: dict[str, int] = field(default_factory=dict)
+    traces: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        return {"net": self.net, "emp": self.emp, "n": self.n, "traces": self.traces}
+
+
+def collect_frontend(trace, keys: list[str], cfg: PipelineConfig, frontends: dict | None = None,
+                     progress: bool = True, max_frames: int | None = None) -> tuple[dict, np.ndarray]:
+    """Run front ends only over a trace. Returns ``({key: {variant: (v (N,3), cov (N,3,3))}}, v_gt (N,3))``
+    with NaN rows where a frame had no measurement."""
+    from tqdm.auto import tqdm
+
+    from unrio.datasets.sync import Synchronizer
+    from unrio.pipeline import trace_name
+
+    specs = [MethodSpec(k, k) for k in keys]
+    fes = dict(frontends or {})
+    built, errs = build_frontends([s for s in specs if s.frontend not in fes], trace, cfg)
+    if errs:
+        from unrio.errors import ModelError
+
+        raise ModelError(f"ablation: front end(s) unavailable: {errs}")
+    fes.update(built)
+    sync = Synchronizer(trace, skip_invalid=True)
+    n = len(sync) if max_frames is None else min(len(sync), max_frames)
+    out: dict[str, dict[str, list]] = {k: {} for k in keys}
+    gt = []
+    for i, b in enumerate(tqdm(sync, total=n, desc=f"fit {trace_name(trace)}", disable=not progress,
+                               unit="frame")):
+        if i >= n:
+            break
+        ctx = FrameContext(trace, b)
+        gt.append(np.asarray(b.gt["v_radar"], float) if b.gt is not None else np.full(3, np.nan))
+        for k in keys:
+            try:
+                res = fes[k](ctx)
+            except Exception:  # noqa: BLE001 - a bad frame is a missing row
+                res = {}
+            for var, m in res.items():
+                rows = out[k].setdefault(var, [])
+                rows.extend([None] * (i - len(rows)))
+                rows.append(m if isinstance(m, VelocityMeasurement) and m.is_valid() else None)
+    arrays = {}
+    for k, per in out.items():
+        arrays[k] = {}
+        for var, rows in per.items():
+            rows = rows + [None] * (len(gt) - len(rows))
+            v = np.array([m.v_radar if m is not None else np.full(3, np.nan) for m in rows], float).reshape(-1, 3)
+            c = np.array([m.cov if m is not None else np.full((3, 3), np.nan) for m in rows], float).reshape(-1, 3, 3)
+            arrays[k][var] = (v, c)
+    return arrays, np.asarray(gt, float).reshape(-1, 3)
+
+
+def fit_constants(train_traces, cfg: PipelineConfig, *, frontends: dict | None = None, progress: bool = True,
+                  max_frames: int | None = None) -> Constants:
+    """Σ̄_net and Σ̄_emp per branch (``velocity``, ``doppler``, ``doppler-uniform``) on the training traces."""
+    from unrio.pipeline import trace_name
+
+    pools: dict[str, tuple[list, list]] = {}
+    names = []
+    for tr in train_traces:
+        if not hasattr(tr, "radar_t_s"):
+            from unrio.datasets.registry import open_trace
+
+            tr = open_trace(tr)
+        names.append(trace_name(tr))
+        arr, gt = collect_frontend(tr, ["net:velocity", "net:doppler"], cfg, frontends, progress, max_frames)
+        for key, var, branch in (("net:velocity", "default", "velocity"), ("net:doppler", "default", "doppler"),
+                                 ("net:doppler", "uniform", "doppler-uniform")):
+            if var not in arr.get(key, {}):
+                continue
+            v, c = arr[key][var]
+            es, cs = pools.setdefault(branch, ([], []))
+            es.append(v - gt)
+            cs.append(c)
+    k = Constants(traces=names)
+    for branch, (es, cs) in pools.items():
+        e, c = np.concatenate(es), np.concatenate(cs)
+        ok = np.isfinite(e).all(1) & np.isfinite(c).all((1, 2))
+        if ok.sum() < 10:
+            continue
+        k.net[branch] = c[ok].mean(0).tolist()
+        k.emp[branch] = (e[ok].T @ e[ok] / ok.sum()).tolist()
+        k.n[branch] = int(ok.sum())
+    return k
+
+
+def ablation_specs(const: Constants, *, include_base: bool = True) -> list[MethodSpec]:
+    """Every arm as a :class:`MethodSpec` (the constants replace the front end's covariance)."""
+    specs = [METHODS["unrio-velocity"], METHODS["unrio-doppler"]] if include_base else []
+    v, d = METHODS["unrio-velocity"], METHODS["unrio-doppler"]
+    if "velocity" in const.net:
+        specs += [v.with_cov("unrio-velocity@sigma-net", const.net["velocity"], "velocity, constant Σ̄_net"),
+                  v.with_cov("unrio-velocity@sigma-emp", const.emp["velocity"], "velocity, constant Σ̄_emp")]
+    if "doppler" in const.net:
+        specs += [d.with_cov("unrio-doppler@sigma-net", const.net["doppler"], "Doppler, constant Σ̄_net"),
+                  d.with_cov("unrio-doppler@sigma-emp", const.emp["doppler"], "Doppler, constant Σ̄_emp")]
+        uni = MethodSpec("unrio-doppler@uniform", d.frontend, "pgo", "uniform",
+                         description="Doppler, uniform WLS weights, Σ = (DᵀD)⁻¹")
+        specs += [uni, MethodSpec("unrio-doppler@uniform-emp", d.frontend, "pgo", "uniform",
+                                  tuple(map(tuple, const.emp["doppler"])),
+                                  "Doppler, uniform WLS weights, constant Σ̄_emp (the depth-w arm's)")]
+    return specs
+
+
+def wins(rpe: dict[str, dict[str, float | None]], a: str, b: str) -> tuple[int, int, int]:
+    """``(a wins, b wins, traces compared)`` on RPE; a failed/undefined arm loses to a finished one."""
+    wa = wb = n = 0
+    for row in rpe.values():
+        if a not in row or b not in row:
+            continue
+        x, y = row[a], row[b]
+        fx, fy = x is not None and math.isfinite(x), y is not None and math.isfinite(y)
+        if not fx and not fy:
+            continue
+        n += 1
+        if fx and (not fy or x < y):
+            wa += 1
+        elif fy and (not fx or y < x):
+            wb += 1
+    return wa, wb, n
+
+
+def rpe_by_trace(results) -> dict[str, dict[str, float | None]]:
+    """``{trace: {method: RPE or None}}`` from run records (``unrio.pipeline.discover_runs``) or from
+    ``{trace: {method: RunResult}}``."""
+    out: dict[str, dict[str, float | None]] = {}
+    items = []
+    if isinstance(results, dict):
+        for tr, per in results.items():
+            for m, r in per.items():
+                items.append((tr, m, r.metrics, r.status))
+    else:
+        for r in results:
+            items.append((r.trace, r.method, r.metrics, r.metrics.get("status")))
+    for tr, m, met, status in items:
+        mode = met.get("eval_mode", "2d")
+        v = (met.get(mode) or {}).get("rpe_rmse_m") if status == "ok" else None
+        out.setdefault(tr, {})[m] = v
+    return out
+
+
+def ablation_rows(rpe: dict, arms=ARMS) -> list[dict]:
+    rows = []
+    for group, a, da, b, db in arms:
+        wa, wb, n = wins(rpe, a, b)
+        if n:
+            rows.append({"group": group, "unrio": da, "ablated": db, "method": a, "ablated_method": b,
+                         "wins": wa, "losses": wb, "n": n})
+    return rows
+
+
+def ablation_markdown(columns: dict[str, list[dict]]) -> str:
+    """Paper Table III layout: one column per dataset (``columns``: name → :func:`ablation_rows`)."""
+    names = list(columns)
+    keyed = {}
+    order = []
+    for name in names:
+        for r in columns[name]:
+            k = (r["group"], r["unrio"], r["ablated"])
+            if k not in keyed:
+                keyed[k] = {}
+                order.append(k)
+            keyed[k][name] = r
+    lines = []
+    last = None
+    body = []
+    for k in order:
+        if k[0] != last:
+            body.append([f"*{k[0]}*", "", *[""] * len(names)])
+            last = k[0]
+        cells = []
+        for n in names:
+            r = keyed[k].get(n)
+            if r is None:
+                cells.append("—")
+            else:
+                s = f"{r['wins']} / {r['losses']}"
+                cells.append(f"**{s}**" if r["wins"] > r["losses"] else s)
+        body.append([k[1], k[2], *cells])
+    lines.append(markdown_table(["UNRIO", "Ablated", *names], body, align="ll" + "c" * len(names)))
+    lines.append("\nSequences won on RPE (10 m): *UNRIO arm wins / ablated arm wins* (bold where the UNRIO arm "
+                 "wins more); a failed arm loses to one that finished.")
+    return "\n".join(lines)
+
+
+def constants_markdown(const: Constants) -> str:
+    rows = []
+    for branch in const.net:
+        dn = np.diag(np.asarray(const.net[branch]))
+        de = np.diag(np.asarray(const.emp[branch]))
+        rows.append([branch, const.n[branch], ", ".join(f"{x:.2e}" for x in dn), ", ".join(f"{x:.2e}" for x in de)])
+    return markdown_table(["branch", "frames", "diag Σ̄_net (m/s)²", "diag Σ̄_emp (m/s)²"], rows) + (
+        f"\n\nFitted on the training split, one trace per scene: {', '.join(const.traces)}.")

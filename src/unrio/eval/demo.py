@@ -1,0 +1,111 @@
+"""``unrio demo``: simulate a small held-out suite, run every method, print the table, write a report.
+
+Fresh-machine friendly: needs no data of the user's own. The suite (test split, scenes never used in
+training) covers forward motion, lateral motion, a fast ride whose Doppler aliases (v > v_max), and a scene
+with moving people. Sized to finish in under 10 minutes on 2 CPU cores.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+#: (suite, test-split index) of the demo traces
+DEMO_TRACES: tuple[tuple[str, int], ...] = (
+    ("indoor-forward", 0),
+    ("indoor-lateral", 0),
+    ("outdoor-fast", 0),
+    ("indoor-dynamic", 0),
+)
+
+
+@dataclass
+class DemoResult:
+    out_dir: Path
+    report: Path
+    evaluation: object
+    traces: list[Path] = field(default_factory=list)
+    wall_s: dict[str, float] = field(default_factory=dict)
+
+
+def simulate_traces(jobs, out_dir: Path, *, duration_s: float, seed: int = 0, workers: int = 1,
+                    progress: bool = True, split: str = "test") -> list[Path]:
+    """Simulate ``jobs`` = [(suite, index)] into ``out_dir``; reuses traces already there (same arguments give
+    identical traces). One progress bar over all frames (sequential) or traces (``workers > 1``)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from tqdm.auto import tqdm
+
+    from unrio.sim.suites import load_suite, simulate_trace, trace_name
+
+    paths, todo = {}, []
+    for suite, idx in jobs:
+        p = out_dir / suite / split / trace_name(suite, split, idx)
+        if (p / "_sim" / "sim.json").is_file() and (p / "radar" / "meta.json").is_file():
+            paths[(suite, idx)] = p
+        else:
+            todo.append((suite, idx))
+    if todo and workers > 1:
+        with tqdm(total=len(todo), desc="simulate", unit="trace", disable=not progress) as bar, \
+                ProcessPoolExecutor(max_workers=min(workers, len(todo))) as ex:
+            futs = {(s, i): ex.submit(simulate_trace, out_dir, s, split=split, index=i, seed=seed,
+                                      duration_s=duration_s) for s, i in todo}
+            for k, f in futs.items():
+                paths[k] = Path(f.result())
+                bar.update(1)
+    elif todo:
+        frames = {}
+        for s, _ in todo:
+            cfg = load_suite(s)
+            frames[s] = int(duration_s / __import__("unrio.radar.config", fromlist=["preset"]).preset(
+                cfg.radar_preset).frame_period_s)
+        with tqdm(total=sum(frames[s] for s, _ in todo), desc="simulate", unit="frame",
+                  disable=not progress) as bar:
+            for s, i in todo:
+                base = bar.n
+
+                def cb(done, total, base=base):
+                    bar.n = base + done
+                    bar.refresh()
+
+                paths[(s, i)] = Path(simulate_trace(out_dir, s, split=split, index=i, seed=seed,
+                                                    duration_s=duration_s, progress=cb))
+                bar.n = base + frames[s]
+                bar.refresh()
+    return [paths[j] for j in jobs]
+
+
+def run_demo(out_dir: str | Path = "unrio-demo", *, duration_s: float = 24.0, methods="all", weights=None,
+             workers: int = 1, progress: bool = True, seed: int = 0, jobs=DEMO_TRACES,
+             echo=print) -> DemoResult:
+    """Simulate, run every method (one pass per trace), evaluate, plot, and write ``report.md``."""
+    from unrio.eval.report import evaluate_runs, write_report
+    from unrio.pipeline import PipelineConfig, resolve_methods, run_methods
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    wall = {}
+    t0 = time.perf_counter()
+    echo(f"[1/3] simulating {len(jobs)} held-out test traces ({duration_s:g} s each) into {out / 'traces'}")
+    traces = simulate_traces(list(jobs), out / "traces", duration_s=duration_s, seed=seed, workers=workers,
+                             progress=progress)
+    wall["simulate_s"] = time.perf_counter() - t0
+    specs = resolve_methods(methods)
+    cfg = PipelineConfig(mode="2d", weights=weights, seed=seed)
+    echo(f"[2/3] running {len(specs)} methods ({', '.join(s.name for s in specs)}) on each trace")
+    t1 = time.perf_counter()
+    for tr in traces:
+        run_methods(tr, specs, out / "runs", mode="2d", progress=progress, config=cfg)
+    wall["run_s"] = time.perf_counter() - t1
+    echo("[3/3] evaluating (evo APE / RPE at 10 m, 2-D) and plotting")
+    t2 = time.perf_counter()
+    ev = evaluate_runs([out / "runs"], out, mode="2d", title="unrio demo — simulated held-out traces")
+    wall["evaluate_s"] = time.perf_counter() - t2
+    wall["total_s"] = time.perf_counter() - t0
+    intro = (f"Simulated held-out test traces ({', '.join(s for s, _ in jobs)}; {duration_s:g} s each), every "
+             f"method run with {'the shipped' if weights is None else weights} weights. Generated by "
+             f"`unrio demo --out {out}` in {wall['total_s'] / 60:.1f} min "
+             f"(simulate {wall['simulate_s']:.0f} s, run {wall['run_s']:.0f} s, evaluate {wall['evaluate_s']:.0f} s).")
+    report = write_report(ev, out / "report.md", title="unrio demo", intro=intro)
+    return DemoResult(out, report, ev, traces, wall)
