@@ -1,6 +1,9 @@
 """IQ → 4-D radar spectrum ``(doppler, elevation, azimuth, range)`` and its encodings.
 
-This module is the readable numpy reference. Steps (paper §III-A, DESIGN.md conventions):
+The numpy functions are the readable reference; :class:`TorchSpectrum` (built lazily — importing this module
+does not import torch) is the batched fast path, equal to the reference to float32 rounding, with torch
+twins of the encodings (:func:`encode_log_phase_torch`, :func:`encode_grt_torch`).
+Steps (paper §III-A, DESIGN.md conventions):
 
 1. optional DC removal: subtract the slow-time (chirp) mean per (tx, rx, sample) — removes the static
    TX→RX coupling and zero-Doppler clutter leakage;
@@ -252,7 +255,7 @@ def _build_torch_spectrum():  # noqa: C901 - one class body
     import torch
 
     class TorchSpectrum(torch.nn.Module):
-        """Batched, differentiable-free fast path of :func:`spectrum_cube` (CPU, or CUDA after ``.to``).
+        """Batched fast path of :func:`spectrum_cube` (CPU, or CUDA after ``.to(device)``); plain torch ops.
 
         ``forward(iq)``: complex64 IQ ``(B, chirp, tx, rx, sample)`` (or one frame without ``B``; a numpy
         array is accepted and moved to the module's device) → cube ``(B, D, E, A, R)`` complex64, equal to
@@ -348,6 +351,8 @@ def _build_torch_spectrum():  # noqa: C901 - one class body
                 out = torch.fft.fft(out, n=n_e, dim=2).contiguous()
             return out[0] if single else out
 
+    TorchSpectrum.__module__ = __name__
+    TorchSpectrum.__qualname__ = "TorchSpectrum"
     return TorchSpectrum
 
 
