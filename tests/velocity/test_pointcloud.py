@@ -138,3 +138,12 @@ def test_from_points_and_nan_iq():
     assert isinstance(m, VelocityMeasurement) and m.t_s == 3.0 and m.source == "pc"
     iq = np.full(CFG.iq_shape, np.nan, dtype=np.complex64)
     assert est(0.0, iq).reason == "nan_input" and est.rejections["nan_input"] == 1
+
+
+def test_point_cloud_only_estimator():
+    from unrio.errors import ConfigError
+
+    est = CfarVelocityEstimator(None)
+    assert isinstance(est.from_points(0.0, cloud([0.3, 0.0, 0.0], n=20)), VelocityMeasurement)
+    with pytest.raises(ConfigError):
+        est(0.0, np.zeros(CFG.iq_shape, np.complex64))

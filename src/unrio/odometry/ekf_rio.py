@@ -63,6 +63,15 @@ def so3_exp(phi: np.ndarray) -> np.ndarray:
     return np.eye(3) + math.sin(a) / a * K + (1.0 - math.cos(a)) / (a * a) * K @ K
 
 
+def ekf_rio_imu_params() -> ImuParams:
+    """The IMU noise EKF-RIO ships for its real handheld data (rio-algorithms.md §1.5): acc 0.03 m/s²/√Hz,
+    gyro 0.2 °/s/√Hz — an order of magnitude above datasheet densities, absorbing vibration, timing and
+    scale errors. Bias random walks 1e-3 m/s³/√Hz and 1e-4 °/s²/√Hz (between the cfg and yaml values)."""
+    return ImuParams(name="ekf-rio", acc_noise_density=0.03, gyro_noise_density=math.radians(0.2),
+                     acc_bias_random_walk=1e-3, gyro_bias_random_walk=math.radians(1e-4),
+                     acc_bias_initial_sigma=0.02, gyro_bias_initial_sigma=0.01)
+
+
 class EkfRioConfig(BaseModel):
     """Filter settings beyond the IMU noise model (defaults: EKF-RIO values, rio-algorithms.md §1.5)."""
 
@@ -71,6 +80,9 @@ class EkfRioConfig(BaseModel):
     init_duration_s: float = Field(1.0, gt=0)  #: static window for roll/pitch/gyro-bias initialisation
     gate_probability: float = Field(0.99, gt=0, lt=1)  #: χ²(3) gate quantile (EKF-RIO yaml: 0.95)
     use_gate: bool = True
+    #: after this many consecutive χ² rejections the next measurement is applied anyway (counted as
+    #: 'gate_override'), so a filter that drifted during a gap cannot lock itself out; None disables
+    max_consecutive_gated: int | None = Field(10, ge=1)
     use_omega: bool = True  #: lever-arm term ω × p_body_radar in the measurement model
     estimate_extrinsics: bool = False
     sigma_p0_m: float = 1e-3
@@ -124,6 +136,7 @@ class EkfRio:
         self._held_rp = (0.0, 0.0)
         self.n_rejected = 0
         self.n_gated = 0
+        self._consecutive_gated = 0
         self.n_updates = 0
         self.n_imu = 0
         self.nis: list[float] = []
@@ -334,9 +347,14 @@ class EkfRio:
             return False
         self.nis.append(nis)
         if self.cfg.use_gate and nis > self.gate:
-            self.n_gated += 1
-            self.rejections["chi2_gate"] += 1
-            return False
+            lim = self.cfg.max_consecutive_gated
+            if lim is None or self._consecutive_gated < lim:
+                self.n_gated += 1
+                self._consecutive_gated += 1
+                self.rejections["chi2_gate"] += 1
+                return False
+            self.rejections["gate_override"] += 1
+        self._consecutive_gated = 0
         K = np.linalg.solve(S, H @ self.P).T  # P Hᵀ S⁻¹ (S symmetric)
         K[~self._free, :] = 0.0
         dx = K @ r

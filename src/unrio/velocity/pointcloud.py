@@ -24,6 +24,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from unrio.datasets.trace import RadarPoints
+from unrio.errors import ConfigError
 from unrio.radar.cfar import CfarConfig, PointCloudExtractor
 from unrio.radar.config import RadarConfig
 from unrio.velocity.measurement import Rejection, VelocityEstimator, VelocityMeasurement
@@ -186,9 +187,10 @@ class CfarVelocityEstimator(VelocityEstimator):
 
     name = "pc"
 
-    def __init__(self, radar_cfg: RadarConfig, cfar_cfg: CfarConfig | None = None,
+    def __init__(self, radar_cfg: RadarConfig | None, cfar_cfg: CfarConfig | None = None,
                  ransac_cfg: RansacConfig | None = None) -> None:
-        self.extractor = PointCloudExtractor(radar_cfg, cfar_cfg)
+        # radar_cfg None: point-cloud-only traces (ROS bags), only :meth:`from_points` works
+        self.extractor = PointCloudExtractor(radar_cfg, cfar_cfg) if radar_cfg is not None else None
         self.velocity = PointCloudVelocityEstimator(ransac_cfg)
         self.last_points: RadarPoints | None = None
 
@@ -197,6 +199,9 @@ class CfarVelocityEstimator(VelocityEstimator):
         return self.velocity.rejections
 
     def __call__(self, t_s: float, iq: np.ndarray) -> VelocityMeasurement | Rejection:
+        if self.extractor is None:
+            raise ConfigError("CfarVelocityEstimator: field 'radar_cfg': expected a RadarConfig to process IQ, "
+                              "found None (point-cloud-only estimator; use from_points)")
         iq = np.asarray(iq)
         if not np.isfinite(iq).all():
             return self.velocity._reject(t_s, "nan_input")
