@@ -91,3 +91,17 @@ def test_noise_only_frame_gives_few_points():
     iq = ((rng.standard_normal(CFG.iq_shape) + 1j * rng.standard_normal(CFG.iq_shape)) * 0.1).astype(np.complex64)
     pts = PointCloudExtractor(CFG)(0.0, iq)
     assert len(pts.doppler) <= 3
+
+
+def test_fast_range_doppler_matches_reference():
+    from unrio.radar.spectrum import range_doppler
+
+    iq = point_targets_iq(CFG, scene_targets(10, 5, [0.5, 0.2, 0.0]), noise_std=0.05, seed=5)
+    ex = PointCloudExtractor(CFG)
+    ref = range_doppler(iq, CFG, ex.spec)
+    fast = ex.range_doppler(iq)
+    assert fast.dtype == np.complex64 and fast.shape == ref.shape
+    assert np.abs(fast - ref).max() <= 1e-5 * np.abs(ref).max()
+    a = ex(0.0, iq)
+    b = PointCloudExtractor(CFG, CfarConfig(fft_backend="reference"))(0.0, iq)
+    assert np.allclose(a.xyz, b.xyz, atol=1e-4) and np.allclose(a.doppler, b.doppler, atol=1e-5)

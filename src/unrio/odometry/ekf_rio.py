@@ -56,11 +56,17 @@ def skew(w: np.ndarray) -> np.ndarray:
 
 
 def so3_exp(phi: np.ndarray) -> np.ndarray:
-    a = float(np.linalg.norm(phi))
-    K = skew(phi)
-    if a < 1e-8:
-        return np.eye(3) + K + 0.5 * K @ K
-    return np.eye(3) + math.sin(a) / a * K + (1.0 - math.cos(a)) / (a * a) * K @ K
+    """Rodrigues: rotation matrix of the rotation vector ``phi`` (rad)."""
+    x, y, z = float(phi[0]), float(phi[1]), float(phi[2])
+    a2 = x * x + y * y + z * z
+    if a2 < 1e-16:
+        A, B = 1.0, 0.5
+    else:
+        a = math.sqrt(a2)
+        A, B = math.sin(a) / a, (1.0 - math.cos(a)) / a2
+    return np.array([[1.0 - B * (y * y + z * z), B * x * y - A * z, B * x * z + A * y],
+                     [B * x * y + A * z, 1.0 - B * (x * x + z * z), B * y * z - A * x],
+                     [B * x * z - A * y, B * y * z + A * x, 1.0 - B * (x * x + y * y)]])
 
 
 def ekf_rio_imu_params() -> ImuParams:
@@ -146,6 +152,14 @@ class EkfRio:
         if mode == "2d":
             q[[2, 5, 6, 7]] = False  # z, v_z, roll/pitch errors (body-frame x/y error ≈ roll/pitch for small tilt)
         self._free = q
+        self._frozen = np.nonzero(~q)[0]
+        self._F = np.eye(self.n)
+        self._diag = np.arange(15)
+        ip = params
+        self._q_rate = np.concatenate([np.zeros(3), np.full(3, ip.acc_noise_density**2),
+                                       np.full(3, ip.gyro_noise_density**2), np.full(3, ip.acc_bias_random_walk**2),
+                                       np.full(3, ip.gyro_bias_random_walk**2)])
+        self._R_tilt = np.eye(3)
 
     # ---- initialisation ------------------------------------------------------------------------------
     def initialize(self, t_s: float, R_world_body: np.ndarray | None = None, v_world: np.ndarray | None = None,
@@ -172,6 +186,7 @@ class EkfRio:
         yaw, pitch, roll = Rotation.from_matrix(self.R).as_euler("ZYX")
         self._held_z = float(self.p[2])
         self._held_rp = (float(pitch), float(roll))
+        self._R_tilt = Rotation.from_euler("ZYX", [0.0, pitch, roll]).as_matrix()
         self._hold()
         self.initialized = True
 
@@ -260,7 +275,6 @@ class EkfRio:
     def _integrate(self, f: np.ndarray, w: np.ndarray, dt: float) -> None:
         if dt <= 0:
             return
-        ip = self.params
         fb = f - self.ba
         wb = w - self.bg
         R = self.R
@@ -268,19 +282,15 @@ class EkfRio:
         self.p = self.p + self.v * dt + 0.5 * a_w * dt * dt
         self.v = self.v + a_w * dt
         self.R = R @ so3_exp(wb * dt)
-        n = self.n
-        F = np.eye(n)
-        F[P_, V_] = np.eye(3) * dt
-        F[V_, TH] = -R @ skew(fb) * dt
+        F = self._F  # identity + the blocks set below (reused buffer)
+        F[0, 3] = F[1, 4] = F[2, 5] = dt
+        F[V_, TH] = -(R @ skew(fb)) * dt
         F[V_, BA] = -R * dt
         F[TH, TH] = so3_exp(-wb * dt)
-        F[TH, BG] = -np.eye(3) * dt
-        Q = np.zeros((n, n))
-        Q[V_, V_] = np.eye(3) * ip.acc_noise_density**2 * dt  # R σ² I Rᵀ = σ² I
-        Q[TH, TH] = np.eye(3) * ip.gyro_noise_density**2 * dt
-        Q[BA, BA] = np.eye(3) * ip.acc_bias_random_walk**2 * dt
-        Q[BG, BG] = np.eye(3) * ip.gyro_bias_random_walk**2 * dt
-        self.P = F @ self.P @ F.T + Q
+        F[6, 12] = F[7, 13] = F[8, 14] = -dt
+        P = F @ self.P @ F.T
+        P[self._diag, self._diag] += self._q_rate * dt  # Q_d = diag(σ_a², σ_g², σ_ba², σ_bg²) Δt
+        self.P = P
         self._hold()
 
     def _hold(self) -> None:
@@ -289,9 +299,10 @@ class EkfRio:
             return
         self.p[2] = self._held_z
         self.v[2] = 0.0
-        yaw = Rotation.from_matrix(self.R).as_euler("ZYX")[0]
-        self.R = Rotation.from_euler("ZYX", [yaw, self._held_rp[0], self._held_rp[1]]).as_matrix()
-        fz = ~self._free
+        yaw = math.atan2(self.R[1, 0], self.R[0, 0])  # ZYX Euler yaw
+        c, s = math.cos(yaw), math.sin(yaw)
+        self.R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ self._R_tilt
+        fz = self._frozen
         self.P[fz, :] = 0.0
         self.P[:, fz] = 0.0
         self.P[fz, fz] = 1e-12

@@ -31,12 +31,13 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+import scipy.fft as sfft
 from pydantic import BaseModel, ConfigDict, Field
 from scipy import ndimage
 
 from unrio.datasets.trace import RadarPoints
 from unrio.radar.config import RadarConfig
-from unrio.radar.spectrum import SpectrumConfig, doppler_bins_mps, range_doppler
+from unrio.radar.spectrum import SpectrumConfig, check_iq, doppler_bins_mps, hann, range_doppler, tdm_phase
 
 
 class CfarConfig(BaseModel):
@@ -63,6 +64,9 @@ class CfarConfig(BaseModel):
     min_range_m: float = 0.3
     max_range_m: float = 100.0
     max_points: int = Field(512, ge=1)
+    #: 'scipy': the same steps as :func:`unrio.radar.spectrum.range_doppler` with ``scipy.fft`` in complex64
+    #: (≈4–5× faster than numpy's complex128 FFT; equality pinned by tests); 'reference': call it directly
+    fft_backend: Literal["scipy", "reference"] = "scipy"
 
 
 def _box_sum_doppler(x: np.ndarray, half: int) -> np.ndarray:
@@ -171,10 +175,29 @@ class PointCloudExtractor:
         self._doppler_mps = doppler_bins_mps(radar_cfg)
         self._dr = radar_cfg.range_resolution_m
         self._dv = radar_cfg.velocity_resolution_mps
+        n_d, _, _, n_s = radar_cfg.iq_shape
+        self._w_range = hann(n_s) if self.spec.range_window else None
+        self._w_doppler = hann(n_d)[:, None, None, None] if self.spec.doppler_window else None
+        self._tdm = tdm_phase(radar_cfg)
+
+    def range_doppler(self, iq: np.ndarray) -> np.ndarray:
+        """``(chirp, tx, rx, sample)`` → ``(doppler, tx, rx, range)`` complex64, as
+        :func:`unrio.radar.spectrum.range_doppler` with this extractor's spectrum config."""
+        if self.cfg.fft_backend == "reference":
+            return range_doppler(iq, self.radar, self.spec)
+        x = check_iq(iq, self.radar)
+        x = x - x.mean(axis=0, keepdims=True)  # DC removal (always on for CFAR)
+        if self._w_range is not None:
+            x = x * self._w_range
+        if self._w_doppler is not None:
+            x = x * self._w_doppler
+        x = sfft.fft(x, axis=-1)
+        x = sfft.fftshift(sfft.fft(x, axis=0), axes=0)
+        return (x * self._tdm).astype(np.complex64, copy=False)
 
     def __call__(self, t_s: float, iq: np.ndarray) -> RadarPoints:
-        rd = range_doppler(iq, self.radar, self.spec)  # (D, tx, rx, R)
-        power = (rd.real.astype(np.float64) ** 2 + rd.imag.astype(np.float64) ** 2).sum(axis=(1, 2))
+        rd = self.range_doppler(iq)  # (D, tx, rx, R)
+        power = (rd.real**2 + rd.imag**2).sum(axis=(1, 2), dtype=np.float64)
         return self.from_range_doppler(t_s, rd, power)
 
     def from_range_doppler(self, t_s: float, rd: np.ndarray, power: np.ndarray) -> RadarPoints:
