@@ -59,25 +59,35 @@ def test_imu_at_rest_reads_gravity():
 
 @pytest.mark.parametrize("kind", ["handheld", "mixed", "fast"])
 def test_imu_integration_reproduces_trajectory(kind):
+    """Strapdown integration of the noise-free 100 Hz IMU (cubic interpolation of the samples, RK-style
+    rotation sub-steps) reproduces position to < 2 mm and attitude to < 1e-4 rad over 2 s."""
+    from scipy.interpolate import CubicSpline
+
     tr = make_trajectory(kind, duration_s=10.0, seed=2, planar=False)
     t0, t1 = 4.0, 6.0
     imu, _ = simulate_imu(tr, noise=IMU_PRESETS["none"], seed=0, t_start=t0, t_end=t1, rate_hz=100.0)
     g = np.array([0, 0, -GRAVITY_MPS2])
+    gyro = CubicSpline(imu.t_s, imu.gyro)
     R = tr.rotation(np.array([t0]))[0]
-    p = tr.position(np.array([t0]))[0]
-    v = tr.velocity(np.array([t0]))[0]
+    Rs = [R]
+    sub = 4
     for k in range(len(imu) - 1):
-        dt = imu.t_s[k + 1] - imu.t_s[k]
-        w_mid = 0.5 * (imu.gyro[k] + imu.gyro[k + 1])
-        w_dot = (imu.gyro[k + 1] - imu.gyro[k]) / dt
-        # second-order rotation increment (includes the commutation term)
-        dphi = w_mid * dt + np.cross(imu.gyro[k], w_dot) * dt**3 / 12
-        R_next = R @ Rotation.from_rotvec(dphi).as_matrix()
-        a0 = R @ imu.acc[k] + g
-        a1 = R_next @ imu.acc[k + 1] + g
-        p = p + v * dt + (a0 / 3 + a1 / 6) * dt**2
-        v = v + 0.5 * (a0 + a1) * dt
-        R = R_next
+        ta, tb = imu.t_s[k], imu.t_s[k + 1]
+        h = (tb - ta) / sub
+        for j in range(sub):
+            tm = ta + (j + 0.5) * h
+            w = gyro(tm)
+            w_dot = gyro(tm, 1)
+            # midpoint rotation vector with the second-order coning correction
+            R = R @ Rotation.from_rotvec(w * h + np.cross(w, w_dot) * h**3 / 12).as_matrix()
+        Rs.append(R)
+    a_w = np.einsum("nij,nj->ni", np.asarray(Rs), imu.acc) + g
+    acc = CubicSpline(imu.t_s, a_w)
+    vel = acc.antiderivative(1)
+    pos = acc.antiderivative(2)
+    p0 = tr.position(np.array([t0]))[0]
+    v0 = tr.velocity(np.array([t0]))[0]
+    p = p0 + v0 * (t1 - t0) + pos(t1) - pos(t0) - vel(t0) * (t1 - t0)
     p_true = tr.position(np.array([t1]))[0]
     assert np.linalg.norm(p - p_true) < 2e-3
     assert np.linalg.norm(Rotation.from_matrix(R.T @ tr.rotation(np.array([t1]))[0]).as_rotvec()) < 1e-4

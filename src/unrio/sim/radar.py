@@ -277,7 +277,15 @@ class RadarSimulator:
                 is_dyn = np.concatenate([is_dyn, np.zeros(int(m.sum()), bool)])
                 ghost = np.concatenate([ghost, np.ones(int(m.sum()), bool)])
                 idx = np.concatenate([idx, idx[cand][m]])
-        ranges = np.linalg.norm(pos_c - pose_c.p[:, None, :], axis=-1).reshape(L, T, -1)
+        # |q − p(t)|² expanded around the frame-centre position (exact in float64, and a GEMM not a 3-D norm)
+        qc = pos_c - p_m  # (L·T, N, 3)
+        pc = pose_c.p - p_m  # (L·T, 3) small
+        if is_dyn.any():
+            r2 = np.einsum("knj,knj->kn", qc, qc) - 2 * np.einsum("knj,kj->kn", qc, pc) + (pc**2).sum(-1)[:, None]
+        else:
+            q0 = qc[0]
+            r2 = (q0**2).sum(-1)[None] - 2 * pc @ q0.T + (pc**2).sum(-1)[:, None]
+        ranges = np.sqrt(np.maximum(r2, 0.0)).reshape(L, T, -1)
         return {"ranges": ranges, "dirs": u_r, "amps": amp, "dynamic": is_dyn, "ghost": ghost, "index": idx,
                 "pos": pos_c[L * T // 2] if idx.size else np.zeros((0, 3))}
 

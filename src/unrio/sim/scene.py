@@ -93,6 +93,20 @@ class Primitives:
             out.plane_tag += p.plane_tag
         return out
 
+    def near(self, origin: np.ndarray, radius: float) -> tuple[Primitives, np.ndarray]:
+        """The primitives whose bounding sphere / cylinder comes within ``radius`` of ``origin`` (planes
+        always), and the map from their raycast index to this set's raycast index."""
+        o = np.asarray(origin, float)
+        kb = np.linalg.norm(self.box_c - o, axis=1) - np.linalg.norm(self.box_h, axis=1) < radius
+        kc = np.hypot(*(self.cyl_xy - o[:2]).T) - self.cyl_r < radius if len(self.cyl_tag) else np.zeros(0, bool)
+        sub = Primitives(self.box_c[kb], self.box_h[kb], self.box_yaw[kb], [t for t, k in zip(self.box_tag, kb) if k],
+                         self.cyl_xy[kc], self.cyl_r[kc], self.cyl_z[kc], [t for t, k in zip(self.cyl_tag, kc) if k],
+                         self.plane_z.copy(), list(self.plane_tag))
+        nb = len(self.box_tag)
+        nc = len(self.cyl_tag)
+        idx = np.concatenate([np.flatnonzero(kb), nb + np.flatnonzero(kc), nb + nc + np.arange(len(self.plane_tag))])
+        return sub, idx.astype(np.int64)
+
     def raycast(self, origin: np.ndarray, dirs: np.ndarray, max_t: float = np.inf
                 ) -> tuple[np.ndarray, np.ndarray]:
         """Nearest hit of rays ``origin (3,) or (R,3)`` + t · ``dirs (R,3)`` (unit): ``(t (R,), prim (R,))``.
@@ -101,6 +115,14 @@ class Primitives:
         Hits closer than 1 mm are ignored (a ray that starts inside a box sees its far face).
         """
         dirs = np.asarray(dirs, float)
+        if np.ndim(origin) == 1 and np.isfinite(max_t) and self.n > 16:
+            sub, idx = self.near(origin, max_t)
+            if sub.n < self.n:
+                t, i = sub._raycast(origin, dirs, max_t)
+                return t, np.where(i >= 0, idx[np.clip(i, 0, None)], -1)
+        return self._raycast(origin, dirs, max_t)
+
+    def _raycast(self, origin: np.ndarray, dirs: np.ndarray, max_t: float) -> tuple[np.ndarray, np.ndarray]:
         o = np.broadcast_to(np.asarray(origin, float), dirs.shape)
         n_r = dirs.shape[0]
         best_t = np.full(n_r, np.inf)
@@ -661,7 +683,7 @@ def _indoor(rng: np.random.Generator, layout: str, extent_m: float | None) -> tu
         rects = [(0.0, 0.0, L, W)]
         start = (1.2, W / 2, 0.0)
     elif layout == "corridor":
-        W = rng.uniform(2.2, 3.5)
+        W = rng.uniform(2.4, 3.5)
         L = max(rng.uniform(25, 45), extent_m or 0.0)
         rects = [(0.0, 0.0, L, W)]
         start = (1.0, W / 2, 0.0)
@@ -743,15 +765,19 @@ def _indoor(rng: np.random.Generator, layout: str, extent_m: float | None) -> tu
             else:
                 cx, cy = rng.uniform(x0 + 1.5, x1 - 1.5), rng.uniform(y0 + 1.5, y1 - 1.5)
             if rng.random() < 0.5:
-                b.cyl((cx, cy), rng.uniform(0.15, 0.3), 0.0, H)
+                b.cyl((cx, cy), rng.uniform(0.12, 0.2) if corridor_like else rng.uniform(0.15, 0.3), 0.0, H)
             else:
-                s = rng.uniform(0.2, 0.35)
+                s = rng.uniform(0.15, 0.22) if corridor_like else rng.uniform(0.2, 0.35)
                 b.box((cx, cy, H / 2), (s, s, H / 2), 0.0, "pillar", corners=2)
         n_box = int(rng.integers(1, 3 + int(area // 12))) if not corridor_like else int(rng.integers(0, 2 + int(l_ // 8)))
         for _ in range(n_box):
             hx, hy, hz = rng.uniform(0.2, 0.8), rng.uniform(0.2, 0.6), rng.uniform(0.2, 0.6)
-            if corridor_like:
+            if corridor_like:  # low, shallow objects along the walls (bins, benches, radiators)
                 along = l_ > w_
+                if along:
+                    hy = min(hy, 0.3)
+                else:
+                    hx = min(hx, 0.3)
                 cx = rng.uniform(x0 + 1, x1 - 1) if along else rng.choice([x0 + hx + 0.05, x1 - hx - 0.05])
                 cy = rng.choice([y0 + hy + 0.05, y1 - hy - 0.05]) if along else rng.uniform(y0 + 1, y1 - 1)
                 yaw = 0.0

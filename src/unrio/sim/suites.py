@@ -133,7 +133,8 @@ def _setup(cfg: SuiteConfig, split: str, index: int, seed: int, duration_s: floa
     kind = str(cfg.trajectory_kinds[int(rng.integers(len(cfg.trajectory_kinds)))])
     layout = str(cfg.scene_layouts[int(rng.integers(len(cfg.scene_layouts)))]) if cfg.scene_layouts else None
     v_hi = (8.0 if kind == "fast" else 1.5) * cfg.speed_scale
-    extent = 1.1 * v_hi * duration_s + 40.0 if cfg.scene_kind == "outdoor" else None
+    # streets always, corridors for fast rides: long enough that the rig need not turn around
+    extent = 1.1 * v_hi * duration_s + 40.0 if (cfg.scene_kind == "outdoor" or kind == "fast") else None
     scene = make_scene(cfg.scene_kind, seed=s_seed, layout=layout, extent_m=extent)
     T_br = cfg.T_body_radar()
     radar_yaw = float(np.arctan2(T_br[1, 0], T_br[0, 0]))
@@ -295,7 +296,22 @@ def generate_suite(name: str | SuiteConfig, out_dir: str | Path, *, split: str =
     try:
         if workers <= 1:
             for job in jobs:
-                paths.append(Path(_one(job)))
+                out_dir, c, sp, i, sd, dur, div = job
+                fbar = None
+                if bar is not None:
+                    from tqdm.auto import tqdm
+
+                    fbar = tqdm(desc=trace_name(c.name, sp, i), unit="frame", leave=False)
+
+                def cb(done: int, total: int, fbar=fbar) -> None:
+                    if fbar is not None:
+                        fbar.total = total
+                        fbar.update(done - fbar.n)
+
+                paths.append(simulate_trace(out_dir, c, split=sp, index=i, seed=sd, duration_s=dur,
+                                            radar_rate_divider=div, progress=cb))
+                if fbar is not None:
+                    fbar.close()
                 if bar is not None:
                     bar.update(1)
         else:

@@ -247,15 +247,25 @@ def _plan(kind: str, rng: np.random.Generator, n: int, dt: float, scene: FreeSpa
 
 def _steer(scene: FreeSpace, x: float, y: float, psi: float, step: float, clearance_m: float
            ) -> tuple[float, bool]:
-    """Smallest heading change that keeps the next step and a look-ahead free."""
-    look = max(1.2, 2.5 * step)
-    frac = np.linspace(0.15, 1.0, 8)
-    for d in (0.0, 0.25, -0.25, 0.5, -0.5, 0.8, -0.8, 1.2, -1.2, 1.6, -1.6, 2.2, -2.2, 2.8, -2.8):
-        h = psi + d
-        ray = np.stack([x + frac * look * np.cos(h), y + frac * look * np.sin(h)], axis=-1)
-        if bool(np.all(scene.is_free(ray, clearance_m))):
-            return h, True
-    return psi + np.pi / 2, False
+    """Heading for the next step: among small to large heading changes, the one whose ray stays free
+    longest (up to a look-ahead that grows with speed), penalising large changes — keeps the rig centred
+    in corridors and turns it early before walls. ``ok = False`` when every direction is blocked."""
+    look = max(2.0, 3.0 * step)
+    d = np.concatenate([np.linspace(-0.6, 0.6, 13), [-0.9, 0.9, -1.3, 1.3, -1.8, 1.8, -2.4, 2.4, np.pi]])
+    frac = np.linspace(0.1, 1.0, 12)
+    h = psi + d
+    px = x + frac[None, :] * look * np.cos(h)[:, None]
+    py = y + frac[None, :] * look * np.sin(h)[:, None]
+    free = np.asarray(scene.is_free(np.stack([px.ravel(), py.ravel()], axis=-1), clearance_m)).reshape(px.shape)
+    blocked = ~free
+    first = np.where(blocked.any(axis=1), np.argmax(blocked, axis=1), frac.size)
+    run = np.where(first > 0, frac[np.maximum(first - 1, 0)], 0.0) * look
+    run = np.where(first == frac.size, look, run)
+    step_ok = run >= min(step, look) * 0.999
+    if not step_ok.any():
+        return psi + np.pi / 2, False
+    score = np.where(step_ok, run - 0.35 * look * np.abs(d), -np.inf)
+    return float(h[int(np.argmax(score))]), True
 
 
 def make_trajectory(kind: str, *, duration_s: float, seed: int, scene: FreeSpace | None = None,
@@ -299,7 +309,7 @@ def _build(kind: str, rng: np.random.Generator, duration_s: float, scene: FreeSp
            radar_yaw_rad: float, stationary_s: float, height_m: float | None, clearance_m: float,
            speed_scale: float) -> Trajectory:
     t0 = float(stationary_s)
-    dt = 1.0 if kind != "fast" else 0.8
+    dt = 0.5 if kind != "fast" else 0.4
     n = max(2, int(np.ceil(max(duration_s - t0, 0.0) / dt)) + 2)
     tk = t0 + dt * np.arange(n)
     pts, heads = _plan(kind, rng, n, dt, scene, clearance_m, speed_scale)
@@ -323,11 +333,15 @@ def _build(kind: str, rng: np.random.Generator, duration_s: float, scene: FreeSp
         seg = np.zeros(n)
         mode, k = 0, 0
         while k < n:
-            length = int(rng.integers(3, 8))
+            length = int(rng.integers(8, 20))  # 4–10 s per segment
             seg[k:k + length] = mode
             mode = 0 if mode else int(rng.choice([-1, 1]))
             k += length
-        offset = seg * np.deg2rad(rng.uniform(80.0, 100.0))
+        # switch between forward and lateral looks smoothly: ramps of ~3.5 s (7 knots) between segments
+        ker = np.ones(7) / 7
+        smooth = np.convolve(np.pad(seg, (3, 3), mode="edge"), ker, mode="valid")
+        smooth[0] = seg[0]
+        offset = smooth * np.deg2rad(rng.uniform(80.0, 100.0))
     else:
         offset = np.zeros(n)
     yaw_k = mh + offset - radar_yaw_rad
@@ -337,7 +351,7 @@ def _build(kind: str, rng: np.random.Generator, duration_s: float, scene: FreeSp
     chans: dict[str, Channel] = {"z": _const(z0), "pitch": _const(0.0), "roll": _const(0.0)}
     if kind == "handheld":
         f_step = rng.uniform(1.6, 2.0)
-        chans["z"] = _sum(_const(z0), _Sines((0.025, 0.006), (f_step, 2 * f_step),
+        chans["z"] = _sum(_const(z0), _Sines((0.015, 0.003), (f_step, 2 * f_step),
                                              tuple(rng.uniform(0, 2 * np.pi, 2)), t0))
         chans["pitch"] = _Sines((np.deg2rad(2.5), np.deg2rad(1.0), np.deg2rad(1.5)),
                                 (f_step, 2 * f_step, rng.uniform(0.1, 0.3)), tuple(rng.uniform(0, 2 * np.pi, 3)), t0)
@@ -345,8 +359,10 @@ def _build(kind: str, rng: np.random.Generator, duration_s: float, scene: FreeSp
                                tuple(rng.uniform(0, 2 * np.pi, 2)), t0)
         yaw = _sum(yaw, _Sines((np.deg2rad(2.0),), (f_step / 2,), (rng.uniform(0, 2 * np.pi),), t0))
     elif not planar:
-        zk = z0 + np.concatenate([[0.0], rng.uniform(-0.25, 0.25, n - 1)])
-        chans["z"] = _Spline(tk, zk)
+        # slow height changes (ramps, stairs-free floors, carried rigs): ±0.1–0.3 m over 5–15 s periods
+        chans["z"] = _sum(_const(z0), _Sines((rng.uniform(0.1, 0.3), rng.uniform(0.03, 0.1)),
+                                             (rng.uniform(1 / 15, 1 / 5), rng.uniform(0.2, 0.4)),
+                                             tuple(rng.uniform(0, 2 * np.pi, 2)), t0, 2.0))
         chans["pitch"] = _Sines((np.deg2rad(3.0),), (rng.uniform(0.05, 0.15),), (rng.uniform(0, 2 * np.pi),), t0, 2.0)
         chans["roll"] = _Sines((np.deg2rad(2.0),), (rng.uniform(0.05, 0.15),), (rng.uniform(0, 2 * np.pi),), t0, 2.0)
     return Trajectory(kind=kind, duration_s=float(duration_s), planar=planar and kind != "handheld",
