@@ -194,3 +194,26 @@ def test_evaluate_builds_table_with_failures(runs, tmp_path):
     assert (tmp_path / "eval" / "trajectories.png").stat().st_size > 5000
     rep = write_report(ev, tmp_path / "eval" / "report.md")
     assert "trajectories.png" in rep.read_text()
+
+
+def test_ablation_arms_share_one_pass(tiny, tmp_path):
+    from unrio.eval.ablation import ARMS, ablation_markdown, run_ablation
+    from unrio.pipeline import PipelineConfig
+
+    if not _have("unrio.velocity.network"):
+        pytest.skip("needs unrio.velocity.network")
+    ab = run_ablation([tiny], [tiny], tmp_path, config=PipelineConfig(weights="random"), progress=False)
+    for b in ("velocity", "doppler", "doppler-uniform"):
+        assert np.all(np.linalg.eigvalsh(np.asarray(ab.constants.emp[b])) > 0)
+        assert np.all(np.linalg.eigvalsh(np.asarray(ab.constants.net[b])) > 0)
+    arms = {a for arm in ARMS for a in (arm[1], arm[3])}
+    assert arms <= set(ab.rpe["tiny-0"])
+    # the tiny path is shorter than one 10 m RPE segment: no arm can be compared, none is counted
+    assert all(r["n"] <= 1 and r["wins"] + r["losses"] <= 1 for r in ab.rows)
+    runs = {p.parent.parent.name for p in (tmp_path / "runs").rglob("metrics.json")}
+    assert {"unrio-velocity@sigma-net", "unrio-doppler@uniform", "unrio-doppler@uniform-emp"} <= runs
+    # the uniform-weight arm carries the constant (DᵀD)⁻¹ as its covariance
+    z = np.load(next((tmp_path / "runs").rglob("unrio-doppler@uniform/*/measurements.npz")))
+    c = z["cov"][z["valid"]]
+    assert len(c) and np.allclose(c, c[0])
+    assert "Covariance, velocity branch" in ablation_markdown({"tiny": ab.rows})

@@ -191,7 +191,7 @@ def ablation_rows(rpe: dict, arms=ARMS) -> list[dict]:
     rows = []
     for group, a, da, b, db in arms:
         wa, wb, n = wins(rpe, a, b)
-        if n:
+        if any(a in row or b in row for row in rpe.values()):
             rows.append({"group": group, "unrio": da, "ablated": db, "method": a, "ablated_method": b,
                          "wins": wa, "losses": wb, "n": n})
     return rows
@@ -219,7 +219,7 @@ def ablation_markdown(columns: dict[str, list[dict]]) -> str:
         cells = []
         for n in names:
             r = keyed[k].get(n)
-            if r is None:
+            if r is None or r["n"] == 0:
                 cells.append("—")
             else:
                 s = f"{r['wins']} / {r['losses']}"
@@ -227,7 +227,7 @@ def ablation_markdown(columns: dict[str, list[dict]]) -> str:
         body.append([k[1], k[2], *cells])
     lines.append(markdown_table(["UNRIO", "Ablated", *names], body, align="ll" + "c" * len(names)))
     lines.append("\nSequences won on RPE (10 m): *UNRIO arm wins / ablated arm wins* (bold where the UNRIO arm "
-                 "wins more); a failed arm loses to one that finished.")
+                 "wins more); a failed arm loses to one that finished; — = no trace with a defined RPE.")
     return "\n".join(lines)
 
 
@@ -239,3 +239,47 @@ def constants_markdown(const: Constants) -> str:
         rows.append([branch, const.n[branch], ", ".join(f"{x:.2e}" for x in dn), ", ".join(f"{x:.2e}" for x in de)])
     return markdown_table(["branch", "frames", "diag Σ̄_net (m/s)²", "diag Σ̄_emp (m/s)²"], rows) + (
         f"\n\nFitted on the training split, one trace per scene: {', '.join(const.traces)}.")
+
+
+@dataclass
+class AblationResult:
+    constants: Constants
+    rows: list[dict]
+    rpe: dict
+    run_root: object = None
+
+    def markdown(self, column: str = "simulated") -> str:
+        return ablation_markdown({column: self.rows})
+
+
+def run_ablation(test_traces, train_traces, out_dir, *, config: PipelineConfig | None = None,
+                 progress: bool = True, extra_methods=(), max_fit_frames: int | None = None) -> AblationResult:
+    """Fit the constants on ``train_traces``, run every arm (and ``extra_methods``) on ``test_traces`` in one
+    pass per trace, and count sequences won on RPE (10 m)."""
+    import json
+    from pathlib import Path
+
+    from unrio.eval.tables import json_clean
+    from unrio.pipeline import resolve_methods, run_methods
+
+    cfg = config or PipelineConfig()
+    const = fit_constants(train_traces, cfg, progress=progress, max_frames=max_fit_frames)
+    specs = ablation_specs(const)
+    names = {s.name for s in specs}
+    specs += [s for s in resolve_methods(list(extra_methods)) if s.name not in names] if extra_methods else []
+    out = Path(out_dir) if out_dir is not None else None
+    results = {}
+    for tr in test_traces:
+        res = run_methods(tr, specs, None if out is None else out / "runs", mode=cfg.mode, progress=progress,
+                          config=cfg)
+        if res:
+            results[next(iter(res.values())).trace] = res
+    rpe = rpe_by_trace(results)
+    rows = ablation_rows(rpe)
+    ab = AblationResult(const, rows, rpe, out)
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "ablation.json").write_text(json.dumps(json_clean({"constants": const.to_dict(), "rows": rows,
+                                                                  "rpe": rpe}), indent=2))
+        (out / "ablation.md").write_text(ab.markdown() + "\n\n" + constants_markdown(const) + "\n")
+    return ab
