@@ -43,7 +43,7 @@ class RadarSimConfig(BaseModel):
     amplitude_scale: float = Field(4000.0, gt=0, description="counts for σ = 1 m² at 1 m on boresight")
     noise_std_counts: float = Field(3.0, ge=0, description="thermal noise, per I and per Q")
     max_scatterers: int = Field(1200, ge=1, description="strongest visible scatterers kept per frame")
-    preselect_factor: float = Field(2.5, ge=1)
+    preselect_factor: float = Field(1.6, ge=1)
     min_range_m: float = 0.15
     max_range_fraction: float = Field(0.95, gt=0, le=1, description="IF low-pass: drop beyond this × r_max")
     az_half_power_deg: float = 60.0
@@ -161,6 +161,12 @@ class RadarPose:
     w: np.ndarray  # (K, 3) radar frame
 
 
+def radar_positions(traj: Trajectory, T_body_radar: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Radar positions ``(K, 3)`` in the world at times ``t`` (position part of :func:`radar_pose`)."""
+    t = np.atleast_1d(np.asarray(t, float))
+    return traj.position(t) + np.einsum("nij,j->ni", traj.rotation(t), T_body_radar[:3, 3])
+
+
 def radar_pose(traj: Trajectory, T_body_radar: np.ndarray, t: np.ndarray) -> RadarPose:
     """Radar pose from the body trajectory: ``p_wr = p_wb + R_wb p_br``, rigid-body velocity/acceleration."""
     t = np.atleast_1d(np.asarray(t, float))
@@ -185,6 +191,11 @@ class RadarSimulator:
         self.T_body_radar = np.asarray(T_body_radar, float)
         self.seed = int(seed)
         self.coupling = coupling_signal(cfg, sim, np.random.default_rng([self.seed & 0xFFFFFFFF, 77]))
+        # thermal-noise bank: 4 frames of complex Gaussian noise; each frame reads it at a random offset with
+        # a random unit phase (cheap, and statistically fresh noise for any downstream use)
+        n = int(np.prod(cfg.iq_shape))
+        bank = np.random.default_rng([self.seed & 0xFFFFFFFF, 78]).standard_normal((4 * n, 2), dtype=np.float32)
+        self._noise = np.concatenate([bank, bank[:n]]).view(np.complex64)[:, 0] * np.float32(sim.noise_std_counts)
         pl = [z for z, tag in zip(scene.prims.plane_z, scene.prims.plane_tag, strict=True)
               if tag in ("floor", "ground")]
         self.floor_z = float(min(pl)) if pl else None
@@ -202,7 +213,7 @@ class RadarSimulator:
         strongest ``preselect_factor × max_scatterers`` ray-cast for occlusion, strongest ``max_scatterers`` kept."""
         cfg, sim, scene = self.cfg, self.sim, self.scene
         tc = chirp_times(cfg, self.frame_start(t_mid))  # (L, T)
-        pose_c = radar_pose(self.traj, self.T_body_radar, tc.ravel())
+        p_c = radar_positions(self.traj, self.T_body_radar, tc.ravel())
         pose_m = radar_pose(self.traj, self.T_body_radar, np.array([t_mid]))
         p_m, R_m = pose_m.p[0], pose_m.R[0]
         r_max = sim.max_range_fraction * cfg.max_range_m
@@ -250,44 +261,43 @@ class RadarSimulator:
         if idx.size > sim.max_scatterers:
             top = np.argpartition(-amp, sim.max_scatterers)[:sim.max_scatterers]
             idx, u_w, u_r, amp, is_dyn = idx[top], u_w[top], u_r[top], amp[top], is_dyn[top]
-        # positions over the chirps: static scatterers fixed, dynamic ones evaluated at each chirp time
+        # frame-centre positions; dynamic scatterers also get their positions at every chirp time
         L, T = tc.shape
-        pos_c = np.broadcast_to(pos_mid[idx][None], (L * T, idx.size, 3)).copy()
-        if is_dyn.any():
-            pos_c[:, is_dyn] = dyn_pos_all[1:][:, idx[is_dyn] - n_static]
+        q_mid = pos_mid[idx]
         ghost = np.zeros(idx.size, bool)
         if sim.multipath and self.floor_z is not None and idx.size:
-            cand = np.nonzero(~is_dyn & (pos_mid[idx, 2] > self.floor_z + 0.1))[0]
+            # floor-bounce (double-reflection) ghost: the image of a static scatterer mirrored in the floor
+            cand = np.nonzero(~is_dyn & (q_mid[:, 2] > self.floor_z + 0.1))[0]
             cand = cand[np.argsort(-amp[cand])][: sim.n_ghosts]
             if cand.size:
-                gp = pos_c[:, cand].copy()
-                gp[..., 2] = 2 * self.floor_z - gp[..., 2]
-                dg = gp[0] - p_m
+                gp = q_mid[cand].copy()
+                gp[:, 2] = 2 * self.floor_z - gp[:, 2]
+                dg = gp - p_m
                 rg = np.linalg.norm(dg, axis=1)
-                ug_w = dg / rg[:, None]
-                ug_r = ug_w @ R_m
+                ug_r = (dg / rg[:, None]) @ R_m
                 gg = antenna_gain(ug_r, sim)
                 g0 = antenna_gain(u_r[cand], sim)
-                r0 = np.linalg.norm(pos_mid[idx[cand]] - p_m, axis=1)
+                r0 = np.linalg.norm(q_mid[cand] - p_m, axis=1)
                 a_g = amp[cand] * sim.multipath_gain * gg / np.maximum(g0, 1e-9) * (r0 / rg) ** 2
                 m = (rg < r_max) & (a_g > 0)
-                pos_c = np.concatenate([pos_c, gp[:, m]], axis=1)
+                ng = int(m.sum())
+                q_mid = np.concatenate([q_mid, gp[m]])
                 u_r = np.concatenate([u_r, ug_r[m]])
                 amp = np.concatenate([amp, a_g[m]])
-                is_dyn = np.concatenate([is_dyn, np.zeros(int(m.sum()), bool)])
-                ghost = np.concatenate([ghost, np.ones(int(m.sum()), bool)])
+                is_dyn = np.concatenate([is_dyn, np.zeros(ng, bool)])
+                ghost = np.concatenate([ghost, np.ones(ng, bool)])
                 idx = np.concatenate([idx, idx[cand][m]])
-        # |q − p(t)|² expanded around the frame-centre position (exact in float64, and a GEMM not a 3-D norm)
-        qc = pos_c - p_m  # (L·T, N, 3)
-        pc = pose_c.p - p_m  # (L·T, 3) small
+        # |q − p(t)|² expanded around the frame-centre radar position: exact in float64 and, for static
+        # scatterers, one small GEMM instead of a (chirps·tx, N, 3) norm
+        pc = p_c - p_m  # (L·T, 3), centimetres
+        q0 = q_mid - p_m
+        r2 = (q0**2).sum(-1)[None] - 2 * pc @ q0.T + (pc**2).sum(-1)[:, None]
         if is_dyn.any():
-            r2 = np.einsum("knj,knj->kn", qc, qc) - 2 * np.einsum("knj,kj->kn", qc, pc) + (pc**2).sum(-1)[:, None]
-        else:
-            q0 = qc[0]
-            r2 = (q0**2).sum(-1)[None] - 2 * pc @ q0.T + (pc**2).sum(-1)[:, None]
+            qd = dyn_pos_all[1:][:, idx[is_dyn] - n_static] - p_m  # (L·T, n_dyn, 3)
+            r2[:, is_dyn] = ((qd - pc[:, None, :]) ** 2).sum(-1)
         ranges = np.sqrt(np.maximum(r2, 0.0)).reshape(L, T, -1)
         return {"ranges": ranges, "dirs": u_r, "amps": amp, "dynamic": is_dyn, "ghost": ghost, "index": idx,
-                "pos": pos_c[L * T // 2] if idx.size else np.zeros((0, 3))}
+                "pos": q_mid}
 
     def frame(self, t_mid: float, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
         """One frame centred at ``t_mid``: int16 IIQQ ``[chirp, tx, rx, 2·sample]`` and a small info dict."""
@@ -295,8 +305,10 @@ class RadarSimulator:
         x = beat_signal(self.cfg, sel["ranges"], sel["dirs"], sel["amps"], self.sim.range_blocks)
         x += self.coupling[None]
         if self.sim.noise_std_counts > 0:
-            nz = rng.standard_normal(x.shape + (2,), dtype=np.float32) * np.float32(self.sim.noise_std_counts)
-            x += nz.view(np.complex64)[..., 0]
+            n = x.size
+            off = int(rng.integers(0, 4 * n))
+            rot = np.complex64(np.exp(1j * rng.uniform(0, 2 * np.pi)))
+            x += (self._noise[off:off + n] * rot).reshape(x.shape)
         flat = x.view(np.float32)
         peak = float(max(flat.max(), -flat.min()))
         clipped = float(np.mean(np.abs(flat) > 32767)) if peak > 32767 else 0.0

@@ -99,8 +99,8 @@ class Primitives:
         o = np.asarray(origin, float)
         kb = np.linalg.norm(self.box_c - o, axis=1) - np.linalg.norm(self.box_h, axis=1) < radius
         kc = np.hypot(*(self.cyl_xy - o[:2]).T) - self.cyl_r < radius if len(self.cyl_tag) else np.zeros(0, bool)
-        sub = Primitives(self.box_c[kb], self.box_h[kb], self.box_yaw[kb], [t for t, k in zip(self.box_tag, kb) if k],
-                         self.cyl_xy[kc], self.cyl_r[kc], self.cyl_z[kc], [t for t, k in zip(self.cyl_tag, kc) if k],
+        sub = Primitives(self.box_c[kb], self.box_h[kb], self.box_yaw[kb], [t for t, k in zip(self.box_tag, kb, strict=True) if k],
+                         self.cyl_xy[kc], self.cyl_r[kc], self.cyl_z[kc], [t for t, k in zip(self.cyl_tag, kc, strict=True) if k],
                          self.plane_z.copy(), list(self.plane_tag))
         nb = len(self.box_tag)
         nc = len(self.cyl_tag)
