@@ -1,0 +1,72 @@
+"""Suites: every shipped suite loads and builds a collision-free world; coloradar layout; rate divider; CLI."""
+
+import json
+
+import numpy as np
+import pytest
+
+from unrio.datasets.roverd import open_channel, read_meta
+from unrio.radar.config import preset
+from unrio.sim.radar import radar_pose
+from unrio.sim.suites import build_trace_world, list_suites, load_suite, simulate_trace
+
+EXPECTED = {"indoor-forward", "indoor-lateral", "indoor-mixed", "indoor-dynamic", "outdoor-forward", "outdoor-fast",
+            "coloradar-handheld", "coloradar-longboard"}
+
+
+def test_all_suites_load_and_build():
+    assert EXPECTED <= set(list_suites())
+    for name in sorted(EXPECTED):
+        cfg = load_suite(name)
+        _, scene, traj, info = build_trace_world(cfg, split="test", index=0, duration_s=12.0)
+        assert info["trajectory_kind"] in cfg.trajectory_kinds and scene.kind == cfg.scene_kind
+        assert not traj.info.get("collision_warning", False), name
+        t = np.arange(0, 12.0, 0.1)
+        assert scene.is_free(traj.position(t)[:, :2], 0.3).all(), name
+        assert np.abs(traj.velocity(np.linspace(0, 1.9, 20))).max() < 1e-9  # stationary start
+
+
+@pytest.mark.parametrize("name", ["outdoor-fast", "coloradar-longboard"])
+def test_fast_suites_exceed_vmax(name):
+    cfg = load_suite(name)
+    vmax = preset(cfg.radar_preset).max_velocity_mps
+    above = []
+    for i in range(3):
+        _, _, traj, _ = build_trace_world(cfg, split="train", index=i, duration_s=30.0)
+        t = np.linspace(traj.stationary_s, 30.0, 200)
+        above.append(np.mean(np.linalg.norm(radar_pose(traj, cfg.T_body_radar(), t).v, axis=1) > vmax))
+    assert np.mean(above) > 0.6
+
+
+def test_dynamic_suite_has_people():
+    cfg = load_suite("indoor-dynamic")
+    _, scene, _, info = build_trace_world(cfg, split="val", index=2, duration_s=10.0)
+    assert info["dynamic"] and len(scene.pedestrians) >= 1
+
+
+def test_coloradar_preset_layout_and_rate_divider(tmp_path):
+    cfg = load_suite("coloradar-handheld").model_copy(update={"duration_s": 1.0, "stationary_s": 0.5,
+                                                              "dynamic_fraction": 0.0})
+    p = simulate_trace(tmp_path, cfg, split="test", index=1, radar_rate_divider=2)
+    rm = read_meta(p / "radar")
+    assert list(rm["iq"].shape) == [128, 3, 4, 256] and rm["iq"].type == "i2"
+    ts = open_channel(p / "radar", "ts").read_all()
+    assert len(ts) == 5 and np.allclose(np.diff(ts), 0.2)  # 10 Hz, every 2nd frame
+    assert len(open_channel(p / "imu", "ts")) == 101  # IMU stays at 100 Hz
+    sim = json.loads((p / "_sim" / "sim.json").read_text())
+    assert sim["radar_preset"] == "coloradar" and sim["radar_rate_divider"] == 2 and sim["imu_preset"] == "gx5"
+
+
+def test_cli_simulate(tmp_path):
+    from typer.testing import CliRunner
+
+    from unrio.cli.app import app
+
+    r = CliRunner().invoke(app, ["simulate", "list"])
+    assert r.exit_code == 0 and "indoor-lateral" in r.output
+    r = CliRunner().invoke(app, ["simulate", "indoor-lateral", "--out", str(tmp_path), "--traces", "1",
+                                 "--duration", "0.5", "--split", "val", "--preview"])
+    assert r.exit_code == 0, r.output
+    trace = tmp_path / "indoor-lateral" / "val" / "indoor-lateral-val-000"
+    assert (trace / "radar" / "iq").is_file() and (trace / "_sim" / "sim.json").is_file()
+    assert (tmp_path / "indoor-lateral" / "val" / "indoor-lateral-val-000-preview.png").stat().st_size > 10_000
