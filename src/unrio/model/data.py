@@ -1,0 +1,329 @@
+"""Training data: spectra preprocessed once into an on-disk cache, a torch Dataset over it, batching.
+
+**Cache** (one folder per (trace, front-end settings), under e.g. ``/work/main/cache/spectra``):
+
+* ``spectrum.npy`` float16 ``(N, D, E, A, R, 2)``: the cube (re, im), each frame divided by its mean
+  magnitude (the encodings are gain-normalised anyway; this keeps float16 in range), memory-mapped;
+* ``labels.npz``: ``frame_index (N,)`` trace frame, ``t_s (N,)``, ``v_radar (N, 3)`` m/s (radar frame),
+  ``depth_m (N, O_E, O_A)`` (NaN = no return), ``doppler_true_mps (N, O_E, O_A)`` (the simulator's true
+  per-bin radial velocity; all NaN for real traces);
+* ``meta.json``: trace path, radar preset and config, front-end settings, geometry, frame count, and
+  ``complete: true`` once written — an interrupted build is redone.
+
+Only frames that are ``valid`` and have ground truth are cached. The cache key hashes the trace path and
+the front-end settings, so a second model preset with the same input sizes reuses the cache.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import math
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset, Sampler
+
+from unrio.datasets.trace import Trace
+from unrio.errors import DatasetError
+from unrio.model.augment import Augment
+from unrio.model.config import InputGeometry, ModelConfig
+from unrio.radar.config import RadarConfig
+
+log = logging.getLogger("unrio.model")
+
+CACHE_VERSION = 1
+F16_MAX = 60000.0
+
+
+def resolve_trace_dirs(paths: Sequence[str | Path]) -> list[Path]:
+    """Expand each path: a trace folder (holds ``radar/meta.json``) stays, any other folder contributes
+    every trace folder below it (a suite output). Raises :class:`DatasetError` if nothing is found."""
+    from unrio.datasets.roverd import discover_traces
+
+    out: list[Path] = []
+    for p in map(Path, paths):
+        if (p / "radar" / "meta.json").is_file():
+            out.append(p)
+        elif p.is_dir():
+            found = discover_traces(p)
+            if not found:
+                raise DatasetError(f"{p}: no trace folders found (expected <trace>/radar/meta.json below it)")
+            out.extend(found)
+        else:
+            raise DatasetError(f"{p}: not found (expected a trace folder or a folder of traces)")
+    return out
+
+
+def _frontend(radar: RadarConfig, cfg: ModelConfig):
+    """A batched callable complex IQ ``(B, C, T, R, S)`` → cube ``(B, D, E, A, R)`` complex64 numpy."""
+    spec = cfg.spectrum_config(radar)
+    try:
+        from unrio.radar.spectrum import TorchSpectrum
+
+        mod = TorchSpectrum(radar, spec)
+
+        def run(iq: np.ndarray) -> np.ndarray:
+            with torch.no_grad():
+                return mod(torch.from_numpy(np.ascontiguousarray(iq, dtype=np.complex64))).numpy()
+        return run
+    except (ImportError, AttributeError):  # front end without the torch path: numpy reference
+        from unrio.radar.spectrum import spectrum_cube
+
+        return lambda iq: spectrum_cube(iq, radar, spec)
+
+
+def cube_to_storage(cube: np.ndarray) -> tuple[np.ndarray, int]:
+    """Complex ``(B, D, E, A, R)`` → float16 ``(B, D, E, A, R, 2)`` normalised by each frame's mean |X|;
+    also returns how many values hit the float16 clip."""
+    m = np.abs(cube).mean(axis=tuple(range(1, cube.ndim)), keepdims=True)
+    x = cube / np.maximum(m, 1e-30)
+    out = np.stack([x.real, x.imag], axis=-1)
+    n_clip = int((np.abs(out) > F16_MAX).sum())
+    return np.clip(out, -F16_MAX, F16_MAX).astype(np.float16), n_clip
+
+
+def cache_key(trace_path: Path, radar: RadarConfig, cfg: ModelConfig) -> str:
+    spec = cfg.spectrum_config(radar).model_dump(mode="json")
+    blob = json.dumps({"v": CACHE_VERSION, "trace": str(Path(trace_path).resolve()), "radar": radar.name,
+                       "spec": spec, "grid": list(cfg.output_grid)}, sort_keys=True)
+    return f"{Path(trace_path).name}-{hashlib.sha1(blob.encode()).hexdigest()[:12]}"
+
+
+@dataclass(frozen=True)
+class CacheEntry:
+    """One cached trace: its folder, geometry and label arrays (loaded), spectra memory-mapped lazily."""
+
+    folder: Path
+    meta: dict
+    geometry: InputGeometry
+    labels: dict[str, np.ndarray]
+
+    @property
+    def n(self) -> int:
+        return int(self.labels["v_radar"].shape[0])
+
+    def spectra(self) -> np.ndarray:
+        return np.load(self.folder / "spectrum.npy", mmap_mode="r")
+
+
+def load_cache_entry(folder: Path) -> CacheEntry:
+    meta = json.loads((folder / "meta.json").read_text())
+    z = np.load(folder / "labels.npz")
+    return CacheEntry(folder, meta, InputGeometry(**meta["geometry"]), {k: z[k] for k in z.files})
+
+
+def build_cache(trace: Trace | str | Path, cfg: ModelConfig, cache_root: str | Path,
+                batch: int = 8, progress: bool = True) -> CacheEntry:
+    """Preprocess one trace into the cache (or reuse a complete one). Returns its :class:`CacheEntry`."""
+    if not isinstance(trace, Trace):
+        from unrio.datasets.registry import open_trace
+
+        trace = open_trace(trace)
+    radar = trace.radar
+    if radar is None:
+        raise DatasetError(f"{trace.path}: trace has no raw IQ (radar config is None); cannot train on it")
+    geom = cfg.geometry(radar)
+    folder = Path(cache_root) / cache_key(trace.path, radar, cfg)
+    if (folder / "meta.json").is_file():
+        try:
+            entry = load_cache_entry(folder)
+            if entry.meta.get("complete"):
+                return entry
+        except (OSError, ValueError, KeyError):
+            pass
+    folder.mkdir(parents=True, exist_ok=True)
+    gt = trace.ground_truth()
+    if gt is None:
+        raise DatasetError(f"{trace.path}: no ground truth (expected _radar/pose.npz); cannot train on it")
+    valid = np.asarray(trace.valid, dtype=bool)
+    rows = [(int(f), k) for k, f in enumerate(gt.frame_index) if 0 <= f < trace.n_frames and valid[f]]
+    if not rows:
+        raise DatasetError(f"{trace.path}: no valid radar frame with ground truth")
+    n = len(rows)
+    grid = cfg.output_grid
+    spec_arr = np.lib.format.open_memmap(folder / "spectrum.npy", mode="w+", dtype=np.float16,
+                                         shape=(n,) + geom.cube_shape + (2,))
+    depth = np.full((n,) + grid, np.nan, np.float32)
+    dop = np.full((n,) + grid, np.nan, np.float32)
+    frontend = _frontend(radar, cfg)
+    n_clip = 0
+    it = range(0, n, batch)
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, desc=f"cache {trace.path.name}", unit="batch", leave=False)
+    for s in it:
+        chunk = rows[s:s + batch]
+        iq = np.stack([trace.iq(f) for f, _ in chunk])
+        stored, c = cube_to_storage(frontend(iq))
+        spec_arr[s:s + len(chunk)] = stored
+        n_clip += c
+        for j, (f, _) in enumerate(chunk):
+            lab = trace.sim_labels(f) if hasattr(trace, "sim_labels") else None
+            if lab is not None and "depth" in lab and lab["depth"].shape == grid:
+                depth[s + j] = lab["depth"]
+                if "doppler" in lab:
+                    dop[s + j] = lab["doppler"]
+            else:
+                d = trace.depth(f, *grid)
+                if d is not None:
+                    depth[s + j] = d
+    spec_arr.flush()
+    del spec_arr
+    fi = np.array([f for f, _ in rows], np.int64)
+    ki = np.array([k for _, k in rows], np.int64)
+    np.savez(folder / "labels.npz", frame_index=fi, t_s=np.asarray(gt.t_s)[ki],
+             v_radar=np.asarray(gt.v_radar, np.float32)[ki], depth_m=depth, doppler_true_mps=dop)
+    meta = {"version": CACHE_VERSION, "trace": str(Path(trace.path).resolve()), "trace_kind": trace.meta.kind,
+            "radar_preset": radar.name, "radar": radar.model_dump(mode="json"),
+            "spectrum": cfg.spectrum_config(radar).model_dump(mode="json"), "output_grid": list(grid),
+            "geometry": geom.__dict__, "n_frames": n, "n_f16_clipped": n_clip,
+            "sim": (trace.meta.extra.get("sim") or {}) if trace.meta.extra else {}, "complete": True}
+    (folder / "meta.json").write_text(json.dumps(meta, indent=1, default=str))
+    if n_clip:
+        log.warning("%s: %d spectrum values clipped to ±%g in float16", trace.path, n_clip, F16_MAX)
+    return load_cache_entry(folder)
+
+
+def manifest(entries: Sequence[CacheEntry]) -> dict:
+    """What a checkpoint records about its data: per trace path, preset, frames, suite/split/seed."""
+    rows = []
+    for e in entries:
+        sim = e.meta.get("sim") or {}
+        rows.append({"trace": e.meta["trace"], "radar_preset": e.meta["radar_preset"], "frames": e.n,
+                     **{k: sim[k] for k in ("suite", "split", "seed", "scene_seed", "trajectory_kind",
+                                            "duration_s") if k in sim}})
+    return {"n_traces": len(rows), "n_frames": int(sum(r["frames"] for r in rows)), "traces": rows}
+
+
+class SpectrumDataset(Dataset):
+    """Frames of cached traces as dicts of tensors (optionally augmented).
+
+    Item keys: ``spectrum (D, E, A, R, 2)`` float32, ``v_radar (3,)`` m/s, ``depth_m``/``doppler_true_mps``
+    ``(O_E, O_A)``, ``depth_max_m``/``v_max_mps`` scalars, ``group`` (index of the input shape). Augment
+    draws come from ``numpy.random.default_rng([seed, epoch, index])``: reproducible and identical on
+    every DDP rank; call :meth:`set_epoch` each epoch.
+    """
+
+    def __init__(self, entries: Sequence[CacheEntry], augment: Augment | None = None, seed: int = 0,
+                 frames: Sequence[tuple[int, int]] | None = None):
+        self.entries = list(entries)
+        self.augment = augment
+        self.seed = seed
+        self.epoch = 0
+        self.index = list(frames) if frames is not None else [(e, k) for e, ent in enumerate(self.entries)
+                                                                 for k in range(ent.n)]
+        shapes = sorted({ent.geometry.cube_shape for ent in self.entries})
+        self.shape_of_group = shapes
+        self._group_of_entry = [shapes.index(ent.geometry.cube_shape) for ent in self.entries]
+        self._mm: dict[int, np.ndarray] = {}
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def group(self, i: int) -> int:
+        return self._group_of_entry[self.index[i][0]]
+
+    def _spectra(self, e: int) -> np.ndarray:
+        if e not in self._mm:
+            self._mm[e] = self.entries[e].spectra()
+        return self._mm[e]
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        e, k = self.index[i]
+        ent = self.entries[e]
+        lab = ent.labels
+        s = {"spectrum": torch.from_numpy(np.asarray(self._spectra(e)[k], dtype=np.float32)),
+             "v_radar": torch.from_numpy(lab["v_radar"][k].astype(np.float32)),
+             "depth_m": torch.from_numpy(lab["depth_m"][k].astype(np.float32)),
+             "doppler_true_mps": torch.from_numpy(lab["doppler_true_mps"][k].astype(np.float32))}
+        if self.augment is not None:
+            s = self.augment(s, np.random.default_rng([self.seed, self.epoch, i]))
+        s["depth_max_m"] = torch.tensor(ent.geometry.depth_max_m, dtype=torch.float32)
+        s["v_max_mps"] = torch.tensor(ent.geometry.v_max_mps, dtype=torch.float32)
+        s["group"] = torch.tensor(self._group_of_entry[e])
+        return s
+
+    def split(self, val_fraction: float, seed: int = 0) -> tuple[SpectrumDataset, SpectrumDataset]:
+        """Hold out whole contiguous blocks (last ``val_fraction`` of each trace) — neighbouring frames are
+        near-duplicates, so a random frame split would leak."""
+        train, val = [], []
+        for e, ent in enumerate(self.entries):
+            n_val = int(round(ent.n * val_fraction))
+            train += [(e, k) for k in range(ent.n - n_val)]
+            val += [(e, k) for k in range(ent.n - n_val, ent.n)]
+        return (SpectrumDataset(self.entries, self.augment, self.seed, train),
+                SpectrumDataset(self.entries, None, self.seed, val))
+
+
+class GroupedDistributedBatchSampler(Sampler[list[int]]):
+    """Batches of one input shape, sharded over DDP ranks with :class:`~torch.utils.data.DistributedSampler`.
+
+    Per shape group a ``DistributedSampler`` (seeded, shuffled, ``drop_last``) gives this rank's indices;
+    they are cut into full batches and the batches of all groups are shuffled with the same seed on every
+    rank, so all ranks run the same number of steps (no DDP hang) on disjoint data.
+    """
+
+    def __init__(self, dataset: SpectrumDataset, batch_size: int, world_size: int = 1, rank: int = 0,
+                 shuffle: bool = True, seed: int = 0, drop_last: bool = True):
+        from torch.utils.data import DistributedSampler
+
+        self.batch_size, self.shuffle, self.seed, self.drop_last = batch_size, shuffle, seed, drop_last
+        self.epoch = 0
+        groups: dict[int, list[int]] = {}
+        for i in range(len(dataset)):
+            groups.setdefault(dataset.group(i), []).append(i)
+        self.groups = [groups[g] for g in sorted(groups)]
+        self.samplers = [DistributedSampler(range(len(g)), num_replicas=world_size, rank=rank, shuffle=shuffle,
+                                            seed=seed, drop_last=True) if len(g) >= world_size else None
+                         for g in self.groups]
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+        for s in self.samplers:
+            if s is not None:
+                s.set_epoch(epoch)
+
+    def _batches(self) -> list[list[int]]:
+        out = []
+        for g, s in zip(self.groups, self.samplers, strict=True):
+            if s is None:
+                continue
+            idx = [g[j] for j in s]
+            n_full = len(idx) // self.batch_size
+            out += [idx[b * self.batch_size:(b + 1) * self.batch_size] for b in range(n_full)]
+            if not self.drop_last and len(idx) % self.batch_size:
+                out.append(idx[n_full * self.batch_size:])
+        if self.shuffle:
+            perm = np.random.default_rng([self.seed, self.epoch, 7]).permutation(len(out))
+            out = [out[p] for p in perm]
+        return out
+
+    def __iter__(self) -> Iterator[list[int]]:
+        return iter(self._batches())
+
+    def __len__(self) -> int:
+        return len(self._batches())
+
+
+def collate(samples: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
+    return {k: torch.stack([s[k] for s in samples]) for k in samples[0]}
+
+
+def constant_sigma(v_err: np.ndarray) -> np.ndarray:
+    """Per-axis RMS of training-set velocity errors: the constant-σ baseline of the calibration table."""
+    return np.sqrt(np.mean(np.asarray(v_err, dtype=np.float64) ** 2, axis=0))
+
+
+def nll_gaussian_np(err: np.ndarray, sigma: np.ndarray) -> float:
+    """Mean per-axis Gaussian NLL ``e²/(2σ²) + ln σ + ½ ln 2π`` (numpy; for evaluation)."""
+    err, sigma = np.asarray(err, np.float64), np.asarray(sigma, np.float64)
+    return float(np.mean(0.5 * (err / sigma) ** 2 + np.log(sigma) + 0.5 * math.log(2 * math.pi)))

@@ -1,0 +1,196 @@
+"""Training objectives (paper §III-C). Each is a callable ``(outputs, batch) -> (loss, metrics)``.
+
+``outputs`` is the :class:`~unrio.model.network.UnrioNet` dict (normalised units); ``batch`` holds the
+labels as produced by :class:`unrio.model.data.SpectrumDataset` (SI units) plus the per-sample normalisers
+``depth_max_m (B,)`` and ``v_max_mps (B,)``. Losses are scalars; metrics are floats in SI units.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from unrio.radar.spectrum import bin_directions
+
+Batch = dict[str, torch.Tensor]
+
+
+def _masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    m = mask.to(x.dtype)
+    return (x * m).sum() / m.sum().clamp_min(1.0)
+
+
+def directions(grid: tuple[int, int], device=None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Unit bin directions ``(O_E, O_A, 3)`` (radar frame) and validity ``(O_E, O_A)`` as torch tensors."""
+    d, v = bin_directions(*grid)
+    return torch.as_tensor(d, dtype=torch.float32, device=device), torch.as_tensor(v, device=device)
+
+
+def ego_doppler(v_radar: torch.Tensor, dirs: torch.Tensor) -> torch.Tensor:
+    """Rigid-body Doppler image ``d*(e, a) = −v · u(e, a)`` (m/s): ``v_radar (B, 3)``, ``dirs (E, A, 3)``."""
+    return -torch.einsum("bi,eai->bea", v_radar, dirs)
+
+
+class DepthLoss:
+    """Masked L1 on normalised depth + ``λ_g`` × masked L1 on its spatial gradients (paper Eq. 2).
+
+    Parameterisation: ``outputs["depth"] (B, O_E, O_A)`` = depth / depth_max. Target ``batch["depth_m"]`` (m,
+    NaN = no return); valid pixels ``V`` = finite and < depth_max. The gradient term compares forward
+    differences along elevation and azimuth where both pixels are valid. Metric ``depth_mae_m`` in metres.
+    """
+
+    def __init__(self, lambda_grad: float = 0.5):
+        self.lambda_grad = lambda_grad
+
+    def __call__(self, outputs: dict, batch: Batch) -> tuple[torch.Tensor, dict[str, float]]:
+        pred = outputs["depth"]
+        dmax = batch["depth_max_m"].to(pred.dtype)[:, None, None]
+        gt_m = batch["depth_m"]
+        valid = torch.isfinite(gt_m) & (gt_m < dmax)
+        gt = torch.where(valid, gt_m, torch.zeros_like(gt_m)) / dmax
+        err = (pred - gt).abs()
+        l1 = _masked_mean(err, valid)
+        gl = pred.new_zeros(())
+        for dim in (1, 2):
+            dp, dg = torch.diff(pred, dim=dim), torch.diff(gt, dim=dim)
+            vm = valid.narrow(dim, 0, valid.shape[dim] - 1) & valid.narrow(dim, 1, valid.shape[dim] - 1)
+            gl = gl + _masked_mean((dp - dg).abs(), vm)
+        loss = l1 + self.lambda_grad * gl
+        with torch.no_grad():
+            mae_m = _masked_mean(err * dmax, valid)
+        return loss, {"depth_l1": float(l1.detach()), "depth_grad": float(gl.detach()), "depth_mae_m": float(mae_m)}
+
+
+class VelocityLoss:
+    """L1 on the radar-frame velocity in m/s: ``mean_b Σ_axes |v̂ − v*|``.
+
+    Parameterisation: ``outputs["velocity"] (B, 3)`` in units of v_max (so one network serves waveforms
+    with different v_max); ``v̂ = velocity · v_max``. Target ``batch["v_radar"] (B, 3)`` m/s.
+    Metrics: ``vel_l1_mps`` and per-axis RMSE ``rmse_{x,y,z}_mps``.
+    """
+
+    def __call__(self, outputs: dict, batch: Batch) -> tuple[torch.Tensor, dict[str, float]]:
+        v_hat = outputs["velocity"] * batch["v_max_mps"].to(outputs["velocity"].dtype)[:, None]
+        err = v_hat - batch["v_radar"].to(v_hat.dtype)
+        loss = err.abs().sum(-1).mean()
+        with torch.no_grad():
+            rmse = err.pow(2).mean(0).sqrt()
+        return loss, {"vel_l1_mps": float(loss.detach()), **{f"rmse_{a}_mps": float(r) for a, r in zip("xyz", rmse, strict=True)}}
+
+
+class DopplerLoss:
+    """L1 on the normalised Doppler image against ``d* = −v*·u(e, a) / v_max`` over visible angle bins.
+
+    Parameterisation: ``outputs["doppler"] (B, O_E, O_A)`` = radial velocity / v_max. With
+    ``depth_weight > 0`` the :class:`DepthLoss` is added (keeps the shared decoder's depth channel, whose
+    log-variance later weights the Doppler WLS, from drifting during stage 2). Metric ``doppler_mae_mps``.
+    """
+
+    def __init__(self, grid: tuple[int, int], depth_weight: float = 0.0, lambda_grad: float = 0.5):
+        self.grid = grid
+        self.depth_weight = depth_weight
+        self.depth = DepthLoss(lambda_grad)
+        self._dirs: dict[str, tuple[torch.Tensor, torch.Tensor]] = {}
+
+    def dirs(self, device) -> tuple[torch.Tensor, torch.Tensor]:
+        k = str(device)
+        if k not in self._dirs:
+            self._dirs[k] = directions(self.grid, device)
+        return self._dirs[k]
+
+    def __call__(self, outputs: dict, batch: Batch) -> tuple[torch.Tensor, dict[str, float]]:
+        pred = outputs["doppler"]
+        u, vis = self.dirs(pred.device)
+        vmax = batch["v_max_mps"].to(pred.dtype)[:, None, None]
+        target = ego_doppler(batch["v_radar"].to(pred.dtype), u) / vmax
+        err = (pred - target).abs()
+        mask = vis.expand_as(err)
+        loss = _masked_mean(err, mask)
+        metrics = {"doppler_l1": float(loss.detach()), "doppler_mae_mps": float(_masked_mean(err.detach() * vmax, mask))}
+        if self.depth_weight > 0:
+            dl, dm = self.depth(outputs, batch)
+            loss = loss + self.depth_weight * dl
+            metrics.update(dm)
+        return loss, metrics
+
+
+def gaussian_nll(est: torch.Tensor, gt: torch.Tensor, log_var: torch.Tensor,
+                 mask: torch.Tensor | None = None) -> torch.Tensor:
+    """Mean over (masked) elements of ``(est − gt)² / (2σ²) + ½ ln σ²`` with ``σ² = exp(log_var)``.
+
+    ``est`` is detached: only the variance model receives gradients (paper §III-C stage 3). Units of
+    ``est``/``gt`` and ``log_var`` must agree (e.g. m and ln m²). The constant ½ ln 2π is omitted.
+    """
+    r2 = (est.detach() - gt) ** 2
+    nll = 0.5 * r2 * torch.exp(-log_var) + 0.5 * log_var
+    if mask is None:
+        return nll.mean()
+    return _masked_mean(torch.where(mask, nll, torch.zeros_like(nll)), mask)
+
+
+class VelocityNLL:
+    """Stage-3 NLL of the velocity branch, per axis, in SI units.
+
+    ``est = velocity · v_max`` (m/s), ``ℓ_v = velocity_logvar + ln v_max²`` (ln (m/s)²). Metrics: NLL and
+    the share of per-axis errors within 1σ / 2σ.
+    """
+
+    def __call__(self, outputs: dict, batch: Batch) -> tuple[torch.Tensor, dict[str, float]]:
+        vmax = batch["v_max_mps"].to(outputs["velocity"].dtype)[:, None]
+        est = outputs["velocity"] * vmax
+        lv = outputs["velocity_logvar"] + 2.0 * torch.log(vmax)
+        loss = gaussian_nll(est, batch["v_radar"].to(est.dtype), lv)
+        with torch.no_grad():
+            z = (est - batch["v_radar"]).abs() * torch.exp(-0.5 * lv)
+        return loss, {"vel_nll": float(loss.detach()), "within_1sigma": float((z < 1).float().mean()),
+                      "within_2sigma": float((z < 2).float().mean())}
+
+
+class DenseNLL:
+    """Stage-3 NLL of the Doppler branch: metric depth (paper) + optionally per-pixel Doppler.
+
+    Depth: ``est = depth · depth_max`` (m) vs ``depth_m`` on valid pixels, ``ℓ_r = depth_logvar +
+    ln depth_max²`` (ln m²). Doppler ("beyond the paper", when ``doppler_logvar`` is present): ``est =
+    doppler · v_max`` (m/s) vs the simulator's TRUE per-bin radial velocity ``doppler_true_mps`` where it
+    has a return, and vs the ego projection ``−v*·u`` in visible bins without a return (empty space moves
+    with the ego-motion); ``ℓ_d = doppler_logvar + ln v_max²``.
+    """
+
+    def __init__(self, grid: tuple[int, int], doppler_weight: float = 1.0):
+        self.grid = grid
+        self.doppler_weight = doppler_weight
+        self._dop = DopplerLoss(grid)
+
+    def __call__(self, outputs: dict, batch: Batch) -> tuple[torch.Tensor, dict[str, float]]:
+        dmax = batch["depth_max_m"].to(outputs["depth"].dtype)[:, None, None]
+        gt_m = batch["depth_m"]
+        valid = torch.isfinite(gt_m) & (gt_m < dmax)
+        gt = torch.where(valid, gt_m, torch.zeros_like(gt_m))
+        est = outputs["depth"] * dmax
+        lv = outputs["depth_logvar"] + 2.0 * torch.log(dmax)
+        loss = gaussian_nll(est, gt, lv, valid)
+        metrics = {"depth_nll": float(loss.detach())}
+        if "doppler_logvar" in outputs and self.doppler_weight > 0:
+            u, vis = self._dop.dirs(est.device)
+            vmax = batch["v_max_mps"].to(est.dtype)[:, None, None]
+            true = batch["doppler_true_mps"]
+            target = torch.where(torch.isfinite(true), true, ego_doppler(batch["v_radar"].to(est.dtype), u))
+            dl = gaussian_nll(outputs["doppler"] * vmax, target, outputs["doppler_logvar"] + 2.0 * torch.log(vmax),
+                              vis.expand_as(target))
+            loss = loss + self.doppler_weight * dl
+            metrics["doppler_nll"] = float(dl.detach())
+        return loss, metrics
+
+
+class GrtVelocityLoss:
+    """GRT's velocity objective: ``mean_b sqrt(‖v̂ − v*‖² + ε)`` (m/s, ε = 1 as NRDK), parameterised as
+    :class:`VelocityLoss`."""
+
+    def __init__(self, eps: float = 1.0):
+        self.eps = eps
+        self._l1 = VelocityLoss()
+
+    def __call__(self, outputs: dict, batch: Batch) -> tuple[torch.Tensor, dict[str, float]]:
+        _, metrics = self._l1(outputs, batch)
+        v_hat = outputs["velocity"] * batch["v_max_mps"].to(outputs["velocity"].dtype)[:, None]
+        loss = torch.sqrt((v_hat - batch["v_radar"].to(v_hat.dtype)).pow(2).sum(-1) + self.eps).mean()
+        return loss, metrics
