@@ -8,5 +8,6 @@ duration_s: 40
 dynamic_fraction: 0.2
 pedestrians: [1, 2]
 p_body_radar: [0.05, 0.02, 0.08]
+rpy_body_radar_deg: [0.5, -1.0, 1.5]  # small mount misalignment (radar vs IMU)
 imu_preset: gx5
 n_traces: {train: 12, val: 3, test: 3}

@@ -18,8 +18,8 @@ resolution (``τ̄_b`` is the block mean; blocks are chosen so a scatterer moves
 Amplitude (radar equation): ``A = K · √(σ · ρ(incidence)) · G(θ, φ) / r²`` with the one-way power pattern
 ``G = cos(θ)^{q_az} · cos(φ)^{q_el}`` (−3 dB at ±``az_half_power_deg`` / ±``el_half_power_deg``).
 Also modelled: occlusion by ray casting, thermal noise, a static TX→RX coupling tone at near range plus ADC
-DC offsets (constant over chirps — what DC removal removes), optional floor-bounce multipath ghosts,
-int16 quantisation with clipping.
+DC offsets (constant over chirps — what DC removal removes), optional floor-bounce multipath ghosts, a fixed
+small gain/phase imbalance per virtual channel (uncalibrated array), int16 quantisation with clipping.
 """
 
 from __future__ import annotations
@@ -56,6 +56,8 @@ class RadarSimConfig(BaseModel):
     multipath_gain: float = Field(0.3, ge=0, description="amplitude factor of a floor-bounce ghost")
     n_ghosts: int = 60
     occlusion: bool = True
+    channel_gain_error_db: float = Field(0.3, ge=0, description="1σ fixed per-(tx, rx) gain imbalance")
+    channel_phase_error_deg: float = Field(3.0, ge=0, description="1σ fixed per-(tx, rx) phase imbalance")
     range_blocks: int | None = Field(None, description="chirp-loop blocks for range migration (None = auto)")
 
 
@@ -113,11 +115,12 @@ def auto_blocks(cfg: RadarConfig, ranges: np.ndarray, max_blocks: int = 8) -> in
 
 
 def beat_signal(cfg: RadarConfig, ranges_m: np.ndarray, dirs: np.ndarray, amps: np.ndarray,
-                n_blocks: int | None = None) -> np.ndarray:
+                n_blocks: int | None = None, channel_gain: np.ndarray | None = None) -> np.ndarray:
     """Noise-free complex IQ ``(chirp, tx, rx, sample)`` (complex64) of N point scatterers.
 
     ``ranges_m (chirp_loops, n_tx, N)`` at each chirp's start (physical tx index), ``dirs (N, 3)`` unit
-    directions in the radar frame, ``amps (N,)`` real or complex amplitudes (ADC counts).
+    directions in the radar frame, ``amps (N,)`` real or complex amplitudes (ADC counts);
+    ``channel_gain (tx, rx)`` optional fixed complex gain per virtual channel (uncalibrated imbalance).
     """
     L, T, R, S = cfg.iq_shape
     N = dirs.shape[0]
@@ -128,6 +131,8 @@ def beat_signal(cfg: RadarConfig, ranges_m: np.ndarray, dirs: np.ndarray, amps: 
     vp = cfg.antenna.virtual_positions()  # (T, R, 2) (az, el) in λ/2 units
     ant = 0.5 * (vp[..., 0, None] * dirs[None, None, :, 1] - vp[..., 1, None] * dirs[None, None, :, 2])
     wa = _cis(ant) * np.asarray(amps).astype(np.complex64)[None, None, :]  # (T, R, N)
+    if channel_gain is not None:
+        wa *= np.asarray(channel_gain, np.complex64)[:, :, None]
     W = ws[:, :, None, :] * wa[None]  # (L, T, R, N)
     nb = n_blocks or auto_blocks(cfg, ranges_m)
     lb = L // nb
@@ -190,7 +195,11 @@ class RadarSimulator:
         self.cfg, self.sim, self.scene, self.traj = cfg, sim, scene, traj
         self.T_body_radar = np.asarray(T_body_radar, float)
         self.seed = int(seed)
-        self.coupling = coupling_signal(cfg, sim, np.random.default_rng([self.seed & 0xFFFFFFFF, 77]))
+        crng = np.random.default_rng([self.seed & 0xFFFFFFFF, 77])
+        self.coupling = coupling_signal(cfg, sim, crng)
+        T, R = cfg.n_tx, cfg.n_rx
+        self.channel_gain = (10 ** (crng.normal(0, sim.channel_gain_error_db, (T, R)) / 20)
+                             * np.exp(1j * np.deg2rad(crng.normal(0, sim.channel_phase_error_deg, (T, R)))))
         # thermal-noise bank: 4 frames of complex Gaussian noise; each frame reads it at a random offset with
         # a random unit phase (cheap, and statistically fresh noise for any downstream use)
         n = int(np.prod(cfg.iq_shape))
@@ -302,7 +311,7 @@ class RadarSimulator:
     def frame(self, t_mid: float, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
         """One frame centred at ``t_mid``: int16 IIQQ ``[chirp, tx, rx, 2·sample]`` and a small info dict."""
         sel = self.select(t_mid)
-        x = beat_signal(self.cfg, sel["ranges"], sel["dirs"], sel["amps"], self.sim.range_blocks)
+        x = beat_signal(self.cfg, sel["ranges"], sel["dirs"], sel["amps"], self.sim.range_blocks, self.channel_gain)
         x += self.coupling[None]
         if self.sim.noise_std_counts > 0:
             n = x.size
