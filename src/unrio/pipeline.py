@@ -88,8 +88,9 @@ METHODS: dict[str, MethodSpec] = {
                                  description="network velocity + per-frame Σ → pose graph"),
     "unrio-doppler": MethodSpec("unrio-doppler", "net:doppler", "pgo",
                                 description="network Doppler image + depth-log-variance WLS → pose graph"),
-    "unrio-doppler-unc": MethodSpec("unrio-doppler-unc", "net:doppler-unc", "pgo",
-                                    description="network Doppler image + Doppler-log-variance WLS → pose graph"),
+    "unrio-doppler-unc": MethodSpec("unrio-doppler-unc", "net:doppler", "pgo", variant="unc",
+                                    description="network Doppler image + Doppler-log-variance WLS → pose graph "
+                                                "(same network pass as unrio-doppler)"),
     "grt": MethodSpec("grt", "net:grt", "pgo", description="GRT velocity, fixed Σ = 0.01·I → pose graph"),
     "pc": MethodSpec("pc", "cfar", "pgo", description="CFAR point cloud → RANSAC/LSQ velocity → pose graph"),
     "ekf-rio": MethodSpec("ekf-rio", "cfar", "ekf", description="CFAR point cloud → RANSAC/LSQ → EKF-RIO"),
@@ -254,6 +255,8 @@ class NetworkFrontEnd(FrontEnd):
                                             dtype=dtype)
         self.weights = self.est.weights
         self._uniform_cov = None
+        cal = self.est.meta.get("calibration") or {}
+        self._unc_scale = float((cal.get("wls_scale") or {}).get("doppler", 1.0))
 
     def __call__(self, ctx):
         from unrio.errors import EstimationError as _EE
@@ -269,7 +272,22 @@ class NetworkFrontEnd(FrontEnd):
             "default": m if m.is_valid() else Rejection(t, "non-finite or non-PD network output", self.est.name)}
         if "doppler_mps" in r:
             out["uniform"] = self._uniform(t, r["doppler_mps"][0])
+            if self.branch == "doppler" and "doppler_logvar" in r:
+                out["unc"] = self._wls(t, r["doppler_mps"][0], r["doppler_logvar"][0], self._unc_scale, "unc")
         return out
+
+    def _wls(self, t_s, doppler, log_var, scale, tag):
+        """WLS with weights exp(−log_var) on the predicted Doppler image (the ``doppler-unc`` read-out)."""
+        from unrio.velocity.doppler import wls_velocity
+
+        try:
+            v, c = wls_velocity(np.asarray(doppler, float), np.asarray(log_var, float),
+                                self.est.dirs.double().numpy(), self.est.visible.numpy(), scale=scale,
+                                ridge=self.est.wls_ridge)
+        except EstimationError as exc:
+            return Rejection(t_s, f"wls: {exc}", f"{self.name}:{tag}")
+        m = VelocityMeasurement(t_s, np.asarray(v, float), 0.5 * (c + c.T), f"unrio-doppler-{tag}")
+        return m if m.is_valid() else Rejection(t_s, "non-finite or non-PD WLS", f"{self.name}:{tag}")
 
     def _uniform(self, t_s, doppler):
         """OLS on the predicted Doppler image (weights uniform), Σ = (DᵀD)⁻¹ over the visible bins."""
@@ -567,6 +585,11 @@ def run_methods(trace, methods, out_dir: str | Path | None, *, mode: Mode = "2d"
     finally:
         bar.close()
     wall_s = time.perf_counter() - wall0
+    for st in ms.values():
+        if not st.failed and st.spec.variant != "default" and st.meas_used and all(
+                isinstance(m, Rejection) and m.reason.startswith("variant_unavailable") for m in st.meas_used):
+            st.failed = (f"front end {st.spec.frontend} gives no '{st.spec.variant}' output (e.g. a checkpoint "
+                         f"without that head)")
     for key, errs in fe_errors.items():
         n_err = sum(errs.values())
         if n_err and n_err >= 0.5 * max(len(fe_s[key]), 1):
