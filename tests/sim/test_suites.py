@@ -57,6 +57,21 @@ def test_coloradar_preset_layout_and_rate_divider(tmp_path):
     assert sim["radar_preset"] == "coloradar" and sim["radar_rate_divider"] == 2 and sim["imu_preset"] == "gx5"
 
 
+def test_rate_divider_keeps_frames_and_drops_are_flagged(tmp_path):
+    cfg = load_suite("indoor-forward").model_copy(update={"duration_s": 0.6, "stationary_s": 0.2})
+    full = simulate_trace(tmp_path / "a", cfg, index=0)
+    every3 = simulate_trace(tmp_path / "b", cfg, index=0, radar_rate_divider=3)
+    a = open_channel(full / "radar", "iq").read_all()
+    b = open_channel(every3 / "radar", "iq").read_all()
+    assert len(a) == 12 and np.array_equal(a[::3], b)  # frame k is the same frame whatever the divider
+    lossy = simulate_trace(tmp_path / "c", cfg.model_copy(update={"frame_drop_probability": 0.5}), index=0)
+    valid = open_channel(lossy / "radar", "valid").read_all()
+    iq = open_channel(lossy / "radar", "iq").read_all()
+    assert 0 < (valid == 0).sum() < len(valid)
+    for k in np.flatnonzero(valid == 0):
+        assert (np.abs(iq[k]).reshape(iq.shape[1], -1).max(axis=1) == 0).any()  # some chirps zero-filled
+
+
 def test_cli_simulate(tmp_path):
     from typer.testing import CliRunner
 

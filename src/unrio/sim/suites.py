@@ -72,6 +72,8 @@ class SuiteConfig(BaseModel):
     rpy_body_radar_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
     label_grid: tuple[int, int] = (8, 32)
     clearance_m: float = 0.5
+    frame_drop_probability: float = Field(0.0, ge=0, le=1, description="share of radar frames with lost "
+                                          "packets: a random run of chirps zero-filled and valid = 0 (as DCA1000)")
     radar_sim: RadarSimConfig = Field(default_factory=RadarSimConfig)
 
     def T_body_radar(self) -> np.ndarray:
@@ -237,8 +239,13 @@ def simulate_trace(out_dir: str | Path, suite: str | SuiteConfig, *, split: str 
         for j, (k, t) in enumerate(zip(raw_idx, ts, strict=True)):
             frng = np.random.default_rng([tseed, int(k), 5])
             iq, finfo = sim.frame(float(t), frng)
+            valid = 1
+            if cfg.frame_drop_probability > 0 and frng.random() < cfg.frame_drop_probability:
+                a = int(frng.integers(0, C))
+                iq[a:a + int(frng.integers(1, max(2, C // 4)))] = 0  # zero-filled lost packets
+                valid = 0
             depth, dop, _ = label_images(scene, float(t), pose.p[j], pose.R[j], pose.v[j], E, A, rc.max_range_m)
-            wr.write(iq=iq, ts=t, valid=np.uint8(1))
+            wr.write(iq=iq, ts=t, valid=np.uint8(valid))
             ws.write(depth=depth, doppler=dop, v_radar=v_radar[j], w_radar=pose.w[j], ts=t)
             for key in stats:
                 stats[key].append(finfo[key])
