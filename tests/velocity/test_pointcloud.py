@@ -147,3 +147,85 @@ def test_point_cloud_only_estimator():
     assert isinstance(est.from_points(0.0, cloud([0.3, 0.0, 0.0], n=20)), VelocityMeasurement)
     with pytest.raises(ConfigError):
         est(0.0, np.zeros(CFG.iq_shape, np.complex64))
+
+
+# ---- on the scene simulator (unrio.sim) -----------------------------------------------------------------
+# Frames are synthesised directly (no trace on disk) at times inside the motion part of a test-split trace.
+# range_blocks=1: the simulator's block-wise range migration (default 'auto') steps the fast-time phase
+# between chirp blocks, which puts strong spurious Doppler sidelobes into frames above ~0.5 m/s (more than
+# half of the CFAR points then violate the static-world Doppler relation; reported to the simulator owner).
+def sim_frames(suite: str, index: int, times, range_blocks: int | None = 1):
+    sim_mod = pytest.importorskip("unrio.sim.suites")
+    from unrio.radar.iq import decode_iiqq
+    from unrio.sim.radar import RadarSimulator, radar_pose
+
+    cfg, scene, traj, _ = sim_mod.build_trace_world(suite, split="test", index=index, duration_s=12.0)
+    rs = cfg.radar_sim.model_copy(update={"range_blocks": range_blocks})
+    rc = preset(cfg.radar_preset)
+    T_br = cfg.T_body_radar()
+    sim = RadarSimulator(rc, rs, scene, traj, T_br, seed=index)
+    pose = radar_pose(traj, T_br, np.asarray(times, float))
+    v_true = np.einsum("nji,nj->ni", pose.R, pose.v)
+    rng = np.random.default_rng(index)
+    iqs = [decode_iiqq(sim.frame(float(t), rng)[0], rc.iq_shape) for t in times]
+    return rc, iqs, v_true
+
+
+def sim_errors(suite, index=0, times=np.arange(4.0, 8.0, 0.5), **kw):
+    rc, iqs, v_true = sim_frames(suite, index, times, **kw)
+    est = CfarVelocityEstimator(rc)
+    out = [est(float(t), iq) for t, iq in zip(times, iqs, strict=True)]
+    ok = [(m, v) for m, v in zip(out, v_true, strict=True) if isinstance(m, VelocityMeasurement)]
+    e = np.array([m.v_radar - v for m, v in ok]).reshape(-1, 3)
+    return est, out, ok, e, v_true
+
+
+@pytest.fixture(scope="module")
+def sim_forward():
+    return sim_errors("indoor-forward")
+
+
+@pytest.fixture(scope="module")
+def sim_lateral():
+    return sim_errors("indoor-lateral")
+
+
+def test_sim_forward_boresight_rmse(sim_forward):
+    est, out, ok, e, v_true = sim_forward
+    assert np.linalg.norm(v_true, axis=1).min() > 0.2  # moving, below v_max (1.22 m/s)
+    assert len(ok) >= 0.9 * len(out)
+    rmse = np.sqrt((e**2).mean(axis=0))
+    print(f"sim forward (|v| {np.linalg.norm(v_true, axis=1).mean():.2f} m/s): RMSE x/y/z {rmse.round(3)}, "
+          f"norm {np.sqrt((e**2).sum(1).mean()):.3f} m/s, points/frame {np.mean([m.info['n_points'] for m, _ in ok]):.0f}")
+    assert rmse[0] <= 0.05
+
+
+def test_sim_lateral_vs_forward(sim_forward, sim_lateral):
+    _, _, ok_f, e_f, _ = sim_forward
+    _, out_l, ok_l, e_l, v_l = sim_lateral
+    assert np.abs(v_l[:, 1]).mean() > 2 * np.abs(v_l[:, 0]).mean()  # radar moves sideways
+    assert len(ok_l) >= 0.9 * len(out_l)
+    # the lateral axis is the poorly observed one (points within ±60° azimuth: Σu_y² < Σu_x²)
+    assert np.mean([m.info["cov_lsq"][1, 1] > m.info["cov_lsq"][0, 0] for m, _ in ok_l]) >= 0.8
+    assert all(m.cov[1, 1] > m.cov[0, 0] for m, _ in ok_l)
+    r_f = np.sqrt((e_f**2).sum(1).mean())
+    r_l = np.sqrt((e_l**2).sum(1).mean())
+    rl_axis = np.sqrt((e_l**2).mean(axis=0))
+    print(f"sim lateral: RMSE x/y/z {rl_axis.round(3)}, norm {r_l:.3f} vs forward {r_f:.3f} m/s")
+    assert r_l <= 0.1
+
+
+def test_sim_above_vmax_biased_and_rejections_have_reasons():
+    # outdoor-fast: 3–8 m/s with v_max 1.79 m/s — boresight Doppler aliases by 2k·v_max
+    est, out, ok, e, v_true = sim_errors("outdoor-fast", times=np.arange(4.0, 7.0, 0.5))
+    assert np.linalg.norm(v_true, axis=1).min() > 1.79
+    for m in out:
+        if isinstance(m, Rejection):
+            assert m.reason in ("too_few_points", "too_few_inliers", "ill_conditioned", "sigma_gate")
+        else:
+            assert np.isfinite(m.v_radar).all()
+    bias = e.mean(axis=0) if len(e) else np.full(3, np.nan)
+    print(f"sim fast (|v| {np.linalg.norm(v_true, axis=1).mean():.2f} m/s): accepted {len(ok)}/{len(out)}, "
+          f"mean error {bias.round(2)} m/s, rejections {dict(est.rejections)}")
+    if len(e):
+        assert np.abs(bias[0]) > 0.5  # biased: the aliased solution, not the true speed

@@ -48,7 +48,7 @@ class CfarConfig(BaseModel):
     mode: Literal["ca", "caso"] = "caso"
     training_cells: tuple[int, int] = (8, 4)  #: one-sided training cells (range, doppler)
     guard_cells: tuple[int, int] = (4, 2)  #: one-sided guard cells (range, doppler)
-    threshold_db: float = 12.0  #: detection threshold above the noise estimate (dB of power)
+    threshold_db: float = 10.0  #: detection threshold above the noise estimate (dB of power; tuned on sim val)
     peak_grouping: bool = True
     exclude_near_bins: int = Field(6, ge=0)  #: range bins dropped at the near edge (DC / TX–RX coupling)
     exclude_far_bins: int = Field(10, ge=0)  #: range bins dropped at the far edge (anti-alias roll-off)
