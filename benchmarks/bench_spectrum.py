@@ -8,7 +8,7 @@ For each angle padding (E, A) and batch size it times, in the same run:
 * ``floor``  — a bare ``torch.fft.fftn`` over (D, E, A, R) of a preallocated complex64 tensor of the padded
   output size (B, 64, E, A, 256): the cost of one FFT the size of the cube.
 
-Ratios printed: torch / floor (target at (4, 16): ≤ 1.5) and numpy / torch. Best of ≥ 7 round-robin runs.
+Ratios printed: torch / floor (target at (4, 16): ≤ 1.5) and numpy / torch. Best of 3–7+ round-robin runs.
 
     .venv/bin/python benchmarks/bench_spectrum.py [--markdown benchmarks/RESULTS_spectrum.md]
 """
@@ -32,7 +32,8 @@ BATCHES = (1, 16)
 
 
 def time_ms(fns: dict, min_s: float = 2.0, min_reps: int = 7, max_reps: int = 60) -> dict[str, float]:
-    """Best-of-N wall time (ms) of each ``fn()``, after one warm-up call each.
+    """Best-of-N wall time (ms) of each ``fn()``, after one warm-up call each (N ≥ 3; 7 unless that
+    takes longer than ``10·min_s``; more while under ``min_s``).
 
     The candidates run round-robin, so load from other jobs on a shared machine hits all of them alike,
     and the minimum (not the mean) is reported: it is the least noisy estimate of the intrinsic cost.
@@ -41,7 +42,8 @@ def time_ms(fns: dict, min_s: float = 2.0, min_reps: int = 7, max_reps: int = 60
         fn()
     best = {k: float("inf") for k in fns}
     start, reps = time.perf_counter(), 0
-    while reps < min_reps or (time.perf_counter() - start < min_s and reps < max_reps):
+    while reps < 3 or (reps < min_reps and time.perf_counter() - start < 10 * min_s) or (
+            time.perf_counter() - start < min_s and reps < max_reps):
         for k, fn in fns.items():
             t0 = time.perf_counter()
             fn()
@@ -76,7 +78,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-cube-gib", type=float, default=1.2,
                     help="skip (padding, batch) cases whose complex64 cube exceeds this (default 1.2 GiB)")
     ap.add_argument("--no-fft-path", action="store_true", help="skip the torch FFT angle path")
+    ap.add_argument("--paddings", default=",".join(f"{e}x{a}" for e, a in PADDINGS),
+                    help="comma-separated ExA angle paddings (default 2x8,4x16,16x64,64x64)")
+    ap.add_argument("--batches", default=",".join(map(str, BATCHES)), help="comma-separated batch sizes")
     ap.add_argument("--markdown", help="also write the results section to this Markdown file")
+    ap.add_argument("--append", action="store_true", help="append to --markdown instead of overwriting")
     args = ap.parse_args(argv)
 
     torch.set_num_threads(args.threads)
@@ -90,9 +96,12 @@ def main(argv: list[str] | None = None) -> int:
         sp.TorchSpectrum(cfg, sp.SpectrumConfig(elevation_size=2, azimuth_size=8))(
             torch.zeros(cfg.iq_shape, dtype=torch.complex64))
     print(("{:>7} {:>3} " + "{:>10} " * 4 + "{:>12} {:>12}").format(*header))
-    for n_e, n_a in PADDINGS:
+    paddings = [tuple(int(v) for v in p.split("x")) for p in args.paddings.split(",")]
+    batches = [int(b) for b in args.batches.split(",")]
+    load_before = os.getloadavg()[0]
+    for n_e, n_a in paddings:
         spec = sp.SpectrumConfig(elevation_size=n_e, azimuth_size=n_a)
-        for b in BATCHES:
+        for b in batches:
             cube_gib = b * cfg.chirp_loops * n_e * n_a * cfg.samples_per_chirp * 8 / 2**30
             if cube_gib > args.max_cube_gib:
                 print(f"{n_e:>3}×{n_a:<3} {b:>3}  skipped: cube {cube_gib:.1f} GiB > --max-cube-gib")
@@ -103,21 +112,23 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{n_e:>3}×{n_a:<3} {b:>3} {t_np:10.2f} {t_torch:10.2f} {t_fft:10.2f} {t_floor:10.2f} "
                   f"{t_torch / t_floor:12.2f} {t_np / t_torch:12.2f}")
             sys.stdout.flush()
+    load = (load_before, os.getloadavg()[0])
+    print(f"1-min load average before/after: {load[0]:.1f} / {load[1]:.1f} on {os.cpu_count()} CPUs")
     if args.markdown:
-        write_markdown(args, rows)
+        write_markdown(args, rows, load)
     return 0
 
 
-def write_markdown(args, rows) -> None:
-    cmd = "OMP_NUM_THREADS=2 .venv/bin/python benchmarks/bench_spectrum.py"
-    if args.markdown:
-        cmd += f" --markdown {args.markdown}"
+def write_markdown(args, rows, load) -> None:
+    cmd = f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', '')} .venv/bin/python benchmarks/bench_spectrum.py"
+    cmd = " ".join([cmd] + sys.argv[1:])
     lines = [
-        "## Spectrum front end (`benchmarks/bench_spectrum.py`)",
+        "" if args.append else "## Spectrum front end (`benchmarks/bench_spectrum.py`)",
         "",
-        f"`{cmd}` — iq1m-indoor frames (64 × 3 × 4 × 256 complex64) → cube (64, E, A, 256); ms per frame "
-        f"(best of ≥ 7 round-robin runs), torch {torch.__version__} with {args.threads} threads, numpy {np.__version__}, "
-        f"{os.cpu_count()} CPU cores shared with other jobs (expect ±20 % run to run). *floor* = bare "
+        f"`{cmd}` — torch {torch.__version__} with {args.threads} thread(s), numpy {np.__version__}, "
+        f"{os.cpu_count()} CPU cores shared with other jobs; 1-min load average {load[0]:.1f} → {load[1]:.1f} "
+        "during the run. iq1m-indoor frames (64 × 3 × 4 × 256 complex64) → cube (64, E, A, 256); ms per frame, "
+        "best of 3–7+ round-robin runs. *floor* = bare "
         "`torch.fft.fftn` over (D, E, A, R) of a preallocated complex64 tensor of the cube's padded size, "
         "measured in the same run. *torch* = `TorchSpectrum` (auto → per-Doppler DFT matmul angle step); "
         "*torch-fft* = its zero-padded FFT angle path.",
@@ -131,7 +142,7 @@ def write_markdown(args, rows) -> None:
         else:
             lines.append(f"| {pad} | {b} | {t_np:.2f} | {t_t:.2f} | {t_f:.2f} | {t_fl:.2f} | "
                          f"{t_t / t_fl:.2f} | {t_np / t_t:.1f} |")
-    with open(args.markdown, "w") as fh:
+    with open(args.markdown, "a" if args.append else "w") as fh:
         fh.write("\n".join(lines) + "\n")
     print(f"wrote {args.markdown}")
 
