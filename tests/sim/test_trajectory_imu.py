@@ -48,6 +48,9 @@ def test_long_free_space_trace():
     tr = make_trajectory("forward", duration_s=150.0, seed=5, scene=None)
     p = tr.position(np.linspace(0, 150, 3000))
     assert np.linalg.norm(np.diff(p, axis=0), axis=1).sum() > 100.0
+    fixed = make_trajectory("mixed", duration_s=95.0, seed=3, scene=None, speed_mps=1.2)
+    p = fixed.position(np.linspace(0, 95, 3000))
+    assert 100.0 < np.linalg.norm(np.diff(p, axis=0), axis=1).sum() < 1.2 * 93
 
 
 def test_imu_at_rest_reads_gravity():

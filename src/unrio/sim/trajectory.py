@@ -206,10 +206,12 @@ _SPEED = {"forward": (0.3, 1.5), "lateral": (0.3, 1.2), "mixed": (0.3, 1.3), "ha
 
 
 def _plan(kind: str, rng: np.random.Generator, n: int, dt: float, scene: FreeSpace | None,
-          clearance_m: float, speed_scale: float) -> tuple[np.ndarray, np.ndarray]:
+          clearance_m: float, speed_scale: float, speed_mps: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Waypoints ``(n, 2)`` and planned headings ``(n,)`` at spacing ``dt`` (index 0 = motion start)."""
     lo, hi = _SPEED[kind]
     v_cruise = rng.uniform(lo, hi) * speed_scale
+    if speed_mps is not None:  # fixed cruise speed (the draw above still happens: same RNG stream)
+        v_cruise = float(speed_mps) * speed_scale
     if scene is None:
         x, y, psi = 0.0, 0.0, rng.uniform(-np.pi, np.pi)
     else:
@@ -271,14 +273,16 @@ def _steer(scene: FreeSpace, x: float, y: float, psi: float, step: float, cleara
 def make_trajectory(kind: str, *, duration_s: float, seed: int, scene: FreeSpace | None = None,
                     planar: bool = True, radar_yaw_rad: float = 0.0, stationary_s: float = 2.0,
                     height_m: float | None = None, clearance_m: float = 0.5, speed_scale: float = 1.0,
-                    max_tries: int = 12) -> Trajectory:
+                    speed_mps: float | None = None, max_tries: int = 12) -> Trajectory:
     """Build a seeded trajectory of ``kind`` (one of :data:`KINDS`).
 
     ``radar_yaw_rad`` is the radar boresight's yaw in the body frame; body yaw is chosen so that the
     *radar* looks along travel (``forward``/``fast``/``handheld``), 80–100° off travel (``lateral``) or
     alternates (``mixed``). ``scene=None`` is free space (no collision check); with a scene, waypoints
     steer around obstacles keeping ``clearance_m`` and the dense path is verified, retrying on failure.
-    ``planar=False`` adds slow height and tilt changes (``handheld`` is always 3-D).
+    ``planar=False`` adds slow height and tilt changes (``handheld`` is always 3-D). The cruise speed is
+    drawn from the kind's range (times ``speed_scale``) unless ``speed_mps`` fixes it — e.g. a guaranteed
+    path length ``≈ speed_mps · (duration_s − stationary_s)`` in free space.
     """
     if kind not in KINDS:
         raise ConfigError(f"trajectory kind: expected one of {KINDS}, found {kind!r}")
@@ -289,7 +293,7 @@ def make_trajectory(kind: str, *, duration_s: float, seed: int, scene: FreeSpace
         rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 7919, attempt])
         scale = speed_scale * (0.8 ** max(0, attempt - max_tries // 2))
         traj = _build(kind, rng, duration_s, scene, planar, radar_yaw_rad, stationary_s, height_m,
-                      clearance_m, scale)
+                      clearance_m, scale, speed_mps)
         if scene is None:
             return traj
         tt = np.arange(0.0, duration_s + 1e-9, 0.05)
@@ -307,12 +311,12 @@ def make_trajectory(kind: str, *, duration_s: float, seed: int, scene: FreeSpace
 
 def _build(kind: str, rng: np.random.Generator, duration_s: float, scene: FreeSpace | None, planar: bool,
            radar_yaw_rad: float, stationary_s: float, height_m: float | None, clearance_m: float,
-           speed_scale: float) -> Trajectory:
+           speed_scale: float, speed_mps: float | None = None) -> Trajectory:
     t0 = float(stationary_s)
     dt = 0.5 if kind != "fast" else 0.4
     n = max(2, int(np.ceil(max(duration_s - t0, 0.0) / dt)) + 2)
     tk = t0 + dt * np.arange(n)
-    pts, heads = _plan(kind, rng, n, dt, scene, clearance_m, speed_scale)
+    pts, heads = _plan(kind, rng, n, dt, scene, clearance_m, speed_scale, speed_mps)
     sx, sy = _Spline(tk, pts[:, 0]), _Spline(tk, pts[:, 1])
 
     # motion heading from the spline itself (what the body really does), planned heading where ~stopped
