@@ -19,8 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
+MINS: dict[int, float] = {}
+MARKER = "<!-- accuracy -->"
+
 
 def median_ms(fn, n: int, warmup: int = 3) -> float:
+    """Median wall time (ms); the minimum (closest to an unloaded machine) is appended to MINS in call order."""
     for _ in range(warmup):
         fn()
     ts = []
@@ -28,7 +32,9 @@ def median_ms(fn, n: int, warmup: int = 3) -> float:
         t0 = time.perf_counter()
         fn()
         ts.append(time.perf_counter() - t0)
-    return float(np.median(ts) * 1e3)
+    med = float(np.median(ts) * 1e3)
+    MINS[len(MINS)] = float(np.min(ts) * 1e3)
+    return med
 
 
 def scene(n: int, seed: int, v_radar) -> list[dict]:
@@ -47,7 +53,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=50)
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--sim-accuracy", type=Path, default=None, metavar="DIR",
+                    help="instead of timing: simulate (into DIR, if missing) 10 s val traces of the indoor/fast "
+                         "suites with range_blocks=1 and print the front end's velocity error per trace")
     args = ap.parse_args()
+    if args.sim_accuracy is not None:
+        sim_accuracy(args.sim_accuracy)
+        return
 
     from unrio.odometry.ekf_rio import EkfRio
     from unrio.odometry.imu import imu_params
@@ -93,6 +105,7 @@ def main() -> None:
     ekf2._propagate(imu)
     t_imu_2d = (time.perf_counter() - t0) / len(imu) * 1e6
 
+    mins = list(MINS.values())
     rows = [
         ("range_doppler (numpy reference, baseline)", t_fft_ref, 1.0),
         ("range–Doppler, scipy.fft complex64 (CFAR's path)", t_fft_fast, t_fft_fast / t_fft_ref),
@@ -111,10 +124,11 @@ def main() -> None:
         f"Frame: iq1m-indoor {cfg.iq_shape}, 60 scatterers at 1 m/s → {len(pts.doppler)} points "
         f"({100 * ex.last.share_kept:.2f} % of {ex.last.n_bins} range–Doppler bins).",
         "",
-        "| stage | ms / frame | × range_doppler |",
-        "|---|---:|---:|",
+        "| stage | median ms / frame | min ms | × range_doppler (median) |",
+        "|---|---:|---:|---:|",
     ]
-    lines += [f"| {name} | {ms:.2f} | {ratio:.2f} |" for name, ms, ratio in rows]
+    lines += [f"| {name} | {ms:.2f} | {mn:.2f} | {ratio:.2f} |"
+              for (name, ms, ratio), mn in zip(rows, mins, strict=False)]
     lines += [
         "",
         "| EKF-RIO | µs |",
@@ -125,12 +139,62 @@ def main() -> None:
         f"| per 20 Hz radar frame (5 IMU samples + 1 update, 3-D) | {5 * t_imu + t_upd:.1f} |",
         "",
         f"Target (issue 5): whole classical front end < 10 ms per iq1m-indoor frame → "
-        f"{'met' if t_full < 10 else 'NOT met'} ({t_full:.2f} ms).",
+        f"{'met' if t_full < 10 else 'NOT met'} at the median ({t_full:.2f} ms), "
+        f"{'met' if mins[5] < 10 else 'NOT met'} at the minimum ({mins[5]:.2f} ms; the machine is shared).",
     ]
     text = "\n".join(lines) + "\n"
     print(text)
     if args.out is not None:
-        args.out.write_text(text)
+        # keep the hand-written accuracy section below the marker (figures from the tests, not timed here)
+        old = args.out.read_text() if args.out.is_file() else ""
+        tail = old[old.index(MARKER):] if MARKER in old else ""
+        args.out.write_text(text + ("\n" + tail if tail else ""))
+
+
+SIM_TRACES = ("indoor-forward:0", "indoor-forward:1", "indoor-lateral:0", "indoor-lateral:1", "indoor-mixed:0",
+              "indoor-dynamic:0", "outdoor-fast:0")
+
+
+def sim_accuracy(root: Path) -> None:
+    """Velocity error of the classical front end on simulated validation traces (how the defaults were tuned)."""
+    from unrio.datasets.registry import open_trace
+    from unrio.sim.suites import load_suite, simulate_trace, trace_name
+    from unrio.velocity.measurement import VelocityMeasurement
+    from unrio.velocity.pointcloud import CfarVelocityEstimator
+
+    print("| trace | moving frames | mean speed | points/frame | bins kept % | RMSE x/y/z (m/s) | norm | bias x/y/z "
+          "| rejected | reasons |")
+    print("|---|---:|---:|---:|---:|---|---:|---|---:|---|")
+    for spec in SIM_TRACES:
+        suite, idx = spec.split(":")
+        cfg = load_suite(suite)
+        cfg = cfg.model_copy(update={"radar_sim": cfg.radar_sim.model_copy(update={"range_blocks": 1})})
+        path = root / suite / "val" / trace_name(suite, "val", int(idx))
+        if not (path / "_sim" / "sim.json").is_file():
+            path = simulate_trace(root, cfg, split="val", index=int(idx), seed=0, duration_s=10.0,
+                                  radar_rate_divider=2)
+        tr = open_trace(path)
+        gt = tr.ground_truth()
+        est = CfarVelocityEstimator(tr.radar)
+        errs, npts, share, speeds, rej = [], [], [], [], 0
+        for i in range(tr.n_frames):
+            m = est(float(tr.radar_t_s[i]), tr.iq(i))
+            npts.append(est.extractor.last.n_points)
+            share.append(est.extractor.last.share_kept)
+            v = gt.v_radar[np.searchsorted(gt.frame_index, i)]
+            if np.linalg.norm(v) < 0.05:
+                continue
+            speeds.append(np.linalg.norm(v))
+            if isinstance(m, VelocityMeasurement):
+                errs.append(m.v_radar - v)
+            else:
+                rej += 1
+        e = np.array(errs).reshape(-1, 3)
+        rmse = np.sqrt((e**2).mean(0))
+        print(f"| {path.name} | {len(speeds)} | {np.mean(speeds):.2f} | {np.mean(npts):.1f} | "
+              f"{100 * np.mean(share):.2f} | {' / '.join(f'{x:.3f}' for x in rmse)} | "
+              f"{np.sqrt((e**2).sum(1).mean()):.3f} | {' / '.join(f'{x:.3f}' for x in e.mean(0))} | {rej} | "
+              f"{dict(est.rejections)} |")
 
 
 if __name__ == "__main__":
