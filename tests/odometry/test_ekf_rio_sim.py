@@ -75,7 +75,9 @@ def test_cfar_ekf_rio_on_simulated_trace(run):
     assert ape <= 0.3
     assert rpe <= 0.15
     assert all(np.isfinite(s.p_world_body).all() for s in states)
-    # frames at rest give no points (DC removal): rejected as too_few_points, never propagated
-    assert front.rejections["too_few_points"] >= 10
+    # frames at rest give no moving points (DC removal) but a static range profile → zero-velocity updates
+    n_zv = sum(isinstance(m, VelocityMeasurement) and m.info.get("zero_velocity", False) for m in meas)
+    assert n_zv >= 10
+    assert n_rej <= 0.05 * len(meas)
     bg_err = states[-1].gyro_bias - truth["gyro_bias"][-1]
     assert np.abs(bg_err[2]) < 3e-4  # yaw-rate bias (the one 2-D mode estimates)

@@ -229,3 +229,17 @@ def test_sim_above_vmax_biased_and_rejections_have_reasons():
           f"mean error {bias.round(2)} m/s, rejections {dict(est.rejections)}")
     if len(e):
         assert np.abs(bias[0]) > 0.5  # biased: the aliased solution, not the true speed
+
+
+def test_zero_velocity_from_static_returns_at_rest():
+    # at rest every static return is at 0 m/s: DC removal leaves no points, the chirp-mean profile has them
+    tgts = scene_targets(30, 9, [0.0, 0.0, 0.0])
+    est = CfarVelocityEstimator(CFG)
+    m = est(0.0, point_targets_iq(CFG, tgts, noise_std=0.05, seed=9))
+    assert isinstance(m, VelocityMeasurement) and m.info["zero_velocity"]
+    assert np.all(m.v_radar == 0) and m.cov[0, 0] >= 0.025**2
+    rng = np.random.default_rng(0)
+    noise = ((rng.standard_normal(CFG.iq_shape) + 1j * rng.standard_normal(CFG.iq_shape)) * 0.1).astype(np.complex64)
+    assert est(0.1, noise).reason == "too_few_points"  # nothing at all: no claim of rest
+    off = CfarVelocityEstimator(CFG, zero_velocity_from_static=False)
+    assert off(0.0, point_targets_iq(CFG, tgts, noise_std=0.05, seed=9)).reason == "too_few_points"

@@ -150,6 +150,9 @@ class CfarStats:
     n_bins: int = 0
     n_detections: int = 0
     n_points: int = 0
+    n_static: int = 0  #: zero-Doppler (pre-DC-removal) range peaks: static returns seen at rest
+    static_power: float = 0.0  #: their summed power
+    moving_power: float = 0.0  #: summed power of all range–Doppler CFAR detections (same scale)
 
     @property
     def share_kept(self) -> float:
@@ -186,7 +189,8 @@ class PointCloudExtractor:
         if self.cfg.fft_backend == "reference":
             return range_doppler(iq, self.radar, self.spec)
         x = check_iq(iq, self.radar)
-        x = x - x.mean(axis=0, keepdims=True)  # DC removal (always on for CFAR)
+        self._dc = x.mean(axis=0, keepdims=True)  # (1, tx, rx, S): the zero-Doppler content
+        x = x - self._dc  # DC removal (always on for CFAR)
         if self._w_range is not None:
             x = x * self._w_range
         if self._w_doppler is not None:
@@ -198,7 +202,34 @@ class PointCloudExtractor:
     def __call__(self, t_s: float, iq: np.ndarray) -> RadarPoints:
         rd = self.range_doppler(iq)  # (D, tx, rx, R)
         power = (rd.real**2 + rd.imag**2).sum(axis=(1, 2), dtype=np.float64)
-        return self.from_range_doppler(t_s, rd, power)
+        pts = self.from_range_doppler(t_s, rd, power)
+        if self.cfg.fft_backend == "reference":
+            self._dc = check_iq(iq, self.radar).mean(axis=0, keepdims=True)
+        self.last.n_static, self.last.static_power = self._static_returns(self._dc[0])
+        return pts
+
+    def _static_returns(self, dc: np.ndarray) -> tuple[int, float]:
+        """Range peaks of the chirp-mean (zero-Doppler) profile ``Σ_ch |FFT_r(mean_c x)|²`` — what DC removal
+        discards. 1-D CASO CFAR along range with this config's range cells, threshold and edge exclusion."""
+        cfg = self.cfg
+        x = dc * self._w_range if self._w_range is not None else dc
+        X = sfft.fft(x, axis=-1)
+        prof = (X.real**2 + X.imag**2).sum(axis=(0, 1), dtype=np.float64)[None]  # (1, R)
+        tr, gr = cfg.training_cells[0], cfg.guard_cells[0]
+        n_lo = _range_window_sum(np.ones_like(prof), -(tr + gr), -(gr + 1))
+        n_hi = _range_window_sum(np.ones_like(prof), gr + 1, gr + tr)
+        m_lo = np.where(n_lo > 0, _range_window_sum(prof, -(tr + gr), -(gr + 1)) / np.maximum(n_lo, 1), np.inf)
+        m_hi = np.where(n_hi > 0, _range_window_sum(prof, gr + 1, gr + tr) / np.maximum(n_hi, 1), np.inf)
+        noise = np.maximum(np.minimum(m_lo, m_hi), np.finfo(np.float64).tiny)
+        det = (prof > noise * 10.0 ** (cfg.threshold_db / 10.0))[0]
+        n_r = det.size
+        det[: min(cfg.exclude_near_bins, n_r)] = False
+        if cfg.exclude_far_bins:
+            det[max(n_r - cfg.exclude_far_bins, 0):] = False
+        p = prof[0]
+        det &= p >= ndimage.maximum_filter1d(p, size=3, mode="nearest")
+        # × N_d²: a zero-Doppler tone's Doppler-FFT power, so it compares with the range–Doppler map's scale
+        return int(det.sum()), float(p[det].sum()) * self.radar.chirp_loops**2
 
     def from_range_doppler(self, t_s: float, rd: np.ndarray, power: np.ndarray) -> RadarPoints:
         """Steps 2–5 on a precomputed range–Doppler cube ``(D, tx, rx, R)`` and its power ``(D, R)``."""
@@ -206,7 +237,8 @@ class PointCloudExtractor:
         n_d, n_r = power.shape
         det, noise = cfar_2d(power, cfg)
         d_idx, r_idx = np.nonzero(det)
-        self.last = CfarStats(n_bins=n_d * n_r, n_detections=int(d_idx.size))
+        self.last = CfarStats(n_bins=n_d * n_r, n_detections=int(d_idx.size),
+                              moving_power=float(power[d_idx, r_idx].sum()))
         if d_idx.size == 0:
             return _empty(t_s)
         snr_db = 10.0 * np.log10(power[d_idx, r_idx] / noise[d_idx, r_idx])

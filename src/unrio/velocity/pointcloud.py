@@ -188,11 +188,13 @@ class CfarVelocityEstimator(VelocityEstimator):
     name = "pc"
 
     def __init__(self, radar_cfg: RadarConfig | None, cfar_cfg: CfarConfig | None = None,
-                 ransac_cfg: RansacConfig | None = None) -> None:
+                 ransac_cfg: RansacConfig | None = None, zero_velocity_from_static: bool = True) -> None:
         # radar_cfg None: point-cloud-only traces (ROS bags), only :meth:`from_points` works
         self.extractor = PointCloudExtractor(radar_cfg, cfar_cfg) if radar_cfg is not None else None
         self.velocity = PointCloudVelocityEstimator(ransac_cfg)
         self.last_points: RadarPoints | None = None
+        self.zero_velocity_from_static = zero_velocity_from_static
+        self._radar = radar_cfg
 
     @property
     def rejections(self) -> Counter[str]:
@@ -205,8 +207,20 @@ class CfarVelocityEstimator(VelocityEstimator):
         iq = np.asarray(iq)
         if not np.isfinite(iq).all():
             return self.velocity._reject(t_s, "nan_input")
-        self.last_points = self.extractor(t_s, iq)
-        return self.velocity.estimate(self.last_points)
+        pts = self.last_points = self.extractor(t_s, iq)
+        st = self.extractor.last
+        cfg = self.velocity.cfg
+        if (self.zero_velocity_from_static and len(pts.doppler) < cfg.min_points
+                and st.n_static >= cfg.min_points and st.static_power > 10.0 * st.moving_power):
+            # At rest every static return sits in the zero-Doppler bins that DC removal empties: no moving
+            # points but a strong static range profile → zero velocity, σ covering the excluded bins.
+            dv = self._radar.velocity_resolution_mps * (self.extractor.cfg.exclude_zero_doppler_bins + 0.5)
+            sig = max(cfg.sigma_zero_velocity_mps, dv / math.sqrt(3.0))
+            self.velocity.n_accepted += 1
+            return VelocityMeasurement(float(t_s), np.zeros(3), np.eye(3) * sig**2, source=self.name,
+                                       info={"n_points": int(len(pts.doppler)), "n_inliers": 0,
+                                             "zero_velocity": True, "n_static": st.n_static})
+        return self.velocity.estimate(pts)
 
     def from_points(self, t_s: float, points: RadarPoints) -> VelocityMeasurement | Rejection:
         """For point-cloud-only traces (ROS bags): skip CFAR, estimate from the given cloud."""
