@@ -19,7 +19,10 @@ Pipeline of :class:`PointCloudExtractor` (one IQ frame → :class:`~unrio.datase
    through the peak and its neighbours; ``u_x = √(1 − u_y² − u_z²)``;
 5. point = range · u (radar frame, FLU), Doppler of the bin (parabolically refined, m/s, positive = range
    increasing), SNR = 10 log10(P / noise); gated to the main lobe (|azimuth| ≤ 60°, |elevation| ≤ 30°) and
-   to a range window; at most ``max_points`` of the highest SNR are kept.
+   to a range window; at most ``max_points`` of the highest SNR are kept;
+6. diagnostics in ``last`` (:class:`CfarStats`), including the peaks of the chirp-mean (zero-Doppler) range
+   profile that DC removal discards — at rest every static return is there, which lets
+   :class:`unrio.velocity.pointcloud.CfarVelocityEstimator` report zero velocity instead of an empty cloud.
 
 Defaults follow the TI AWR1843 SDK ``cfarCfg`` (rio-algorithms.md §5) adapted to 2-D and tuned on simulated
 static scenes (see tests/radar/test_cfar.py).
@@ -182,6 +185,10 @@ class PointCloudExtractor:
         self._w_range = hann(n_s) if self.spec.range_window else None
         self._w_doppler = hann(n_d)[:, None, None, None] if self.spec.doppler_window else None
         self._tdm = tdm_phase(radar_cfg)
+
+    @property
+    def config(self) -> CfarConfig:
+        return self.cfg
 
     def range_doppler(self, iq: np.ndarray) -> np.ndarray:
         """``(chirp, tx, rx, sample)`` → ``(doppler, tx, rx, range)`` complex64, as

@@ -71,6 +71,10 @@ class PointCloudVelocityEstimator:
         self.rejections: Counter[str] = Counter()
         self.n_accepted = 0
 
+    @property
+    def config(self) -> RansacConfig:
+        return self.cfg
+
     def _reject(self, t_s: float, reason: str) -> Rejection:
         self.rejections[reason] += 1
         return Rejection(t_s=float(t_s), reason=reason, source=self.name)
