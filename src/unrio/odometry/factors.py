@@ -38,9 +38,10 @@ def skew(w: np.ndarray) -> np.ndarray:
 def body_velocity_from_radar(v_radar: np.ndarray, cov_radar: np.ndarray, omega_body: np.ndarray,
                              gyro_bias: np.ndarray, T_body_radar: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Body-frame velocity ``R_br v_radar − (ω − b_g) × p_br`` and its covariance ``R_br Σ R_brᵀ``."""
-    R_br, p_br = T_body_radar[:3, :3], T_body_radar[:3, 3]
+    R_br, p = T_body_radar[:3, :3], T_body_radar[:3, 3]
     w = np.asarray(omega_body, float) - np.asarray(gyro_bias, float)
-    return R_br @ v_radar - np.cross(w, p_br), R_br @ cov_radar @ R_br.T
+    lever = np.array([w[1] * p[2] - w[2] * p[1], w[2] * p[0] - w[0] * p[2], w[0] * p[1] - w[1] * p[0]])
+    return R_br @ v_radar - lever, R_br @ cov_radar @ R_br.T
 
 
 def velocity_residual(R_world_body: np.ndarray, v_world: np.ndarray, gyro_bias: np.ndarray,
@@ -64,13 +65,16 @@ def velocity_residual(R_world_body: np.ndarray, v_world: np.ndarray, gyro_bias: 
     return e, H_pose, H_vel, H_bias
 
 
-def noise_model(cov: np.ndarray, huber_k: float | None):
-    """Gaussian noise with full covariance ``cov (3, 3)``, Huber-robustified when ``huber_k`` is given."""
+def noise_model(cov: np.ndarray, huber_k: float | None, checked: bool = False):
+    """Gaussian noise with full covariance ``cov (3, 3)``, Huber-robustified when ``huber_k`` is given.
+
+    ``checked=True`` skips the finiteness / positive-definiteness check (the caller validated ``cov``).
+    """
     c = np.asarray(cov, dtype=float)
-    if c.shape != (3, 3) or not np.isfinite(c).all():
+    if c.shape != (3, 3) or not (checked or np.isfinite(c).all()):
         raise EstimationError(f"velocity factor: field 'cov': expected finite (3, 3), found {c.shape}")
     c = 0.5 * (c + c.T)
-    if np.linalg.eigvalsh(c).min() <= 0:
+    if not checked and np.linalg.eigvalsh(c).min() <= 0:
         raise EstimationError(f"velocity factor: field 'cov': expected positive definite, found eigenvalues "
                               f"{np.linalg.eigvalsh(c).tolist()}")
     base = gtsam.noiseModel.Gaussian.Covariance(c)
@@ -81,8 +85,8 @@ def noise_model(cov: np.ndarray, huber_k: float | None):
 
 def radar_velocity_factor(pose_key: int, vel_key: int, bias_key: int | None, v_radar: np.ndarray,
                           cov_radar: np.ndarray, omega_body: np.ndarray, T_body_radar: np.ndarray,
-                          huber_k: float | None = None, gyro_bias_fixed: np.ndarray | None = None
-                          ) -> gtsam.CustomFactor:
+                          huber_k: float | None = None, gyro_bias_fixed: np.ndarray | None = None,
+                          checked: bool = False) -> gtsam.CustomFactor:
     """Exact radar velocity factor as a ``gtsam.CustomFactor`` on (Pose3, Vector3[, ConstantBias]).
 
     With ``bias_key=None`` the lever-arm term uses ``gyro_bias_fixed`` (default 0) and the factor has two keys.
@@ -93,7 +97,7 @@ def radar_velocity_factor(pose_key: int, vel_key: int, bias_key: int | None, v_r
     S_p = R_rb @ skew(p_br)  # ∂e/∂b_g
     z = np.asarray(v_radar, dtype=float).copy()
     om = np.asarray(omega_body, dtype=float).copy()
-    model = noise_model(cov_radar, huber_k)
+    model = noise_model(cov_radar, huber_k, checked)
     if bias_key is None:
         bg0 = np.zeros(3) if gyro_bias_fixed is None else np.asarray(gyro_bias_fixed, float)
         # constant lever-arm contribution, measured minus it: e = R_rb R_wbᵀ v − z'
@@ -135,7 +139,7 @@ def radar_velocity_factor(pose_key: int, vel_key: int, bias_key: int | None, v_r
 
 def world_velocity_prior(vel_key: int, v_radar: np.ndarray, cov_radar: np.ndarray, omega_body: np.ndarray,
                          gyro_bias: np.ndarray, R_world_body: np.ndarray, T_body_radar: np.ndarray,
-                         huber_k: float | None = None) -> gtsam.PriorFactorVector:
+                         huber_k: float | None = None, checked: bool = False) -> gtsam.PriorFactorVector:
     """C++ alternative: ``PriorFactorVector`` on ``v_world`` at ``R_world_body · v_body`` (attitude frozen).
 
     ``v_body, Σ_body`` from :func:`body_velocity_from_radar` with the given gyro bias; the world covariance
@@ -144,4 +148,4 @@ def world_velocity_prior(vel_key: int, v_radar: np.ndarray, cov_radar: np.ndarra
     v_b, c_b = body_velocity_from_radar(np.asarray(v_radar, float), np.asarray(cov_radar, float), omega_body,
                                         gyro_bias, T_body_radar)
     R = np.asarray(R_world_body, float)
-    return gtsam.PriorFactorVector(vel_key, R @ v_b, noise_model(R @ c_b @ R.T, huber_k))
+    return gtsam.PriorFactorVector(vel_key, R @ v_b, noise_model(R @ c_b @ R.T, huber_k, checked))

@@ -7,6 +7,13 @@ One state ``(X_i: Pose3 T_world_body, V_i: Vector3 v_world, B_i: ConstantBias)``
 smoother (their information becomes a linear prior on the oldest states, all six pose DOF included).
 Priors on ``X_0, V_0, B_0`` fix the gauge at the start.
 
+Gauge anchor: position and yaw are unobservable, so their marginal variance grows without bound while the
+IMU links have information ~1e9; the window's Hessian becomes ill-conditioned (Cholesky throws
+``IndeterminantLinearSystem`` after about a minute; QR survives but loses accuracy after a few minutes).
+Each new pose therefore gets a weak prior at its IMU prediction (``anchor_rot_sigma_rad`` = 0.1 rad,
+``anchor_pos_sigma_m`` = 1 m) — a fixed prior on all six pose DOF, in the spirit of the paper's — which bounds the
+conditioning and costs nothing measurable in accuracy (RESULTS_backend.md).
+
 ``mode='2d'`` (paper §V, planar evaluation) adds per state: ``z = z_0`` (the start height: 0 after static
 initialisation; a ``GPSFactor`` with only z constrained), ``v_z = 0`` (a ``PriorFactorVector`` with only z constrained) and roll/pitch at the gravity
 alignment of the start (an ``AttitudeFactorPose3`` on the body's up direction; yaw stays free).
@@ -67,9 +74,14 @@ class PoseGraphConfig(BaseModel):
     planar_vz_sigma_mps: float = Field(1e-3, gt=0)
     planar_tilt_sigma_rad: float = Field(1e-3, gt=0)
     planar_free_sigma: float = Field(1e3, gt=0, description="sigma of the unconstrained components")
-    relinearize_threshold: float = Field(0.01, gt=0)
+    relinearize_threshold: float = Field(0.1, gt=0)
     relinearize_skip: int = Field(1, ge=1)
-    factorization: Literal["CHOLESKY", "QR"] = "CHOLESKY"
+    factorization: Literal["CHOLESKY", "QR"] = Field(
+        "QR", description="ISAM2 factorisation; CHOLESKY threw IndeterminantLinearSystem every ~55 s without "
+                          "the anchor and still sometimes with a 10 m one (RESULTS_backend.md)")
+    anchor_rot_sigma_rad: float | None = Field(0.1, description="weak prior on each new pose at its IMU "
+                                               "prediction: bounds the gauge (x, y, z, yaw) variance; None = off")
+    anchor_pos_sigma_m: float = Field(1.0, gt=0)
     extra_iterations: int = Field(0, ge=0, description="additional update() calls per frame")
     max_frame_gap_s: float = Field(1.0, gt=0, description="reject steps jumping further past the data")
     measurement_time_tol_s: float = Field(0.026, gt=0)
@@ -118,6 +130,8 @@ class Odometry:
         self._z_noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([f, f, c.planar_z_sigma_m]))
         self._vz_noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([f, f, c.planar_vz_sigma_mps]))
         self._tilt_noise = gtsam.noiseModel.Isotropic.Sigma(2, c.planar_tilt_sigma_rad)
+        self._anchor_noise = None if c.anchor_rot_sigma_rad is None else gtsam.noiseModel.Diagonal.Sigmas(
+            np.r_[np.full(3, c.anchor_rot_sigma_rad), np.full(3, c.anchor_pos_sigma_m)])
         self._world_up = gtsam.Unit3(np.array([0.0, 0.0, 1.0]))
         self._body_up: gtsam.Unit3 | None = None
         self._z0 = 0.0
@@ -220,6 +234,8 @@ class Odometry:
         self._add_state(graph, values, j, pred_nav)
         if meas is not None:
             graph.add(self._velocity_factor(j, meas, omega, pred_nav))
+        if self._anchor_noise is not None:
+            graph.add(gtsam.PriorFactorPose3(X(j), values.atPose3(X(j)), self._anchor_noise))
         stamps = {X(j): t_s, V(j): t_s, B(j): t_s}
         try:
             assert self._smoother is not None
@@ -280,13 +296,19 @@ class Odometry:
         if ts_i.size == 0:
             raise EstimationError("Odometry: field 'imu': expected IMU samples before the first frame, found none")
         knots = np.unique(np.r_[t0, ts[(ts > t0) & (ts < t1)], t1])
-        A = np.stack([np.interp(knots, ts_i, acc_i[:, k]) for k in range(3)], axis=1)
-        G = np.stack([np.interp(knots, ts_i, gyr_i[:, k]) for k in range(3)], axis=1)
+        # linear interpolation of the 6 channels at the knots (clamped: held value beyond the data)
+        AG = np.hstack([acc_i, gyr_i])
+        if ts_i.size == 1:
+            vals = np.repeat(AG, knots.size, axis=0)
+        else:
+            idx = np.clip(np.searchsorted(ts_i, knots, side="right") - 1, 0, ts_i.size - 2)
+            w = np.clip((knots - ts_i[idx]) / (ts_i[idx + 1] - ts_i[idx]), 0.0, 1.0)[:, None]
+            vals = AG[idx] * (1.0 - w) + AG[idx + 1] * w
         dts = np.diff(knots)
-        Am, Gm = 0.5 * (A[1:] + A[:-1]), 0.5 * (G[1:] + G[:-1])
+        mid = 0.5 * (vals[1:] + vals[:-1])
         for k in range(dts.size):
             if dts[k] > 1e-9:
-                pim.integrateMeasurement(Am[k], Gm[k], float(dts[k]))
+                pim.integrateMeasurement(mid[k, :3], mid[k, 3:], float(dts[k]))
         k_near = int(np.argmin(np.abs(ts_i - t1)))
         omega = gyr_i[k_near].copy()
         self._consume_until(t1)
@@ -325,10 +347,10 @@ class Odometry:
         cov = np.asarray(meas.cov, float)
         if c.velocity_factor == "world":
             return world_velocity_prior(V(j), v, cov, omega, pred.bias.gyroscope(), pred.pose.rotation().matrix(),
-                                        self.T_body_radar, c.huber_k)
+                                        self.T_body_radar, c.huber_k, checked=True)
         bias_key = B(j) if c.bias_in_velocity_factor else None
         return radar_velocity_factor(X(j), V(j), bias_key, v, cov, omega, self.T_body_radar, c.huber_k,
-                                     gyro_bias_fixed=pred.bias.gyroscope())
+                                     gyro_bias_fixed=pred.bias.gyroscope(), checked=True)
 
     def _check_measurement(self, m: VelocityMeasurement | None, t_s: float) -> VelocityMeasurement | None:
         if m is None:
