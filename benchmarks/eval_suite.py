@@ -1,0 +1,319 @@
+"""End-to-end evaluation on simulated TEST suites → ``benchmarks/RESULTS_eval.md``.
+
+    .venv/bin/python benchmarks/eval_suite.py --out /tmp/unrio-eval [--workers 2] [--duration 24]
+
+Phases (each resumable; ``--phase all`` runs them in order):
+
+1. ``simulate``  — IQ1M-preset test suite (forward, lateral, fast/aliased, dynamic; ``--n`` traces each, test
+   split: scenes never used in training), one TRAINING trace per scene for the ablation constants, and a
+   ColoRadar-preset test suite (handheld + longboard rides far above v_max).
+2. ``classical`` — gt-velocity, pc, ekf-rio (no weights needed).
+3. ``network``   — unrio-velocity, unrio-doppler, unrio-doppler-unc, grt and every ablation arm, in one pass
+   per trace (the network runs once per branch and frame); constants fitted first on the training traces.
+4. ``report``    — evo tables, wins, medians, velocity metrics, ablation, runtime bench, figures; writes
+   RESULTS_eval.md (and ``docs/trajectories.png`` with ``--docs``).
+
+Run directories of phases 2 and 3 live side by side (``<out>/runs/<trace>/<method>/latest``), so the table
+compares every method on the same frames and the same 10 m segments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+IQ1M_SUITES = ("indoor-forward", "indoor-lateral", "outdoor-fast", "indoor-dynamic")
+COLO_SUITES = ("coloradar-handheld", "coloradar-longboard")
+CLASSICAL = ("gt-velocity", "pc", "ekf-rio")
+NETWORK = ("unrio-velocity", "unrio-doppler", "unrio-doppler-unc", "grt")
+#: the ColoRadar-preset suites move in 3-D (handheld tilt, longboard on slopes): 3-D back end and evaluation
+COLO_MODE = "3d"
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _jobs(suites, n):
+    return [(s, i) for s in suites for i in range(n)]
+
+
+def phase_simulate(a):
+    from unrio.eval.demo import simulate_traces
+
+    t0 = time.perf_counter()
+    tr = a.out / "traces"
+    test = simulate_traces(_jobs(IQ1M_SUITES, a.n), tr, duration_s=a.duration, workers=a.workers, split="test")
+    train = simulate_traces(_jobs(IQ1M_SUITES, 1), tr, duration_s=a.duration, workers=a.workers, split="train")
+    colo = simulate_traces(_jobs(COLO_SUITES, a.n_colo), tr, duration_s=a.duration, workers=a.workers, split="test")
+    colo_train = simulate_traces(_jobs(COLO_SUITES, 1), tr, duration_s=a.duration, workers=a.workers,
+                                 split="train")
+    man = {"test": list(map(str, test)), "train": list(map(str, train)), "colo_test": list(map(str, colo)),
+           "colo_train": list(map(str, colo_train)), "duration_s": a.duration, "n": a.n, "n_colo": a.n_colo}
+    (a.out / "manifest.json").write_text(json.dumps(man, indent=2))
+    print(f"simulated {len(test) + len(train) + len(colo) + len(colo_train)} traces in "
+          f"{time.perf_counter() - t0:.0f} s")
+
+
+def _manifest(a):
+    return json.loads((a.out / "manifest.json").read_text())
+
+
+def _run_one(args):
+    trace, specs, runs, cfg_json = args
+    import torch
+
+    from unrio.pipeline import PipelineConfig, run_methods
+
+    torch.set_num_threads(1)
+    cfg = PipelineConfig.model_validate_json(cfg_json)
+    t0 = time.perf_counter()
+    res = run_methods(trace, specs, runs, mode=cfg.mode, progress=False, config=cfg)
+    bad = {m: r.error for m, r in res.items() if not r.ok}
+    return trace, time.perf_counter() - t0, bad
+
+
+def _run_all(traces, specs, runs, cfg, workers):
+    from tqdm.auto import tqdm
+
+    jobs = [(t, specs, runs, cfg.model_dump_json()) for t in traces]
+    with tqdm(total=len(jobs), desc=f"run {len(specs)} methods", unit="trace") as bar:
+        if workers <= 1:
+            for j in jobs:
+                tr, dt, bad = _run_one(j)
+                bar.update(1)
+                bar.write(f"  {Path(tr).name}: {dt:.0f} s" + (f"  failed: {bad}" if bad else ""))
+        else:
+            with ProcessPoolExecutor(max_workers=workers) as ex:
+                for tr, dt, bad in ex.map(_run_one, jobs):
+                    bar.update(1)
+                    bar.write(f"  {Path(tr).name}: {dt:.0f} s" + (f"  failed: {bad}" if bad else ""))
+
+
+def _cfg(a, mode="2d"):
+    from unrio.cli.run import parse_weights
+    from unrio.pipeline import PipelineConfig
+
+    return PipelineConfig(mode=mode, weights=parse_weights(a.weights), seed=0, max_frames=a.max_frames)
+
+
+def phase_classical(a):
+    from unrio.pipeline import resolve_methods
+
+    m = _manifest(a)
+    t0 = time.perf_counter()
+    specs = resolve_methods(list(CLASSICAL))
+    _run_all(m["test"], specs, a.out / "runs", _cfg(a), a.workers)
+    _run_all(m["colo_test"], specs, a.out / "runs-coloradar", _cfg(a, COLO_MODE), a.workers)
+    print(f"classical methods in {time.perf_counter() - t0:.0f} s")
+
+
+def phase_network(a):
+    from unrio.eval.ablation import ablation_specs, fit_constants
+    from unrio.eval.tables import json_clean
+    from unrio.pipeline import resolve_methods
+
+    m = _manifest(a)
+    cfg = _cfg(a)
+    t0 = time.perf_counter()
+    const = fit_constants(m["train"], cfg, max_frames=a.fit_frames)
+    (a.out / "constants.json").write_text(json.dumps(json_clean(const.to_dict()), indent=2))
+    print(f"fitted ablation constants in {time.perf_counter() - t0:.0f} s")
+    specs = resolve_methods(list(NETWORK))
+    names = {s.name for s in specs}
+    specs += [s for s in ablation_specs(const, include_base=False) if s.name not in names]
+    _run_all(m["test"], specs, a.out / "runs", cfg, a.workers)
+    if not a.skip_colo:
+        try:
+            cc = fit_constants(m["colo_train"], cfg, max_frames=a.fit_frames)
+            (a.out / "constants-coloradar.json").write_text(json.dumps(json_clean(cc.to_dict()), indent=2))
+            cspecs = resolve_methods(list(NETWORK)) + ablation_specs(cc, include_base=False)
+        except Exception as exc:  # noqa: BLE001 - e.g. no coloradar weights: network methods fail per trace
+            print(f"coloradar constants not fitted: {exc}")
+            cspecs = resolve_methods(list(NETWORK))
+        _run_all(m["colo_test"], cspecs, a.out / "runs-coloradar", _cfg(a, COLO_MODE), a.workers)
+    print(f"network methods + ablation arms in {time.perf_counter() - t0:.0f} s")
+
+
+def _claims(table, group_of) -> list[str]:
+    """Automatic check of the mission's claims on this table (RPE)."""
+    out = []
+    for um in ("unrio-velocity", "unrio-doppler"):
+        for base in ("pc", "ekf-rio"):
+            rows = [r for r in table.rows if um in r.cells and base in r.cells]
+            if not rows:
+                continue
+            by = {}
+            for r in rows:
+                u, b = r.cells[um].value("rpe"), r.cells[base].value("rpe")
+                if u is None and b is None:
+                    continue
+                win = u is not None and (b is None or u < b)
+                g = group_of(r)
+                w, n = by.get(g, (0, 0))
+                by[g] = (w + int(win), n + 1)
+            tot_w = sum(w for w, _ in by.values())
+            tot_n = sum(n for _, n in by.values())
+            per = ", ".join(f"{g}: {w}/{n}" for g, (w, n) in sorted(by.items()))
+            out.append(f"- {um} beats {base} on RPE on **{tot_w} of {tot_n}** traces ({per}).")
+    return out
+
+
+def phase_report(a):
+    from unrio.eval.ablation import (
+        Constants,
+        ablation_markdown,
+        ablation_rows,
+        constants_markdown,
+        rpe_by_trace,
+    )
+    from unrio.eval.report import runtime_markdown, velocity_markdown
+    from unrio.eval.runtime import bench_runtime
+    from unrio.eval.runtime import runtime_markdown as bench_markdown
+
+    m = _manifest(a)
+    out = a.out / "eval"
+    t0 = time.perf_counter()
+    main_methods = set(CLASSICAL) | set(NETWORK)
+
+    def split(records):
+        return [r for r in records if r.method in main_methods], [r for r in records if "@" in r.method or
+                                                                    r.method in ("unrio-velocity", "unrio-doppler")]
+
+    from unrio.pipeline import discover_runs
+
+    recs = discover_runs([a.out / "runs"])
+    main, arms = split(recs)
+    from unrio.eval.report import (
+        build_table,
+        calibration_figure,
+        pooled_velocity,
+        trajectory_figure,
+        velocity_figure,
+    )
+    from unrio.eval.tables import json_clean
+
+    table = build_table(main, mode="2d", title="Simulated IQ1M-preset test suite (2-D)")
+    table3 = build_table(main, mode="3d", title="same, 3-D evaluation")
+    vel = pooled_velocity(main)
+    traj_png = trajectory_figure(main, out / "iq1m" / "trajectories.png", mode="2d")
+    calibration_figure(main, out / "iq1m" / "calibration.png")
+    seen = set()
+    for row in table.rows:
+        if row.group not in seen:
+            seen.add(row.group)
+            velocity_figure(main, row.trace, out / "iq1m" / f"velocity_{row.trace}.png")
+    (out / "iq1m" / "results.csv").write_text(table.to_csv())
+    (out / "iq1m" / "results.json").write_text(json.dumps(json_clean({"table": table.to_dict(), "velocity": vel}),
+                                                          indent=2))
+    ab_cols = {"IQ1M (sim)": ablation_rows(rpe_by_trace(arms))}
+    colo_md = "(not run)"
+    colo_recs = discover_runs([a.out / "runs-coloradar"]) if (a.out / "runs-coloradar").is_dir() else []
+    if colo_recs:
+        cmain, carms = split(colo_recs)
+        ctable = build_table(cmain, mode=COLO_MODE, title=f"Simulated ColoRadar-preset test suite ({COLO_MODE})")
+        colo_md = ctable.to_markdown() + "\n\n" + velocity_markdown(pooled_velocity(cmain))
+        trajectory_figure(cmain, out / "coloradar" / "trajectories.png", mode=COLO_MODE)
+        if carms:
+            ab_cols = {"ColoRadar (sim)": ablation_rows(rpe_by_trace(carms)), **ab_cols}
+    rt = bench_runtime(("iq1m-indoor", "coloradar"), weights=_bench_weights(a), n=a.bench_n, threads=1,
+                       progress=False) if not a.skip_bench else None
+    consts = []
+    for f, name in (("constants.json", "IQ1M"), ("constants-coloradar.json", "ColoRadar")):
+        if (a.out / f).is_file():
+            c = Constants(**json.loads((a.out / f).read_text()))
+            consts.append(f"*{name}*\n\n" + constants_markdown(c))
+
+    def group_of(row):
+        return row.group.replace("indoor-", "").replace("outdoor-", "")
+
+    claims = _claims(table, group_of)
+    weights_note = _weights_note(a)
+    cmd = (f"`.venv/bin/python benchmarks/eval_suite.py --out {a.out} --n {a.n} --n-colo {a.n_colo} "
+           f"--duration {a.duration:g} --workers {a.workers}" + (f" --weights {' '.join(a.weights)}" if a.weights
+                                                                   else "") + "`")
+    lines = [
+        "# unrio end-to-end evaluation (simulated test suites)", "",
+        f"Produced by {cmd} on {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} (2 shared CPU cores).", "",
+        f"Test traces: {len(m['test'])} IQ1M-preset traces ({', '.join(IQ1M_SUITES)}; {a.n} each, test split — "
+        f"scenes disjoint from training), {a.duration:g} s each (2 s static start), evaluated in 2-D as the paper "
+        f"(evo: Umeyama SE(3)/planar alignment without scale; RPE at 10 m, segments cut on the ground truth). "
+        f"Network weights: {weights_note}", "",
+        "## Per-trace APE / RPE", "", table.to_markdown(), "",
+        "## Claims checked on this table", "", *claims, "",
+        "## Velocity-level metrics", "", velocity_markdown(vel), "",
+        "## Uncertainty ablation (paper Table III)", "", ablation_markdown(ab_cols), "", *consts, "",
+        "## Runtime", "", bench_markdown(rt) if rt else "(skipped)", "",
+        "Per-method time measured inside the evaluation pass (shared machine, workers in parallel):", "",
+        runtime_markdown(main), "",
+        "## ColoRadar-preset suite (handheld + longboard)", "", colo_md, "",
+        "## 3-D evaluation (same runs)", "", table3.to_markdown(summary=True), "",
+        f"Figures: `{traj_png}`; per-trace velocity errors and calibration under `{out}`.",
+    ]
+    res = ROOT / "benchmarks" / "RESULTS_eval.md" if a.results is None else a.results
+    res.write_text("\n".join(lines) + "\n")
+    if a.docs:
+        shutil.copy(traj_png, ROOT / "docs" / "trajectories.png")
+    print(f"report in {time.perf_counter() - t0:.0f} s → {res}")
+
+
+def _bench_weights(a):
+    from unrio.cli.run import parse_weights
+
+    w = parse_weights(a.weights)
+    if w is not None:
+        return w
+    try:
+        from unrio.velocity.network import default_weights
+
+        default_weights("velocity", "iq1m-indoor")
+        default_weights("doppler", "iq1m-indoor")
+        return None
+    except Exception:  # noqa: BLE001 - no shipped weights: the cost is the same with random weights
+        return "random"
+
+
+def _weights_note(a) -> str:
+    if a.weights:
+        return f"`{' '.join(a.weights)}`" + (" (untrained: plumbing only)" if "random" in a.weights else "")
+    try:
+        from unrio.resources import weights_dir
+
+        files = sorted(p.name for p in weights_dir().glob("*.safetensors"))
+        return "shipped (" + ", ".join(files) + "; see src/unrio/weights/README.md)" if files else "none shipped"
+    except Exception:  # noqa: BLE001
+        return "unknown"
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", type=Path, default=Path("/tmp/unrio-eval"))
+    p.add_argument("--phase", default="all", choices=["all", "simulate", "classical", "network", "report"])
+    p.add_argument("--n", type=int, default=3, help="test traces per IQ1M suite (4 suites)")
+    p.add_argument("--n-colo", type=int, default=2, help="test traces per ColoRadar suite (2 suites)")
+    p.add_argument("--duration", type=float, default=24.0)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--weights", nargs="*", default=None)
+    p.add_argument("--fit-frames", type=int, default=None, help="cap frames per training trace when fitting")
+    p.add_argument("--max-frames", type=int, default=None, help="cap frames per test trace")
+    p.add_argument("--bench-n", type=int, default=20)
+    p.add_argument("--skip-bench", action="store_true")
+    p.add_argument("--skip-colo", action="store_true")
+    p.add_argument("--docs", action="store_true", help="copy the trajectory figure to docs/trajectories.png")
+    p.add_argument("--results", type=Path, default=None)
+    a = p.parse_args(argv)
+    a.out.mkdir(parents=True, exist_ok=True)
+    phases = ["simulate", "classical", "network", "report"] if a.phase == "all" else [a.phase]
+    for ph in phases:
+        print(f"== {ph}", flush=True)
+        globals()[f"phase_{ph}"](a)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
