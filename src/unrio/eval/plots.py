@@ -54,7 +54,7 @@ def plot_trajectories(panels: list[TrajectoryPanel], path: str | Path, *, cols: 
                 ax.plot(e.p[:, 0], e.p[:, 1], "-", color=color(m), lw=1.1, label=label(m))
         ax.plot(panel.gt.p[:1, 0], panel.gt.p[:1, 1], "ko", ms=4)
         span = np.ptp(panel.gt.p[:, :2], axis=0).max() if len(panel.gt.p) else 1.0
-        c = panel.gt.p[:, :2].mean(0) if len(panel.gt.p) else np.zeros(2)
+        c = 0.5 * (panel.gt.p[:, :2].min(0) + panel.gt.p[:, :2].max(0)) if len(panel.gt.p) else np.zeros(2)
         half = 0.5 * max(span, 1.0) * 1.35
         ax.set_xlim(c[0] - half, c[0] + half)
         ax.set_ylim(c[1] - half, c[1] + half)
