@@ -157,7 +157,11 @@ SIM_TRACES = ("indoor-forward:0", "indoor-forward:1", "indoor-lateral:0", "indoo
 
 def sim_accuracy(root: Path) -> None:
     """Velocity error of the classical front end on simulated validation traces (how the defaults were tuned)."""
+    import json
+
     from unrio.datasets.registry import open_trace
+    from unrio.odometry.ekf_rio import EkfRio
+    from unrio.odometry.imu import imu_params
     from unrio.sim.suites import load_suite, simulate_trace, trace_name
     from unrio.velocity.measurement import VelocityMeasurement
     from unrio.velocity.pointcloud import CfarVelocityEstimator
@@ -165,6 +169,7 @@ def sim_accuracy(root: Path) -> None:
     print("| trace | moving frames | mean speed | points/frame | bins kept % | RMSE x/y/z (m/s) | norm | bias x/y/z "
           "| rejected | reasons |")
     print("|---|---:|---:|---:|---:|---|---:|---|---:|---|")
+    ekf_rows = []
     for spec in SIM_TRACES:
         suite, idx = spec.split(":")
         cfg = load_suite(suite)
@@ -176,9 +181,17 @@ def sim_accuracy(root: Path) -> None:
         tr = open_trace(path)
         gt = tr.ground_truth()
         est = CfarVelocityEstimator(tr.radar)
+        meta = json.loads((path / "_sim" / "sim.json").read_text())
+        mode = "2d" if meta["planar"] else "3d"
+        ekf = EkfRio(imu_params(meta["imu_preset"]), tr.T_body_radar, mode=mode)
+        imu = tr.imu()
+        states, t_prev = [], -np.inf
         errs, npts, share, speeds, rej = [], [], [], [], 0
         for i in range(tr.n_frames):
-            m = est(float(tr.radar_t_s[i]), tr.iq(i))
+            t = float(tr.radar_t_s[i])
+            m = est(t, tr.iq(i))
+            states.append(ekf.step(imu.slice(t_prev, t), m if isinstance(m, VelocityMeasurement) else None, t))
+            t_prev = t
             npts.append(est.extractor.last.n_points)
             share.append(est.extractor.last.share_kept)
             v = gt.v_radar[np.searchsorted(gt.frame_index, i)]
@@ -195,6 +208,20 @@ def sim_accuracy(root: Path) -> None:
               f"{100 * np.mean(share):.2f} | {' / '.join(f'{x:.3f}' for x in rmse)} | "
               f"{np.sqrt((e**2).sum(1).mean()):.3f} | {' / '.join(f'{x:.3f}' for x in e.mean(0))} | {rej} | "
               f"{dict(est.rejections)} |")
+        T = tr.T_body_radar
+        p_est = np.array([s.p_world_body + s.R_world_body @ T[:3, 3] for s in states])[gt.frame_index]
+        p_gt = gt.p_world_radar
+        mu_e, mu_g = p_est.mean(0), p_gt.mean(0)
+        U, _, Vt = np.linalg.svd((p_gt - mu_g).T @ (p_est - mu_e))
+        Ra = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
+        err = (p_est - mu_e) @ Ra.T + mu_g - p_gt
+        length = float(np.linalg.norm(np.diff(p_gt, axis=0), axis=1).sum())
+        ekf_rows.append(f"| {path.name} | {mode} | {length:.1f} | {np.sqrt((err**2).sum(1).mean()):.3f} | "
+                        f"{np.linalg.norm(err[-1]):.3f} | {ekf.n_gated}/{len(ekf.nis)} | {np.mean(ekf.nis):.2f} |")
+    print("\nCFAR → RANSAC → EKF-RIO (radar poses vs ground truth, rigid alignment):\n")
+    print("| trace | mode | path (m) | APE (m) | end error (m) | gated | mean NIS |")
+    print("|---|---|---:|---:|---:|---:|---:|")
+    print("\n".join(ekf_rows))
 
 
 if __name__ == "__main__":
