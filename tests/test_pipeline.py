@@ -1,4 +1,4 @@
-"""End to end on a tiny trace: every method runs in one pass and writes a valid, self-describing run directory;
+"""End to end on a tiny simulated trace (4 s): every method runs in one pass and writes a valid, self-describing run directory;
 a method that throws is recorded as failed; ``unrio evaluate`` turns the run directories into tables."""
 
 from __future__ import annotations
@@ -11,66 +11,7 @@ import pytest
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-from unrio.datasets.trace import GroundTruth, Trace, TraceMeta  # noqa: E402
-from unrio.radar.config import preset  # noqa: E402
-
-DURATION_S = 5.0
-
-
-class TinyTrace(Trace):
-    """A few seconds of a forward trajectory with point-target IQ (``unrio.radar.synth``) and a simulated IMU.
-
-    Independent of the scene simulator so the plumbing test stays small and fast."""
-
-    def __init__(self, duration_s: float = DURATION_S, seed: int = 0):
-        from unrio.sim.imu import imu_preset, simulate_imu
-        from unrio.sim.trajectory import make_trajectory
-
-        self.path = __import__("pathlib").Path(f"tiny-{seed}")
-        self.radar = preset("iq1m-indoor")
-        self.meta = TraceMeta("sim", f"tiny-{seed}", {"sim": {"suite": "tiny", "imu_preset": "mti3"}})
-        self.T_body_radar = np.eye(4)
-        self.T_body_radar[:3, 3] = [0.1, 0.0, 0.05]
-        self.traj = make_trajectory("forward", duration_s=duration_s, seed=seed, stationary_s=2.0)
-        self._imu, _ = simulate_imu(self.traj, noise=imu_preset("mti3"), seed=seed)
-        self._t = np.arange(0.05, duration_s - 0.05, self.radar.frame_period_s)
-        rng = np.random.default_rng(seed)
-        p0 = self.traj.position(np.array([0.0, duration_s]))
-        c = p0.mean(0)
-        self.points = np.column_stack([c[0] + rng.uniform(-7, 7, 14), c[1] + rng.uniform(-7, 7, 14),
-                                       rng.uniform(-0.3, 0.6, 14)])
-        R_wb = self.traj.rotation(self._t)
-        p_wb = self.traj.position(self._t)
-        self.R_wr = R_wb @ self.T_body_radar[:3, :3]
-        self.p_wr = p_wb + np.einsum("nij,j->ni", R_wb, self.T_body_radar[:3, 3])
-        v_w = self.traj.velocity(self._t)
-        w_b = self.traj.angular_velocity(self._t)
-        v_wr = v_w + np.einsum("nij,nj->ni", R_wb, np.cross(w_b, self.T_body_radar[:3, 3]))
-        self.v_r = np.einsum("nji,nj->ni", self.R_wr, v_wr)
-        self.w_r = w_b @ self.T_body_radar[:3, :3]
-
-    @property
-    def radar_t_s(self):
-        return self._t
-
-    def imu(self):
-        return self._imu
-
-    def ground_truth(self):
-        n = len(self._t)
-        return GroundTruth(self._t, np.arange(n), self.p_wr, self.R_wr, self.v_r, self.w_r)
-
-    def iq(self, i):
-        from unrio.radar.synth import point_targets_iq
-
-        d = (self.points - self.p_wr[i]) @ self.R_wr[i]
-        r = np.linalg.norm(d, axis=1)
-        u = d / r[:, None]
-        ok = (r > 0.5) & (r < 10) & (u[:, 0] > 0.3)
-        tg = [{"range_m": float(r[k]), "velocity_mps": float(-self.v_r[i] @ u[k]),
-               "azimuth_rad": float(np.arctan2(u[k, 1], u[k, 0])), "elevation_rad": float(np.arcsin(u[k, 2])),
-               "amplitude": 1.0} for k in np.flatnonzero(ok)]
-        return point_targets_iq(self.radar, tg, noise_std=0.05, seed=i)
+DURATION_S = 4.0
 
 
 def _have(mod: str) -> bool:
@@ -80,8 +21,14 @@ def _have(mod: str) -> bool:
 
 
 @pytest.fixture(scope="module")
-def tiny():
-    return TinyTrace()
+def tiny(tmp_path_factory):
+    """A 4 s simulated indoor trace (2 s static start, then forward motion), opened as a Trace."""
+    from unrio.datasets.registry import open_trace
+    from unrio.sim.suites import simulate_trace
+
+    p = simulate_trace(tmp_path_factory.mktemp("sim"), "indoor-forward", split="test", index=0,
+                       duration_s=DURATION_S)
+    return open_trace(p)
 
 
 CLASSICAL = ["gt-velocity", "pc", "ekf-rio"]
@@ -179,18 +126,18 @@ def test_failing_method_is_recorded_not_raised(tiny, tmp_path):
     assert "fail" in ev.table.to_markdown()
 
 
-def test_evaluate_builds_table_with_failures(runs, tmp_path):
+def test_evaluate_builds_table_with_failures(runs, tiny, tmp_path):
     from unrio.eval.report import evaluate_runs, write_report
 
     out, res = runs
     ev = evaluate_runs([out], tmp_path / "eval", mode="2d")
-    assert [r.trace for r in ev.table.rows] == ["tiny-0"]
+    assert [r.trace for r in ev.table.rows] == [tiny.meta.name]
     cells = ev.table.rows[0].cells
     assert set(cells) == set(res)
     for m, r in res.items():
         assert cells[m].failed == (not r.ok)
     md = (tmp_path / "eval" / "results.md").read_text()
-    assert "| tiny-0 |" in md and "GT velocity" in md
+    assert f"| {tiny.meta.name} |" in md and "GT velocity" in md
     assert (tmp_path / "eval" / "trajectories.png").stat().st_size > 5000
     rep = write_report(ev, tmp_path / "eval" / "report.md")
     assert "trajectories.png" in rep.read_text()
@@ -207,7 +154,7 @@ def test_ablation_arms_share_one_pass(tiny, tmp_path):
         assert np.all(np.linalg.eigvalsh(np.asarray(ab.constants.emp[b])) > 0)
         assert np.all(np.linalg.eigvalsh(np.asarray(ab.constants.net[b])) > 0)
     arms = {a for arm in ARMS for a in (arm[1], arm[3])}
-    assert arms <= set(ab.rpe["tiny-0"])
+    assert arms <= set(ab.rpe[tiny.meta.name])
     # the tiny path is shorter than one 10 m RPE segment: no arm can be compared, none is counted
     assert all(r["n"] <= 1 and r["wins"] + r["losses"] <= 1 for r in ab.rows)
     runs = {p.parent.parent.name for p in (tmp_path / "runs").rglob("metrics.json")}
