@@ -14,10 +14,10 @@ def register(app: typer.Typer) -> None:
     @app.command("demo")
     def demo_cmd(
         out: Path = typer.Option(Path("unrio-demo"), "--out", "-o", help="Output folder (traces, runs, report)."),
-        duration: float = typer.Option(24.0, "--duration", help="Seconds per simulated trace."),
+        duration: float = typer.Option(20.0, "--duration", help="Seconds per simulated trace."),
         method: list[str] = typer.Option(["all"], "--method", "-m", help="Methods (repeatable) or 'all'."),
         weights: list[str] = typer.Option(None, "--weights", help="Network weights (default: shipped)."),
-        workers: int = typer.Option(1, "--workers", help="Parallel simulator processes."),
+        workers: int = typer.Option(2, "--workers", help="Parallel simulator processes (1 = frame-level progress)."),
         progress: bool = typer.Option(True, "--progress/--no-progress"),
     ) -> None:
         """Simulate forward, lateral, fast (aliased) and dynamic traces; run every method; report."""
