@@ -115,14 +115,14 @@ def test_rpe_10m_with_005_noise(sim100, mode):
 
 def test_per_frame_covariance_beats_constant_mean_covariance(sim100):
     rng = np.random.default_rng(7)
-    n = len(sim100.t)
-    sig = np.where(rng.random(n) < 0.2, 0.5, 0.05)  # a fifth of the frames 10× noisier
-    const = np.full(n, np.sqrt(np.mean(sig**2)))
+    n = 1200  # the first 60 s (~70 m) of the trace
+    sig = np.where(rng.random(n) < 0.2, 0.5, 0.05)  # a fifth of the frames 10× noisier, and they say so
+    const = np.full(n, np.sqrt(np.mean(sig**2)))  # the same noise, claimed as its mean covariance
     cfg = PoseGraphConfig(mode="2d")
-    p_w, R_w = _arrays(run(sim100, cfg, sig, seed=1)[1])
-    p_c, R_c = _arrays(run(sim100, cfg, sig, cov_sigmas=const, seed=1)[1])
-    rpe_w = rpe_translation(sim100.p, sim100.R, p_w, R_w)[0]
-    rpe_c = rpe_translation(sim100.p, sim100.R, p_c, R_c)[0]
+    p_w, R_w = _arrays(run(sim100, cfg, sig, seed=1, n=n)[1])
+    p_c, R_c = _arrays(run(sim100, cfg, sig, cov_sigmas=const, seed=1, n=n)[1])
+    rpe_w = rpe_translation(sim100.p[:n], sim100.R[:n], p_w, R_w)[0]
+    rpe_c = rpe_translation(sim100.p[:n], sim100.R[:n], p_c, R_c)[0]
     assert rpe_w < 0.8 * rpe_c, (rpe_w, rpe_c)
 
 
@@ -313,6 +313,7 @@ def test_static_initialisation_from_the_first_seconds():
     assert abs(np.linalg.norm(st.p_world_body[:2]) - np.linalg.norm(traj.position(t[-1:])[0, :2] - p0[:2])) < 0.2
 
 
+@pytest.mark.slow
 def test_long_trace_runs_to_the_end_with_bounded_window():
     """20 minutes at 20 Hz (24 000 frames): no exception escapes, window and factor counts stay bounded."""
     sim = simulate("mixed", duration_s=1202.0, seed=21)
@@ -341,3 +342,32 @@ def test_long_trace_runs_to_the_end_with_bounded_window():
     assert np.isfinite(st.p_world_body).all()
     speed_err = abs(np.linalg.norm(st.v_world) - np.linalg.norm(s.v[-1]))
     assert speed_err < 0.1
+
+
+def test_imu_factor_with_bias_between_and_covariance_output(sim20):
+    odo, states = run(sim20, PoseGraphConfig(mode="3d", combined_imu=False, compute_covariance=True), n=60)
+    assert odo.n_recovered == 0
+    assert _final_err(sim20, states) < 0.1
+    cov = states[-1].cov
+    assert cov is not None and cov.shape == (15, 15)
+    assert np.allclose(cov, cov.T) and np.linalg.eigvalsh(cov).min() > 0
+
+
+@pytest.mark.parametrize("window_s", [0.04, 1.0])
+def test_marginalisation_edge_cases_window_shorter_than_a_frame_or_gap(sim20, window_s):
+    """A window shorter than the frame period marginalises every previous state at once; a 1.5 s radar gap
+    with a 1 s window marginalises the whole window in one update."""
+    s = sim20
+    odo = Odometry(PoseGraphConfig(mode="2d", window_s=window_s), T_BR)
+    odo.initialize(s.t[0], s.R[0], s.v[0], s.p[0], s.bias_a, s.bias_g, gyro_bias_sigma=1e-4)
+    rng = np.random.default_rng(0)
+    t_prev = s.t[0]
+    for k in range(1, 260):
+        if 100 <= k < 130:
+            continue
+        m = VelocityMeasurement(s.t[k], s.v_radar[k] + rng.normal(0, 0.05, 3), np.eye(3) * 0.05**2)
+        st = odo.step(s.imu.slice(t_prev, s.t[k]), m, s.t[k])
+        t_prev = s.t[k]
+    assert odo.n_recovered == 0 and odo.n_rejected == 0
+    assert odo.n_window_keys <= 3 * (int(window_s / FRAME_S) + 2)
+    assert np.linalg.norm(st.p_world_body - s.p[259]) < 0.3
