@@ -164,3 +164,15 @@ def test_ablation_arms_share_one_pass(tiny, tmp_path):
     c = z["cov"][z["valid"]]
     assert len(c) and np.allclose(c, c[0])
     assert "Covariance, velocity branch" in ablation_markdown({"tiny": ab.rows})
+
+
+def test_cli_evaluate_prints_table_and_writes_report(runs, tiny, tmp_path):
+    from typer.testing import CliRunner
+
+    from unrio.cli.app import app
+
+    out, _ = runs
+    r = CliRunner().invoke(app, ["evaluate", str(out), "--out", str(tmp_path / "ev"), "--no-figures"])
+    assert r.exit_code == 0, r.output
+    assert f"| {tiny.meta.name} |" in r.output and "RPE wins" in r.output
+    assert (tmp_path / "ev" / "report.md").is_file() and (tmp_path / "ev" / "results.csv").is_file()
