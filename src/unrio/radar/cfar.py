@@ -185,6 +185,16 @@ class PointCloudExtractor:
         self._w_range = hann(n_s) if self.spec.range_window else None
         self._w_doppler = hann(n_d)[:, None, None, None] if self.spec.doppler_window else None
         self._tdm = tdm_phase(radar_cfg)
+        # one fused multiplier: range window × Doppler window × (−1)^l (= fftshift of the Doppler FFT, N even)
+        w = np.ones((n_d, 1, 1, n_s), np.complex64)
+        if self._w_range is not None:
+            w = w * self._w_range
+        if self._w_doppler is not None:
+            w = w * self._w_doppler
+        if n_d % 2 == 0:
+            w = w * ((-1.0) ** np.arange(n_d))[:, None, None, None]
+        self._w_all = w.astype(np.complex64)
+        self._shift_by_sign = n_d % 2 == 0
 
     @property
     def config(self) -> CfarConfig:
@@ -197,14 +207,13 @@ class PointCloudExtractor:
             return range_doppler(iq, self.radar, self.spec)
         x = check_iq(iq, self.radar)
         self._dc = x.mean(axis=0, keepdims=True)  # (1, tx, rx, S): the zero-Doppler content
-        x = x - self._dc  # DC removal (always on for CFAR)
-        if self._w_range is not None:
-            x = x * self._w_range
-        if self._w_doppler is not None:
-            x = x * self._w_doppler
-        x = sfft.fft(x, axis=-1)
-        x = sfft.fftshift(sfft.fft(x, axis=0), axes=0)
-        return (x * self._tdm).astype(np.complex64, copy=False)
+        x = (x - self._dc) * self._w_all  # DC removal (always on for CFAR), windows, fftshift as (−1)^l
+        x = sfft.fft(x, axis=-1, overwrite_x=True)
+        x = sfft.fft(x, axis=0, overwrite_x=True)
+        if not self._shift_by_sign:
+            x = sfft.fftshift(x, axes=0)
+        x *= self._tdm
+        return x.astype(np.complex64, copy=False)
 
     def __call__(self, t_s: float, iq: np.ndarray) -> RadarPoints:
         rd = self.range_doppler(iq)  # (D, tx, rx, R)
@@ -267,7 +276,7 @@ class PointCloudExtractor:
         snap = np.zeros((d_idx.size, self._n_rows, self._n_cols), dtype=np.complex64)
         snap[:, self._row, self._col] = rd[d_idx, :, :, r_idx]  # (n, tx, rx) → grid cells
         n_e, n_a = max(cfg.elevation_fft, self._n_rows), max(cfg.azimuth_fft, self._n_cols)
-        spec = np.abs(np.fft.fftshift(np.fft.fft2(snap, s=(n_e, n_a)), axes=(1, 2)))
+        spec = np.abs(sfft.fftshift(sfft.fft2(snap, s=(n_e, n_a)), axes=(1, 2)))
         flat = spec.reshape(d_idx.size, -1).argmax(axis=1)
         ke, ka = np.unravel_index(flat, (n_e, n_a))
         ke_f, ka_f = ke.astype(np.float64), ka.astype(np.float64)
