@@ -13,6 +13,11 @@ Model: a static point in unit direction ``u_i`` (radar frame) has Doppler ``d_i 
    ``cond(HᵀH) ≥ max_condition`` → ``'ill_conditioned'``;
 5. covariance ``P = σ̂² (HᵀH)⁻¹ + diag(σ_offset²)`` with ``σ̂² = eᵀe / (N − 3)``; any ``√P_ii`` (before the
    offset) above its gate → ``'sigma_gate'``.
+
+:class:`CfarVelocityEstimator` (IQ → :class:`unrio.radar.cfar.PointCloudExtractor` → the above) adds one rule:
+DC removal empties the cloud of a radar at rest, so fewer than ``min_points`` moving points together with
+≥ ``min_points`` peaks in the chirp-mean (zero-Doppler) range profile, 10× stronger than any moving detection,
+is reported as zero velocity (σ covering the dropped zero-Doppler bins) instead of ``'too_few_points'``.
 """
 
 from __future__ import annotations
