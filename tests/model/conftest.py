@@ -71,23 +71,25 @@ class PointTrace(Trace):
         return {"depth": depth, "doppler": dop}
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def radar() -> RadarConfig:
     return preset("iq1m-indoor")
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def tiny_cfg():
     from unrio.model.config import load_model_config
 
     return load_model_config("tiny")
 
 
-@pytest.fixture
-def tiny_entries(tmp_path, radar, tiny_cfg):
+@pytest.fixture(scope="session")
+def tiny_entries(tmp_path_factory, radar, tiny_cfg):
+    """Two cached 6-frame traces (built once per session; the cache is read-only for the tests)."""
     from unrio.model.data import build_cache
 
-    return [build_cache(PointTrace(tmp_path / f"trace{k}", radar, n=6, seed=k), tiny_cfg, tmp_path / "cache",
+    tmp = tmp_path_factory.mktemp("tiny")
+    return [build_cache(PointTrace(tmp / f"trace{k}", radar, n=6, seed=k), tiny_cfg, tmp / "cache",
                         progress=False) for k in range(2)]
 
 

@@ -33,7 +33,9 @@ def test_ddp_gloo_two_ranks_identical_weights(tmp_path, tiny_entries):
     from unrio.model.config import load_model_config
     from unrio.model.network import UnrioNet
 
-    mp.spawn(_worker, args=(2, _free_port(), tiny_entries, str(tmp_path)), nprocs=2, join=True)
+    # fork: the children inherit the imported torch (spawn would re-import it: ~10 s per rank on 2 cores)
+    mp.start_processes(_worker, args=(2, _free_port(), tiny_entries, str(tmp_path)), nprocs=2, join=True,
+                       start_method="fork")
     a = torch.load(tmp_path / "rank0.pt")
     b = torch.load(tmp_path / "rank1.pt")
     torch.manual_seed(0)

@@ -31,9 +31,9 @@ def _tc(stage, branch, **kw):
     return load_train_config(stage, branch, **kw)
 
 
-@pytest.fixture
-def stage1_ckpt(tmp_path, tiny_entries):
-    return train(_tc(1, "velocity"), tmp_path / "s1", entries=tiny_entries, progress=False).checkpoint
+@pytest.fixture(scope="module")
+def stage1_ckpt(tmp_path_factory, tiny_entries):
+    return train(_tc(1, "velocity"), tmp_path_factory.mktemp("s1"), entries=tiny_entries, progress=False).checkpoint
 
 
 @pytest.mark.parametrize("branch", ["velocity", "doppler"])

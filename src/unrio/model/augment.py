@@ -47,10 +47,25 @@ def mirror_spectrum(x: torch.Tensor, dim: int, n_elements: int) -> torch.Tensor:
     return _rotate(flip_bins(x, dim), ramp.reshape(shape))
 
 
+def _flip_index(n: int) -> torch.Tensor:
+    """Gather index of :func:`flip_bins`: ``i → (n − i) mod n``."""
+    return (-torch.arange(n)) % n
+
+
+def _ramp(n_bins: int, n_elements: int) -> torch.Tensor:
+    """``exp(−j2πk(N−1)/K)`` over fftshifted bins (complex64 ``(K,)``), the phase of :func:`mirror_spectrum`."""
+    k = torch.arange(n_bins, dtype=torch.float64) - n_bins // 2
+    return torch.polar(torch.ones(n_bins, dtype=torch.float64), -2.0 * math.pi * k * (n_elements - 1) / n_bins
+                       ).to(torch.complex64)
+
+
 @dataclass(frozen=True)
 class Augment:
-    """Probabilities / spreads of the augmentations; ``n_azimuth_elements`` = virtual-array columns,
-    ``n_chirps`` = chirp loops (slow-time samples)."""
+    """Probabilities / spreads of the augmentations; ``n_azimuth_elements`` = virtual-array columns.
+
+    One call costs one gather per flipped axis and one complex multiply by a small broadcast factor
+    (amplitude × global phase × mirror ramps), so it stays cheap next to the network step.
+    """
 
     azimuth_flip: float = 0.5
     doppler_flip: float = 0.5
@@ -60,23 +75,28 @@ class Augment:
 
     def __call__(self, sample: dict, rng: np.random.Generator) -> dict:
         s = dict(sample)
-        x = s["spectrum"]  # (D, E, A, R, 2)
-        if rng.random() < self.azimuth_flip:
-            x = mirror_spectrum(x, 2, self.n_azimuth_elements)
+        z = torch.view_as_complex(s["spectrum"].contiguous())  # (D, E, A, R)
+        n_d, _, n_a, _ = z.shape
+        flip_a = rng.random() < self.azimuth_flip
+        flip_d = rng.random() < self.doppler_flip
+        gain = float(np.exp(np.clip(rng.normal() * self.amplitude_sigma, -math.log(2), math.log(2)))) \
+            if self.amplitude_sigma > 0 else 1.0
+        phi = float(rng.uniform(-math.pi, math.pi)) if self.phase_rotation else 0.0
+        factor = torch.full((1, 1, 1, 1), complex(gain * math.cos(phi), gain * math.sin(phi)), dtype=torch.complex64)
+        if flip_a:
+            z = z.index_select(2, _flip_index(n_a))
+            factor = factor * _ramp(n_a, self.n_azimuth_elements).reshape(1, 1, n_a, 1)
             v = s["v_radar"].clone()
             v[1] = -v[1]
             s["v_radar"] = v
             for key in ("depth_m", "doppler_true_mps"):
                 if key in s:
                     s[key] = flip_bins(s[key], -1)
-        if rng.random() < self.doppler_flip:
-            x = mirror_spectrum(x, 0, x.shape[0])
+        if flip_d:
+            z = z.index_select(0, _flip_index(n_d))
+            factor = factor * _ramp(n_d, n_d).reshape(n_d, 1, 1, 1)
             s["v_radar"] = -s["v_radar"]
             if "doppler_true_mps" in s:
                 s["doppler_true_mps"] = -s["doppler_true_mps"]
-        if self.amplitude_sigma > 0:
-            x = x * float(np.exp(np.clip(rng.normal() * self.amplitude_sigma, -math.log(2), math.log(2))))
-        if self.phase_rotation:
-            x = _rotate(x, torch.tensor(rng.uniform(-math.pi, math.pi), dtype=x.dtype))
-        s["spectrum"] = x
+        s["spectrum"] = torch.view_as_real(z * factor)
         return s

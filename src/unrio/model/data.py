@@ -241,7 +241,7 @@ class SpectrumDataset(Dataset):
         e, k = self.index[i]
         ent = self.entries[e]
         lab = ent.labels
-        s = {"spectrum": torch.from_numpy(np.asarray(self._spectra(e)[k], dtype=np.float32)),
+        s = {"spectrum": torch.from_numpy(np.array(self._spectra(e)[k])).float(),  # f16 → f32 in torch (SIMD)
              "v_radar": torch.from_numpy(lab["v_radar"][k].astype(np.float32)),
              "depth_m": torch.from_numpy(lab["depth_m"][k].astype(np.float32)),
              "doppler_true_mps": torch.from_numpy(lab["doppler_true_mps"][k].astype(np.float32))}

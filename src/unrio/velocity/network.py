@@ -41,12 +41,18 @@ _FAMILY = {"iq1m-indoor": "iq1m", "iq1m-outdoor": "iq1m", "coloradar": "colorada
 GRT_COV_MPS2 = 0.01
 
 
+def weight_file_name(branch: str, radar_name: str) -> str | None:
+    """File name of the shipped checkpoint for ``branch`` on ``radar_name`` (None: no family for that radar)."""
+    fam = _FAMILY.get(radar_name)
+    return f"{_WEIGHT_STEM[branch]}-{fam}.safetensors" if fam else None
+
+
 def default_weights(branch: str, radar_name: str) -> Path:
     """The shipped checkpoint for ``branch`` on radar preset ``radar_name``; :class:`ModelError` if none."""
     from unrio.resources import weights_dir
 
-    fam = _FAMILY.get(radar_name)
-    path = weights_dir() / f"{_WEIGHT_STEM[branch]}-{fam}.safetensors" if fam else None
+    name = weight_file_name(branch, radar_name)
+    path = weights_dir() / name if name else None
     if path is None or not path.is_file():
         shipped = sorted(p.name for p in weights_dir().glob("*.safetensors"))
         raise ModelError(f"{weights_dir()}: no shipped weights for branch '{branch}' on radar '{radar_name}' "

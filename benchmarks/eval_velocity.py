@@ -1,0 +1,172 @@
+"""Velocity accuracy and calibration of the learned front ends vs the CFAR/RANSAC baseline on held-out
+simulated test traces.
+
+    .venv/bin/python benchmarks/eval_velocity.py --data data/sim --out runs/eval_velocity [--weights-dir DIR]
+
+For every test trace (``<data>/<suite>/test/*``) and method it runs the estimator on every frame with ground
+truth and reports per-axis RMSE (m/s) over the frames the method answered, the share answered, and for
+the methods with a covariance: the share of per-axis errors within 1σ / 2σ and the mean Gaussian NLL of the
+per-frame σ against a constant per-axis σ fitted on training data (stored in the checkpoint after stage 3).
+Prints markdown tables and writes ``<out>/eval_velocity.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+GROUPS = {  # table row → suites
+    "forward (indoor)": ["indoor-forward"],
+    "lateral (indoor)": ["indoor-lateral"],
+    "fast, aliased (outdoor)": ["outdoor-fast"],
+    "forward (outdoor)": ["outdoor-forward"],
+    "dynamic (indoor)": ["indoor-dynamic"],
+    "coloradar handheld": ["coloradar-handheld"],
+    "coloradar longboard": ["coloradar-longboard"],
+}
+METHODS = ("unrio-velocity", "unrio-doppler", "unrio-doppler-unc", "grt", "cfar-ransac")
+
+
+def nll(err: np.ndarray, sigma: np.ndarray) -> float:
+    return float(np.mean(0.5 * (err / sigma) ** 2 + np.log(sigma) + 0.5 * math.log(2 * math.pi)))
+
+
+def make_estimators(radar, weights_dir: Path | None):
+    from unrio.velocity.network import NetworkVelocityEstimator, default_weights, weight_file_name
+    from unrio.velocity.pointcloud import CfarVelocityEstimator
+
+    out = {}
+    for branch in ("velocity", "doppler", "doppler-unc", "grt"):
+        try:
+            w = default_weights(branch, radar.name) if weights_dir is None else \
+                Path(weights_dir) / str(weight_file_name(branch, radar.name))
+            out[f"unrio-{branch}" if branch != "grt" else "grt"] = NetworkVelocityEstimator(branch, w, radar)
+        except Exception as exc:  # no weights for this radar/branch: skip the method, say so
+            print(f"  skip {branch} on {radar.name}: {exc}")
+    out["cfar-ransac"] = CfarVelocityEstimator(radar)
+    return out
+
+
+def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int = 1) -> dict:
+    from unrio.datasets.registry import open_trace
+    from unrio.velocity.measurement import VelocityMeasurement
+
+    tr = open_trace(path)
+    gt = tr.ground_truth()
+    frames = [(int(f), k) for k, f in enumerate(gt.frame_index) if tr.valid[f]][::stride]
+    v_gt = np.stack([gt.v_radar[k] for _, k in frames])
+    ests = make_estimators(tr.radar, weights_dir)
+    res = {"trace": str(path), "radar": tr.radar.name, "n": len(frames), "v_gt": v_gt.tolist(), "methods": {}}
+    for name, est in ests.items():
+        v = np.full((len(frames), 3), np.nan)
+        cov = np.full((len(frames), 3, 3), np.nan)
+        t0 = time.perf_counter()
+        if name == "cfar-ransac":
+            for j, (f, _) in enumerate(frames):
+                m = est(float(tr.radar_t_s[f]), tr.iq(f))
+                if isinstance(m, VelocityMeasurement):
+                    v[j], cov[j] = m.v_radar, m.cov
+        else:
+            for s in range(0, len(frames), batch):
+                idx = frames[s:s + batch]
+                iq = np.stack([tr.iq(f) for f, _ in idx])
+                try:
+                    p = est.predict(iq)
+                    v[s:s + len(idx)], cov[s:s + len(idx)] = p["v_radar"], p["cov"]
+                except Exception:  # a batch WLS failure: fall back to per-frame (rejections stay NaN)
+                    for j, (f, _) in enumerate(idx):
+                        m = est(float(tr.radar_t_s[f]), tr.iq(f))
+                        if isinstance(m, VelocityMeasurement):
+                            v[s + j], cov[s + j] = m.v_radar, m.cov
+        const = None
+        if hasattr(est, "meta"):
+            cal = (est.meta.get("calibration") or {}).get("constant_sigma_mps") or {}
+            key = {"unrio-velocity": "velocity", "unrio-doppler": "depth", "unrio-doppler-unc": "doppler"}.get(name)
+            const = cal.get(key)
+        res["methods"][name] = {"v": v.tolist(), "cov": cov.tolist(), "seconds": time.perf_counter() - t0,
+                                "constant_sigma": const}
+    return res
+
+
+def summarise(results: list[dict]) -> dict:
+    table = {}
+    for group, suites in GROUPS.items():
+        rows = [r for r in results if any(f"/{s}/test/" in r["trace"] for s in suites)]
+        if not rows:
+            continue
+        g = {"n_traces": len(rows), "n_frames": int(sum(r["n"] for r in rows)),
+             "speed_rms": float(np.sqrt(np.mean(np.concatenate([np.sum(np.square(r["v_gt"]), 1) for r in rows])))),
+             "v_max": None, "methods": {}}
+        for name in METHODS:
+            have = [r for r in rows if name in r["methods"]]
+            if not have:
+                continue
+            v = np.concatenate([np.asarray(r["methods"][name]["v"]) for r in have])
+            cov = np.concatenate([np.asarray(r["methods"][name]["cov"]) for r in have])
+            gt = np.concatenate([np.asarray(r["v_gt"]) for r in have])
+            ok = np.isfinite(v).all(1)
+            e = v[ok] - gt[ok]
+            m = {"answered": float(ok.mean()), "rmse_xyz": np.sqrt(np.mean(e ** 2, 0)).tolist() if ok.any() else None}
+            if name != "cfar-ransac" and ok.any():
+                sig = np.sqrt(np.clip(np.diagonal(cov[ok], axis1=1, axis2=2), 1e-12, None))
+                z = np.abs(e) / sig
+                m.update(within_1sigma=float((z < 1).mean()), within_2sigma=float((z < 2).mean()),
+                         nll_per_frame=nll(e, sig))
+                const = have[0]["methods"][name]["constant_sigma"]
+                if const is not None:
+                    m["nll_constant"] = nll(e, np.asarray(const)[None, :])
+            g["methods"][name] = m
+        table[group] = g
+    return table
+
+
+def markdown(table: dict) -> str:
+    lines = ["| traces | frames | method | RMSE x | RMSE y | RMSE z | answered | ≤1σ | ≤2σ | NLL per-frame σ | NLL constant σ |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for group, g in table.items():
+        for name, m in g["methods"].items():
+            r = m["rmse_xyz"] or [float("nan")] * 3
+
+            def f(x, p=3):
+                return "–" if x is None else f"{x:.{p}f}"
+            lines.append(f"| {group} | {g['n_frames']} | {name} | {r[0]:.3f} | {r[1]:.3f} | {r[2]:.3f} | "
+                         f"{m['answered'] * 100:.0f}% | {f(m.get('within_1sigma'), 2)} | {f(m.get('within_2sigma'), 2)} | "
+                         f"{f(m.get('nll_per_frame'), 2)} | {f(m.get('nll_constant'), 2)} |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--data", type=Path, default=Path("data/sim"))
+    ap.add_argument("--out", type=Path, default=Path("runs/eval_velocity"))
+    ap.add_argument("--weights-dir", type=Path, default=None)
+    ap.add_argument("--suites", nargs="*", default=None, help="subset of suites (default: all with a test split)")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--stride", type=int, default=1, help="evaluate every k-th frame")
+    args = ap.parse_args()
+    import torch
+
+    torch.set_num_threads(args.threads)
+    suites = args.suites or [s for ss in GROUPS.values() for s in ss]
+    traces = sorted(p for s in suites for p in (args.data / s / "test").glob(f"{s}-test-*")
+                    if (p / "_sim" / "sim.json").is_file())
+    results = []
+    for p in traces:
+        t0 = time.perf_counter()
+        results.append(run_trace(p, args.weights_dir, stride=args.stride))
+        print(f"{p.name}: {results[-1]['n']} frames, {time.perf_counter() - t0:.0f} s", flush=True)
+    table = summarise(results)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "eval_velocity.json").write_text(json.dumps({"table": table, "traces": [r["trace"] for r in results]},
+                                                            indent=1))
+    (args.out / "eval_velocity_raw.json").write_text(json.dumps(results))
+    print(markdown(table))
+
+
+if __name__ == "__main__":
+    main()
