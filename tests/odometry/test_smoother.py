@@ -371,3 +371,14 @@ def test_marginalisation_edge_cases_window_shorter_than_a_frame_or_gap(sim20, wi
     assert odo.n_recovered == 0 and odo.n_rejected == 0
     assert odo.n_window_keys <= 3 * (int(window_s / FRAME_S) + 2)
     assert np.linalg.norm(st.p_world_body - s.p[259]) < 0.3
+
+
+def test_no_imu_at_all_coasts_at_constant_velocity():
+    odo = Odometry(PoseGraphConfig(mode="3d"), T_BR)
+    v = np.array([1.0, 0.0, 0.0])
+    odo.initialize(0.0, np.eye(3), v, np.zeros(3), gyro_bias_sigma=1e-4)
+    for k in range(1, 21):
+        st = odo.step(None, None, 0.05 * k)
+    assert odo.n_imu_missing == 20 and odo.n_recovered == 0
+    np.testing.assert_allclose(st.p_world_body, [1.0, 0.0, 0.0], atol=1e-6)
+    np.testing.assert_allclose(st.v_world, v, atol=1e-6)

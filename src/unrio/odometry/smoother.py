@@ -40,10 +40,12 @@ import numpy as np
 from gtsam.symbol_shorthand import B, V, X
 from pydantic import BaseModel, ConfigDict, Field
 
+from unrio.constants import GRAVITY_MPS2
 from unrio.datasets.trace import ImuSamples
 from unrio.errors import EstimationError
 from unrio.odometry.factors import radar_velocity_factor, world_velocity_prior
-from unrio.odometry.imu import ImuParams, imu_params, preintegration_params, static_bias_sigmas, static_init
+from unrio.odometry.imu import ImuParams, preintegration_params, static_bias_sigmas, static_init
+from unrio.odometry.imu import imu_params as _imu_preset
 from unrio.odometry.state import State
 from unrio.velocity.measurement import Rejection, VelocityMeasurement
 
@@ -111,13 +113,13 @@ class Odometry:
     """
 
     def __init__(self, config: PoseGraphConfig | None = None, T_body_radar: np.ndarray | None = None,
-                 imu_params_: ImuParams | None = None):
+                 imu_params: ImuParams | None = None):
         self.config = config or PoseGraphConfig()
         self.T_body_radar = np.eye(4) if T_body_radar is None else np.asarray(T_body_radar, dtype=float)
         if self.T_body_radar.shape != (4, 4):
             raise EstimationError(f"Odometry: field 'T_body_radar': expected (4, 4), found "
                                   f"{self.T_body_radar.shape}")
-        self.imu_params = imu_params_ or imu_params(self.config.imu_preset)
+        self.imu_params = imu_params or _imu_preset(self.config.imu_preset)
         c = self.config
         self._pim_params = preintegration_params(self.imu_params, combined=c.combined_imu)
         sa = c.prior_acc_bias_sigma or self.imu_params.acc_bias_initial_sigma
@@ -141,6 +143,7 @@ class Odometry:
         self.n_recovered = 0
         self.n_init_frames = 0
         self.n_measurements = 0
+        self.n_imu_missing = 0
         self.rejections: list[Rejection] = []
         self.recoveries: list[tuple[float, str]] = []
         # IMU buffer: samples not yet integrated (t > self._t_int); held = last integrated sample
@@ -293,8 +296,11 @@ class Odometry:
             gyr_i = np.vstack([self._held[2], gyr_i])
         pim = (gtsam.PreintegratedCombinedMeasurements(self._pim_params, self._last.bias)
                if self.config.combined_imu else gtsam.PreintegratedImuMeasurements(self._pim_params, self._last.bias))
-        if ts_i.size == 0:
-            raise EstimationError("Odometry: field 'imu': expected IMU samples before the first frame, found none")
+        if ts_i.size == 0:  # no IMU at all yet: hold "no acceleration, no rotation" at the last state
+            R_wb = self._last.pose.rotation().matrix()
+            f = R_wb.T @ np.array([0.0, 0.0, GRAVITY_MPS2]) + self._last.bias.accelerometer()
+            ts_i, acc_i, gyr_i = np.array([t0]), f[None], np.asarray(self._last.bias.gyroscope())[None]
+            self.n_imu_missing += 1
         knots = np.unique(np.r_[t0, ts[(ts > t0) & (ts < t1)], t1])
         # linear interpolation of the 6 channels at the knots (clamped: held value beyond the data)
         AG = np.hstack([acc_i, gyr_i])
