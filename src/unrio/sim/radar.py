@@ -127,20 +127,28 @@ def beat_signal(cfg: RadarConfig, ranges_m: np.ndarray, dirs: np.ndarray, amps: 
     if N == 0:
         return np.zeros(cfg.iq_shape, np.complex64)
     tau = 2.0 * np.asarray(ranges_m, np.float64) / C_MPS
-    ws = _cis(cfg.start_frequency_hz * tau)  # (L, T, N) slow-time (Doppler) phase
     vp = cfg.antenna.virtual_positions()  # (T, R, 2) (az, el) in λ/2 units
     ant = 0.5 * (vp[..., 0, None] * dirs[None, None, :, 1] - vp[..., 1, None] * dirs[None, None, :, 2])
     wa = _cis(ant) * np.asarray(amps).astype(np.complex64)[None, None, :]  # (T, R, N)
     if channel_gain is not None:
         wa *= np.asarray(channel_gain, np.complex64)[:, :, None]
-    W = ws[:, :, None, :] * wa[None]  # (L, T, R, N)
     nb = n_blocks or auto_blocks(cfg, ranges_m)
     lb = L // nb
+    # The exact phase is 2π(f0·τ_c + S·τ_c·t_s). Within a block the fast-time factor uses the block-mean
+    # delay τ̄; the per-chirp remainder S·(τ_c − τ̄)·t_s is carried on the slow-time factor at the centre of
+    # the ADC window, S·(τ_c − τ̄)·t_mid, so the chirp-to-chirp phase advances at the carrier of the window
+    # centre (f0 + S·t_mid, as RadarConfig.wavelength_m assumes) with no jump between blocks. What is left,
+    # S·(τ_c − τ̄)·(t_s − t_mid), is range migration within a block (≤ ¼ bin by auto_blocks).
+    t_mid = cfg.adc_start_time_s + 0.5 * cfg.sampling_time_s
     out = np.empty((L, T, R, S), np.complex64)
     for b in range(nb):
         sl = slice(b * lb, (b + 1) * lb)
-        F = _fast_time(cfg, tau[sl].mean(axis=(0, 1)))
-        out[sl] = (W[sl].reshape(-1, N) @ F).reshape(lb, T, R, S)
+        tau_bar = tau[sl].mean(axis=(0, 1))  # (N,)
+        ws = _cis(cfg.start_frequency_hz * tau[sl]
+                  + cfg.frequency_slope_hz_per_s * (tau[sl] - tau_bar) * t_mid)  # (lb, T, N) slow time
+        W = ws[:, :, None, :] * wa[None]  # (lb, T, R, N)
+        F = _fast_time(cfg, tau_bar)
+        out[sl] = (W.reshape(-1, N) @ F).reshape(lb, T, R, S)
     return out
 
 
