@@ -19,13 +19,15 @@ def register(app: typer.Typer) -> None:
         weights: list[str] = typer.Option(None, "--weights", help="Network weights (default: shipped)."),
         workers: int = typer.Option(2, "--workers", help="Parallel simulator processes (1 = frame-level progress)."),
         progress: bool = typer.Option(True, "--progress/--no-progress"),
+        random_model: str = typer.Option("cpu", "--random-model", hidden=True,
+                                         help="Model preset behind --weights random (timing checks)."),
     ) -> None:
         """Simulate forward, lateral, fast (aliased) and dynamic traces; run every method; report."""
         from unrio.cli.run import parse_weights
         from unrio.eval.demo import run_demo
 
         res = run_demo(out, duration_s=duration, methods=method, weights=parse_weights(weights), workers=workers,
-                       progress=progress, echo=typer.echo)
+                       progress=progress, random_model=random_model, echo=typer.echo)
         typer.echo("")
         typer.echo(res.evaluation.table.to_markdown())
         typer.echo("")

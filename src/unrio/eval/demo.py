@@ -78,7 +78,7 @@ def simulate_traces(jobs, out_dir: Path, *, duration_s: float, seed: int = 0, wo
 
 def run_demo(out_dir: str | Path = "unrio-demo", *, duration_s: float = 20.0, methods="all", weights=None,
              workers: int = 2, progress: bool = True, seed: int = 0, jobs=DEMO_TRACES,
-             echo=print) -> DemoResult:
+             random_model: str = "cpu", echo=print) -> DemoResult:
     """Simulate, run every method (one pass per trace), evaluate, plot, and write ``report.md``."""
     from unrio.eval.report import evaluate_runs, write_report
     from unrio.pipeline import PipelineConfig, resolve_methods, run_methods
@@ -92,7 +92,7 @@ def run_demo(out_dir: str | Path = "unrio-demo", *, duration_s: float = 20.0, me
                              progress=progress)
     wall["simulate_s"] = time.perf_counter() - t0
     specs = resolve_methods(methods)
-    cfg = PipelineConfig(mode="2d", weights=weights, seed=seed)
+    cfg = PipelineConfig(mode="2d", weights=weights, seed=seed, random_model=random_model)
     echo(f"[2/3] running {len(specs)} methods ({', '.join(s.name for s in specs)}) on each trace")
     t1 = time.perf_counter()
     for tr in traces:
