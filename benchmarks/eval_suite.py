@@ -79,10 +79,13 @@ def _run_one(args):
 
 
 def _run_all(traces, specs, runs, cfg, workers):
+    _run_jobs([(t, specs, runs, cfg.model_dump_json()) for t in traces], workers, f"run {len(specs)} methods")
+
+
+def _run_jobs(jobs, workers, desc="run"):
     from tqdm.auto import tqdm
 
-    jobs = [(t, specs, runs, cfg.model_dump_json()) for t in traces]
-    with tqdm(total=len(jobs), desc=f"run {len(specs)} methods", unit="trace") as bar:
+    with tqdm(total=len(jobs), desc=desc, unit="trace") as bar:
         if workers <= 1:
             for j in jobs:
                 tr, dt, bad = _run_one(j)
@@ -93,6 +96,21 @@ def _run_all(traces, specs, runs, cfg, workers):
                 for tr, dt, bad in ex.map(_run_one, jobs):
                     bar.update(1)
                     bar.write(f"  {Path(tr).name}: {dt:.0f} s" + (f"  failed: {bad}" if bad else ""))
+
+
+def _fit_one(args):
+    traces, cfg_json, max_frames = args
+    import torch
+
+    from unrio.eval.ablation import fit_constants
+    from unrio.pipeline import PipelineConfig
+
+    torch.set_num_threads(1)
+    try:
+        return fit_constants(traces, PipelineConfig.model_validate_json(cfg_json), max_frames=max_frames,
+                             progress=False), None
+    except Exception as exc:  # noqa: BLE001 - e.g. no weights for this radar: reported, arms skipped
+        return None, f"{type(exc).__name__}: {exc}"
 
 
 def _cfg(a, mode="2d"):
@@ -114,29 +132,32 @@ def phase_classical(a):
 
 
 def phase_network(a):
-    from unrio.eval.ablation import ablation_specs, fit_constants
+    from unrio.eval.ablation import ablation_specs
     from unrio.eval.tables import json_clean
     from unrio.pipeline import resolve_methods
 
     m = _manifest(a)
-    cfg = _cfg(a)
+    cfg, ccfg = _cfg(a), _cfg(a, COLO_MODE)
     t0 = time.perf_counter()
-    const = fit_constants(m["train"], cfg, max_frames=a.fit_frames)
-    (a.out / "constants.json").write_text(json.dumps(json_clean(const.to_dict()), indent=2))
-    print(f"fitted ablation constants in {time.perf_counter() - t0:.0f} s")
-    specs = resolve_methods(list(NETWORK))
-    names = {s.name for s in specs}
-    specs += [s for s in ablation_specs(const, include_base=False) if s.name not in names]
-    _run_all(m["test"], specs, a.out / "runs", cfg, a.workers)
+    fits = [(m["train"], cfg.model_dump_json(), a.fit_frames)]
     if not a.skip_colo:
-        try:
-            cc = fit_constants(m["colo_train"], cfg, max_frames=a.fit_frames)
-            (a.out / "constants-coloradar.json").write_text(json.dumps(json_clean(cc.to_dict()), indent=2))
-            cspecs = resolve_methods(list(NETWORK)) + ablation_specs(cc, include_base=False)
-        except Exception as exc:  # noqa: BLE001 - e.g. no coloradar weights: network methods fail per trace
-            print(f"coloradar constants not fitted: {exc}")
-            cspecs = resolve_methods(list(NETWORK))
-        _run_all(m["colo_test"], cspecs, a.out / "runs-coloradar", _cfg(a, COLO_MODE), a.workers)
+        fits.append((m["colo_train"], ccfg.model_dump_json(), a.fit_frames))
+    with ProcessPoolExecutor(max_workers=max(1, min(a.workers, len(fits)))) as ex:
+        consts = list(ex.map(_fit_one, fits))
+    print(f"fitted ablation constants in {time.perf_counter() - t0:.0f} s")
+    jobs = []
+    for (const, err), (traces, c, runs, fname) in zip(
+            consts, [(m["test"], cfg, "runs", "constants.json"),
+                     (m["colo_test"], ccfg, "runs-coloradar", "constants-coloradar.json")], strict=False):
+        specs = resolve_methods(list(NETWORK))
+        if const is not None:
+            (a.out / fname).write_text(json.dumps(json_clean(const.to_dict()), indent=2))
+            names = {s.name for s in specs}
+            specs += [s for s in ablation_specs(const, include_base=False) if s.name not in names]
+        else:
+            print(f"{fname}: constants not fitted ({err}); ablation arms skipped")
+        jobs += [(t, specs, a.out / runs, c.model_dump_json()) for t in traces]
+    _run_jobs(jobs, a.workers, "network methods + ablation arms")
     print(f"network methods + ablation arms in {time.perf_counter() - t0:.0f} s")
 
 
