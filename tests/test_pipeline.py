@@ -176,3 +176,22 @@ def test_cli_evaluate_prints_table_and_writes_report(runs, tiny, tmp_path):
     assert r.exit_code == 0, r.output
     assert f"| {tiny.meta.name} |" in r.output and "RPE wins" in r.output
     assert (tmp_path / "ev" / "report.md").is_file() and (tmp_path / "ev" / "results.csv").is_file()
+
+
+@pytest.mark.parametrize("method", ["unrio-velocity", "unrio-doppler", "grt"])
+def test_shipped_weights_load_and_run(tiny, tmp_path, method):
+    """With the shipped weights (when present) each network method runs; quality is not asserted here."""
+    from unrio.errors import ModelError
+    from unrio.pipeline import METHODS, PipelineConfig, run_methods
+
+    branch = METHODS[method].frontend.split(":", 1)[1]
+    try:
+        from unrio.velocity.network import default_weights
+
+        default_weights(branch, tiny.radar.name)
+    except (ImportError, ModelError) as exc:
+        pytest.skip(f"no shipped weights yet: {exc}")
+    res = run_methods(tiny, [method], tmp_path, progress=False, config=PipelineConfig(max_frames=50))
+    r = res[method]
+    assert r.ok, r.error
+    assert r.metrics["n_measurements"] > 0
