@@ -267,6 +267,7 @@ def phase_report(a):
         f"Network weights: {weights_note}", "",
         "## Per-trace APE / RPE", "", table.to_markdown(), "",
         "## Claims checked on this table", "", *claims, "",
+        *(["## Reading the results", "", a.notes.read_text().strip(), ""] if a.notes else []),
         "## Velocity-level metrics", "", velocity_markdown(vel), "",
         "## Uncertainty ablation (paper Table III)", "", ablation_markdown(ab_cols), "", *consts, "",
         "## Runtime", "", bench_markdown(rt) if rt else "(skipped)", "",
@@ -327,6 +328,7 @@ def main(argv=None):
     p.add_argument("--skip-colo", action="store_true")
     p.add_argument("--docs", action="store_true", help="copy the trajectory figure to docs/trajectories.png")
     p.add_argument("--results", type=Path, default=None)
+    p.add_argument("--notes", type=Path, default=None, help="Markdown commentary to include in the report")
     a = p.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
     phases = ["simulate", "classical", "network", "report"] if a.phase == "all" else [a.phase]
