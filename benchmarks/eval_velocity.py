@@ -36,23 +36,28 @@ def nll(err: np.ndarray, sigma: np.ndarray) -> float:
     return float(np.mean(0.5 * (err / sigma) ** 2 + np.log(sigma) + 0.5 * math.log(2 * math.pi)))
 
 
-def make_estimators(radar, weights_dir: Path | None):
+def make_estimators(radar, weights_dir: Path | None, methods=METHODS):
     from unrio.velocity.network import NetworkVelocityEstimator, default_weights, weight_file_name
     from unrio.velocity.pointcloud import CfarVelocityEstimator
 
     out = {}
     for branch in ("velocity", "doppler", "doppler-unc", "grt"):
+        if (f"unrio-{branch}" if branch != "grt" else "grt") not in methods:
+            continue
         try:
             w = default_weights(branch, radar.name) if weights_dir is None else \
                 Path(weights_dir) / str(weight_file_name(branch, radar.name))
             out[f"unrio-{branch}" if branch != "grt" else "grt"] = NetworkVelocityEstimator(branch, w, radar)
         except Exception as exc:  # no weights for this radar/branch: skip the method, say so
             print(f"  skip {branch} on {radar.name}: {exc}")
-    out["cfar-ransac"] = CfarVelocityEstimator(radar)
+    if "cfar-ransac" in methods:
+        out["cfar-ransac"] = CfarVelocityEstimator(radar)
     return out
 
 
-def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int = 1) -> dict:
+def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int = 1, methods=METHODS,
+              raw_dir: Path | None = None) -> dict:
+    """Run ``methods`` on one trace; per-(trace, method) results are kept in ``raw_dir`` and reused."""
     from unrio.datasets.registry import open_trace
     from unrio.velocity.measurement import VelocityMeasurement
 
@@ -60,8 +65,15 @@ def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int
     gt = tr.ground_truth()
     frames = [(int(f), k) for k, f in enumerate(gt.frame_index) if tr.valid[f]][::stride]
     v_gt = np.stack([gt.v_radar[k] for _, k in frames])
-    ests = make_estimators(tr.radar, weights_dir)
     res = {"trace": str(path), "radar": tr.radar.name, "n": len(frames), "v_gt": v_gt.tolist(), "methods": {}}
+    todo = []
+    for name in methods:
+        f = raw_dir / f"{path.name}__{name}__s{stride}.json" if raw_dir else None
+        if f is not None and f.is_file():
+            res["methods"][name] = json.loads(f.read_text())
+        else:
+            todo.append(name)
+    ests = make_estimators(tr.radar, weights_dir, todo) if todo else {}
     for name, est in ests.items():
         v = np.full((len(frames), 3), np.nan)
         cov = np.full((len(frames), 3, 3), np.nan)
@@ -89,7 +101,9 @@ def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int
             key = {"unrio-velocity": "velocity", "unrio-doppler": "depth", "unrio-doppler-unc": "doppler"}.get(name)
             const = cal.get(key)
         res["methods"][name] = {"v": v.tolist(), "cov": cov.tolist(), "seconds": time.perf_counter() - t0,
-                                "constant_sigma": const}
+                                "constant_sigma": const, "weights": str(getattr(est, "weights", ""))}
+        if raw_dir is not None:
+            (raw_dir / f"{path.name}__{name}__s{stride}.json").write_text(json.dumps(res["methods"][name]))
     return res
 
 
@@ -148,6 +162,8 @@ def main() -> None:
     ap.add_argument("--suites", nargs="*", default=None, help="subset of suites (default: all with a test split)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--stride", type=int, default=1, help="evaluate every k-th frame")
+    ap.add_argument("--methods", nargs="*", default=list(METHODS), help=f"subset of {METHODS}")
+    ap.add_argument("--fresh", action="store_true", help="ignore per-(trace, method) results kept in OUT/raw")
     args = ap.parse_args()
     import torch
 
@@ -155,16 +171,20 @@ def main() -> None:
     suites = args.suites or [s for ss in GROUPS.values() for s in ss]
     traces = sorted(p for s in suites for p in (args.data / s / "test").glob(f"{s}-test-*")
                     if (p / "_sim" / "sim.json").is_file())
+    raw = args.out / "raw"
+    if args.fresh and raw.is_dir():
+        for f in raw.glob("*.json"):
+            f.unlink()
+    raw.mkdir(parents=True, exist_ok=True)
     results = []
     for p in traces:
         t0 = time.perf_counter()
-        results.append(run_trace(p, args.weights_dir, stride=args.stride))
+        results.append(run_trace(p, args.weights_dir, stride=args.stride, methods=args.methods, raw_dir=raw))
         print(f"{p.name}: {results[-1]['n']} frames, {time.perf_counter() - t0:.0f} s", flush=True)
     table = summarise(results)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "eval_velocity.json").write_text(json.dumps({"table": table, "traces": [r["trace"] for r in results]},
                                                             indent=1))
-    (args.out / "eval_velocity_raw.json").write_text(json.dumps(results))
     print(markdown(table))
 
 

@@ -28,8 +28,14 @@ def test_velocity_head_positive_speed_unit_direction():
     assert (s >= 0).all()
     assert torch.allclose(n.norm(dim=-1), torch.ones(64), atol=1e-5)
     assert torch.allclose(v, s[:, None] * n)
-    v2, s2, _ = VelocityHead(16, 16, "square")(torch.randn(8, 16))
-    assert (s2 >= 0).all() and v2.shape == (8, 3)
+    for speed in ("square", "abs"):
+        v2, s2, _ = VelocityHead(16, 16, speed)(torch.randn(8, 16))
+        assert (s2 >= 0).all() and v2.shape == (8, 3)
+    # the default |y0| speed keeps a unit gradient where softplus has died
+    y0 = torch.tensor([-8.0], requires_grad=True)
+    (g,) = torch.autograd.grad(y0.abs().sum(), y0)
+    (g_sp,) = torch.autograd.grad(torch.nn.functional.softplus(y0).sum(), y0)
+    assert abs(float(g)) == 1.0 and float(g_sp) < 1e-3
     lv = LogVarHead(16, 16, -12, 6)(torch.randn(8, 16) * 100).detach()
     assert lv.shape == (8, 3) and float(lv.min()) > -12 and float(lv.max()) < 6
 

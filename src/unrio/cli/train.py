@@ -31,6 +31,9 @@ def register(app: typer.Typer) -> None:
         threads: int = typer.Option(None, "--threads", help="torch CPU threads."),
         bf16: str = typer.Option(None, "--bf16", help="auto | on | off (autocast)."),
         cache: Path = typer.Option(Path("cache/spectra"), "--cache", help="Spectrum cache folder."),
+        model_set: list[str] = typer.Option(None, "--model-set",
+                                            help="KEY=VALUE shape-preserving model-config change with --init "
+                                                 "(e.g. speed=abs)."),
     ) -> None:
         """Train one stage; prints the final validation metrics and the checkpoint path."""
         import json
@@ -39,8 +42,10 @@ def register(app: typer.Typer) -> None:
         from unrio.model.train import load_train_config, train
 
         logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+        overrides = dict(kv.split("=", 1) for kv in (model_set or []))
         cfg = load_train_config(stage, branch, config, preset=preset, epochs=epochs, batch=batch, lr=lr,
-                                max_minutes=max_minutes, seed=seed, threads=threads, bf16=bf16)
+                                max_minutes=max_minutes, seed=seed, threads=threads, bf16=bf16,
+                                model_overrides=overrides or None)
         res = train(cfg, out, data=[str(p) for p in data], val_data=[str(p) for p in val] if val else None,
                     init=init, resume=resume, cache_root=cache)
         typer.echo(json.dumps({"checkpoint": str(res.checkpoint), "steps": res.steps,

@@ -57,8 +57,11 @@ class ModelConfig(BaseModel):
     doppler_uncertainty: bool = True
     log_var_min: float = -12.0
     log_var_max: float = 6.0
-    #: velocity-head speed parameterisation: ``square`` (GRT: s = y0²) or ``softplus``
-    speed: Literal["square", "softplus"] = "softplus"
+    #: velocity-head speed parameterisation: ``abs`` (s = |y0|), ``square`` (GRT: s = y0²) or ``softplus``.
+    #: softplus "dies": once a frame's y0 goes very negative (the speed is first pulled to 0 while the
+    #: direction is still wrong) its gradient is exp(y0) ≈ 0 and that motion is never learned (measured: the
+    #: cpu preset predicted 0 m/s on every lateral frame after stage 2); |y0| keeps a unit gradient.
+    speed: Literal["abs", "square", "softplus"] = "abs"
     #: DC removal / TDM compensation / windows of the front end (angle sizes and crop come from above)
     dc_removal: bool = True
     tdm_compensation: bool = True

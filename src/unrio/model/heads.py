@@ -27,18 +27,23 @@ def mlp(d_in: int, hidden: int, d_out: int, dropout: float = 0.0) -> nn.Sequenti
 class VelocityHead(nn.Module):
     """Readout ``(B, d)`` → velocity ``(B, 3)`` in units of v_max as ``v = s·n``.
 
-    The MLP emits 4 numbers ``y``; speed ``s = softplus(y0)`` (or GRT's ``y0²``) ≥ 0, direction
+    The MLP emits 4 numbers ``y``; speed ``s = |y0|`` (or ``softplus(y0)``, or GRT's ``y0²``) ≥ 0, direction
     ``n = y[1:] / ‖y[1:]‖`` (unit). Returns ``(v, s, n)``.
     """
 
-    def __init__(self, d_model: int, hidden: int, speed: str = "softplus", dropout: float = 0.0):
+    def __init__(self, d_model: int, hidden: int, speed: str = "abs", dropout: float = 0.0):
         super().__init__()
         self.net = mlp(d_model, hidden, 4, dropout)
         self.speed = speed
 
     def forward(self, readout: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         y = self.net(readout).float()
-        s = F.softplus(y[:, 0]) if self.speed == "softplus" else y[:, 0] ** 2
+        if self.speed == "softplus":
+            s = F.softplus(y[:, 0])
+        elif self.speed == "square":
+            s = y[:, 0] ** 2
+        else:
+            s = y[:, 0].abs()
         n = y[:, 1:] / torch.linalg.vector_norm(y[:, 1:], dim=-1, keepdim=True).clamp_min(1e-6)
         return s[:, None] * n, s, n
 

@@ -26,7 +26,13 @@ def encode_spectrum(spectrum: torch.Tensor, encoding: str) -> torch.Tensor:
     """Per-bin real features of a complex cube given as ``(…, 2)`` (re, im) → ``(…, C)`` float.
 
     ``log_phase`` (paper, C=3): ``(log10(|X|/m + 1e-3), sin∠X, cos∠X)``; ``grt`` (GRT, C=2):
-    ``(sqrt(|X|/m), ∠X mod 2π)``; ``m`` = mean |X| over the frame's ``(D, E, A, R)`` bins.
+    ``(sqrt(|X|/m), (∠X mod 2π) − π)``; ``m`` = mean |X| over the frame's ``(D, E, A, R)`` bins.
+
+    The GRT phase keeps GRT's cut at ∠X = 0 (the discontinuity the paper avoids) but is shifted to zero
+    mean: with GRT's bias-free patch projection the raw [0, 2π) channel adds the same large vector to every
+    token, and at CPU training budgets the readout token then attends uniformly and the velocity head
+    collapses to a constant (measured: readout spread 0.03 vs 0.76 for log_phase). The shift equals a
+    fixed token bias, i.e. GRT's encoding with a bias term.
     """
     if spectrum.shape[-1] != 2 or spectrum.dim() < 5:
         raise ModelError(f"encode_spectrum: field 'spectrum': expected (B, D, E, A, R, 2) (re, im), found "
@@ -40,7 +46,7 @@ def encode_spectrum(spectrum: torch.Tensor, encoding: str) -> torch.Tensor:
         safe = mag.clamp_min(1e-20)
         return torch.stack([torch.log10(mag_n + LOG_FLOOR), im / safe, re / safe], dim=-1)
     if encoding == "grt":
-        ang = torch.remainder(torch.atan2(im, re), 2 * math.pi)
+        ang = torch.remainder(torch.atan2(im, re), 2 * math.pi) - math.pi
         return torch.stack([torch.sqrt(mag_n), ang], dim=-1)
     raise ModelError(f"encode_spectrum: field 'encoding': expected 'log_phase' or 'grt', found {encoding!r}")
 

@@ -106,6 +106,9 @@ class TrainConfig(BaseModel):
     #: the GRT baseline's loss: NRDK's sqrt(‖e‖² + 1) (``grt``) or the UNRIO L1 (``l1``)
     grt_loss: Literal["grt", "l1"] = "grt"
     log_every: int = 10
+    #: model-config fields to change when starting from ``init`` — only ones that keep every tensor's shape
+    #: (``speed``, ``dropout``, ``log_var_min``/``log_var_max``)
+    model_overrides: dict = Field(default_factory=dict)
 
 
 TRAINABLE: dict[tuple[int, str], tuple[str, ...]] = {
@@ -253,6 +256,14 @@ def build_model(cfg: TrainConfig, init: str | Path | None) -> tuple[UnrioNet, di
     checkpoint ``init`` (architecture unchanged — what transfer to another radar preset relies on)."""
     if init is not None:
         model, meta = load_checkpoint(init)
+        if cfg.model_overrides:
+            bad = set(cfg.model_overrides) - {"speed", "dropout", "log_var_min", "log_var_max"}
+            if bad:
+                raise ConfigError(f"train: field 'model_overrides': expected shape-preserving keys (speed, dropout, "
+                                  f"log_var_min, log_var_max), found {sorted(bad)}")
+            sd = model.state_dict()
+            model = UnrioNet(ModelConfig(**{**model.cfg.model_dump(), **cfg.model_overrides}))
+            model.load_state_dict(sd)
         want_grt = cfg.branch == "grt"
         if want_grt != (model.cfg.encoding == "grt" and not model.cfg.uncertainty):
             raise ModelError(f"{init}: field 'branch': expected a {'GRT' if want_grt else 'UNRIO'} checkpoint for "

@@ -38,21 +38,26 @@ if [[ "${1:-all}" == all || "${1:-}" == iq1m ]]; then
   stage s1-unrio --stage 1 --branch velocity "${IQ1M[@]}" --max-minutes 10 &
   stage s1-grt --stage 1 --branch grt "${IQ1M[@]}" --max-minutes 10 &
   wait
-  # stage 2: velocity, Doppler, GRT velocity
-  stage s2-velocity --stage 2 --branch velocity "${IQ1M[@]}" --init "$RUNS/s1-unrio/model.safetensors" --max-minutes 12 &
+  # stage 2: velocity (first 12 min with the softplus speed, which died on lateral frames, then 10 min more
+  # with s = |y0| — exactly what produced the shipped model), Doppler, GRT velocity
+  stage s2-velocity --stage 2 --branch velocity "${IQ1M[@]}" --init "$RUNS/s1-unrio/model.safetensors" \
+    --model-set speed=softplus --max-minutes 12 &
   stage s2-doppler --stage 2 --branch doppler "${IQ1M[@]}" --init "$RUNS/s1-unrio/model.safetensors" --max-minutes 12 &
-  stage s2-grt --stage 2 --branch grt "${IQ1M[@]}" --init "$RUNS/s1-grt/model.safetensors" --max-minutes 12 &
+  stage s2-grt --stage 2 --branch grt "${IQ1M[@]}" --init "$RUNS/s1-grt/model.safetensors" --model-set speed=abs \
+    --max-minutes 12 &
   wait
+  stage s2b-velocity --stage 2 --branch velocity "${IQ1M[@]}" --init "$RUNS/s2-velocity/model.safetensors" \
+    --model-set speed=abs --max-minutes 10 &
   # stage 3: uncertainty calibration
-  stage s3-velocity --stage 3 --branch velocity "${IQ1M[@]}" --init "$RUNS/s2-velocity/model.safetensors" --max-minutes 3 &
   stage s3-doppler --stage 3 --branch doppler "${IQ1M[@]}" --init "$RUNS/s2-doppler/model.safetensors" --max-minutes 3 &
   wait
+  stage s3b-velocity --stage 3 --branch velocity "${IQ1M[@]}" --init "$RUNS/s2b-velocity/model.safetensors" --max-minutes 3
 fi
 if [[ "${1:-all}" == all || "${1:-}" == coloradar ]]; then
   cache "$CACHE" $(printf '%s\n' "${COL[@]}" | grep -v -- --data)
   # transfer onto the coloradar preset: stage 2 then stage 3, architecture unchanged
   TC=(--config configs/train/transfer-coloradar.yaml)
-  stage col-s2-velocity --stage 2 --branch velocity "${COL[@]}" "${TC[@]}" --init "$RUNS/s3-velocity/model.safetensors" --max-minutes 6 &
+  stage col-s2-velocity --stage 2 --branch velocity "${COL[@]}" "${TC[@]}" --init "$RUNS/s3b-velocity/model.safetensors" --max-minutes 6 &
   stage col-s2-doppler --stage 2 --branch doppler "${COL[@]}" "${TC[@]}" --init "$RUNS/s3-doppler/model.safetensors" --max-minutes 6 &
   wait
   stage col-s3-velocity --stage 3 --branch velocity "${COL[@]}" --init "$RUNS/col-s2-velocity/model.safetensors" --max-minutes 2 &
@@ -66,7 +71,7 @@ from pathlib import Path
 from unrio.model.checkpoint import load_checkpoint, read_metadata, save_checkpoint
 from unrio.resources import weights_dir
 runs = Path(sys.argv[1])
-for run, name in [("s3-velocity", "unrio-velocity-iq1m"), ("s3-doppler", "unrio-doppler-iq1m"),
+for run, name in [("s3b-velocity", "unrio-velocity-iq1m"), ("s3-doppler", "unrio-doppler-iq1m"),
                   ("s2-grt", "grt-iq1m"), ("col-s3-velocity", "unrio-velocity-coloradar"),
                   ("col-s3-doppler", "unrio-doppler-coloradar")]:
     src = runs / run / "model.safetensors"
