@@ -117,6 +117,7 @@ def bench_runtime(radar_names=("iq1m-indoor",), branches=("doppler", "velocity")
     import torch
     from tqdm.auto import tqdm
 
+    from unrio.errors import ModelError
     from unrio.radar.config import preset
 
     if threads:
@@ -127,7 +128,13 @@ def bench_runtime(radar_names=("iq1m-indoor",), branches=("doppler", "velocity")
     for r, b, d in tqdm(jobs, desc="bench", unit="config", disable=not progress):
         cfg = preset(r)
         w = weights.get(b) if isinstance(weights, dict) else weights
-        fft, net, wpath = bench_network(cfg, b, d, w, n=n, warmup=warmup, device=device, random_model=random_model)
+        try:
+            fft, net, wpath = bench_network(cfg, b, d, w, n=n, warmup=warmup, device=device,
+                                            random_model=random_model)
+        except ModelError:  # no trained weights for this radar: same architecture, same cost
+            fft, net, wpath = bench_network(cfg, b, d, "random", n=n, warmup=warmup, device=device,
+                                            random_model=random_model)
+            wpath = f"random {random_model} (no trained weights for {r})"
         if r not in be_cache:
             be_cache[r] = bench_backend(cfg, n=max(20, n))
         rep.rows.append(StageTimes(r, b, d, fft, net, be_cache[r], 1e3 * cfg.frame_period_s, wpath))
@@ -155,7 +162,9 @@ def runtime_markdown(rep: RuntimeReport) -> str:
         body.append(["", "", "**Total**", *cells(lambda x: f"**{x.total_ms:.2f}**")])
         body.append(["", "", f"share of {period:.0f} ms frame",
                      *cells(lambda x, p=period: f"{100 * x.total_ms / p:.0f} %")])
+    notes = sorted({f"{r.radar}: {r.weights}" for r in rep.rows if r.weights.startswith("random")})
     return markdown_table(head, body, align="lrl" + "r" * (len(head) - 3)) + (
+        ("\n\nTimed with randomly initialised weights (identical cost): " + "; ".join(notes) if notes else "") + (
         f"\n\nPer-frame median, batch 1, {rep.device} ({rep.cpu}, {rep.threads} torch thread(s)). FFT = torch "
         f"spectrum front end (fp32); Network = transformer + read-out (Doppler: WLS); PGO = one fixed-lag "
-        f"pose-graph step (3 s window, 2-D).")
+        f"pose-graph step (3 s window, 2-D)."))
