@@ -140,9 +140,23 @@ class ResultTable:
                   "`fail` = the method failed on the trace; `—` = undefined (path shorter than one RPE segment)."
                   + (" " + ", ".join(label(m) for m in self.methods if m not in self.ranked_methods)
                      + " is a reference (not ranked)." if len(self.ranked_methods) < len(self.methods) else "")]
+        fails = self.failure_reasons()
+        if fails:
+            lines += ["", "Failures: " + "; ".join(f"{label(m)} on {n} trace(s) — {why}"
+                                                   for m, (n, why) in fails.items())]
         if summary:
             lines += ["", self.summary_markdown(digits)]
         return "\n".join(lines)
+
+    def failure_reasons(self, width: int = 140) -> dict[str, tuple[int, str]]:
+        """``{method: (n failed, first error, shortened)}`` for methods that failed somewhere."""
+        out = {}
+        for m in self.methods:
+            errs = [r.cells[m].error or "failed" for r in self.rows if m in r.cells and r.cells[m].failed]
+            if errs:
+                e = " ".join(errs[0].split())
+                out[m] = (len(errs), e if len(e) <= width else e[: width - 1] + "…")
+        return out
 
     def summary_markdown(self, digits: int = 3) -> str:
         wa, wr = self.wins("ape"), self.wins("rpe")
