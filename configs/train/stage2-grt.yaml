@@ -7,3 +7,4 @@ warmup_frac: 0.05
 grad_clip: 1.0
 grt_loss: grt
 val_fraction: 0.1
+direction_weight: 1.0  # 1 − cos(n̂, v*): without it the speed·direction head never learned lateral motion

@@ -60,21 +60,45 @@ class DepthLoss:
         return loss, {"depth_l1": float(l1.detach()), "depth_grad": float(gl.detach()), "depth_mae_m": float(mae_m)}
 
 
+def direction_loss(outputs: dict, v_radar: torch.Tensor, min_speed_mps: float = 0.05) -> torch.Tensor:
+    """Mean ``1 − cos(n̂, v*)`` over frames moving faster than ``min_speed_mps`` (dimensionless).
+
+    Why: with ``v = s·n`` the direction's gradient is proportional to the speed, and a frame whose
+    direction starts wrong pulls its speed to 0 — where the direction no longer learns (measured: after
+    stage 2 the cpu preset predicted 0 m/s on every lateral frame). This term trains ``n`` on its own.
+    """
+    n = outputs["direction"]
+    speed = torch.linalg.vector_norm(v_radar, dim=-1)
+    moving = speed > min_speed_mps
+    cos = (n * v_radar).sum(-1) / speed.clamp_min(1e-6)
+    return _masked_mean(1.0 - cos, moving)
+
+
 class VelocityLoss:
-    """L1 on the radar-frame velocity in m/s: ``mean_b Σ_axes |v̂ − v*|``.
+    """L1 on the radar-frame velocity in m/s: ``mean_b Σ_axes |v̂ − v*|`` (+ ``direction_weight`` ×
+    :func:`direction_loss`).
 
     Parameterisation: ``outputs["velocity"] (B, 3)`` in units of v_max (so one network serves waveforms
     with different v_max); ``v̂ = velocity · v_max``. Target ``batch["v_radar"] (B, 3)`` m/s.
     Metrics: ``vel_l1_mps`` and per-axis RMSE ``rmse_{x,y,z}_mps``.
     """
 
+    def __init__(self, direction_weight: float = 0.0):
+        self.direction_weight = direction_weight
+
     def __call__(self, outputs: dict, batch: Batch) -> tuple[torch.Tensor, dict[str, float]]:
         v_hat = outputs["velocity"] * batch["v_max_mps"].to(outputs["velocity"].dtype)[:, None]
         err = v_hat - batch["v_radar"].to(v_hat.dtype)
-        loss = err.abs().sum(-1).mean()
+        l1 = err.abs().sum(-1).mean()
+        loss = l1
+        metrics = {"vel_l1_mps": float(l1.detach())}
+        if self.direction_weight > 0 and "direction" in outputs:
+            dl = direction_loss(outputs, batch["v_radar"].to(v_hat.dtype))
+            loss = loss + self.direction_weight * dl
+            metrics["direction_loss"] = float(dl.detach())
         with torch.no_grad():
             rmse = err.pow(2).mean(0).sqrt()
-        return loss, {"vel_l1_mps": float(loss.detach()), **{f"rmse_{a}_mps": float(r) for a, r in zip("xyz", rmse, strict=True)}}
+        return loss, {**metrics, **{f"rmse_{a}_mps": float(r) for a, r in zip("xyz", rmse, strict=True)}}
 
 
 class DopplerLoss:
@@ -185,12 +209,15 @@ class GrtVelocityLoss:
     """GRT's velocity objective: ``mean_b sqrt(‖v̂ − v*‖² + ε)`` (m/s, ε = 1 as NRDK), parameterised as
     :class:`VelocityLoss`."""
 
-    def __init__(self, eps: float = 1.0):
+    def __init__(self, eps: float = 1.0, direction_weight: float = 0.0):
         self.eps = eps
+        self.direction_weight = direction_weight
         self._l1 = VelocityLoss()
 
     def __call__(self, outputs: dict, batch: Batch) -> tuple[torch.Tensor, dict[str, float]]:
         _, metrics = self._l1(outputs, batch)
         v_hat = outputs["velocity"] * batch["v_max_mps"].to(outputs["velocity"].dtype)[:, None]
         loss = torch.sqrt((v_hat - batch["v_radar"].to(v_hat.dtype)).pow(2).sum(-1) + self.eps).mean()
+        if self.direction_weight > 0 and "direction" in outputs:
+            loss = loss + self.direction_weight * direction_loss(outputs, batch["v_radar"].to(v_hat.dtype))
         return loss, metrics

@@ -105,6 +105,8 @@ class TrainConfig(BaseModel):
     doppler_nll_weight: float = 1.0
     #: the GRT baseline's loss: NRDK's sqrt(‖e‖² + 1) (``grt``) or the UNRIO L1 (``l1``)
     grt_loss: Literal["grt", "l1"] = "grt"
+    #: stage 2 velocity/GRT: weight of the direction term 1 − cos(n̂, v*) (see losses.direction_loss)
+    direction_weight: float = 0.0
     log_every: int = 10
     #: model-config fields to change when starting from ``init`` — only ones that keep every tensor's shape
     #: (``speed``, ``dropout``, ``log_var_min``/``log_var_max``)
@@ -123,7 +125,7 @@ TRAINABLE: dict[tuple[int, str], tuple[str, ...]] = {
 }
 HEADS: dict[tuple[int, str], tuple[str, ...]] = {
     (1, "velocity"): ("dense",), (1, "doppler"): ("dense",), (1, "grt"): ("dense",),
-    (2, "velocity"): ("velocity",), (2, "grt"): ("velocity",), (2, "doppler"): ("dense",),
+    (2, "velocity"): ("velocity",), (2, "grt"): ("velocity",), (2, "doppler"): ("dense",),  # velocity → +direction
     (3, "velocity"): ("velocity", "velocity_unc"), (3, "doppler"): ("dense", "dense_unc"),
 }
 VAL_METRIC = {(1, "velocity"): "depth_mae_m", (1, "doppler"): "depth_mae_m", (1, "grt"): "depth_mae_m",
@@ -176,9 +178,10 @@ def objective(cfg: TrainConfig, model_cfg: ModelConfig):
     if s == 1:
         return DepthLoss(cfg.lambda_grad)
     if s == 2 and b == "velocity":
-        return VelocityLoss()
+        return VelocityLoss(cfg.direction_weight)
     if s == 2 and b == "grt":
-        return GrtVelocityLoss() if cfg.grt_loss == "grt" else VelocityLoss()
+        return GrtVelocityLoss(direction_weight=cfg.direction_weight) if cfg.grt_loss == "grt" else \
+            VelocityLoss(cfg.direction_weight)
     if s == 2 and b == "doppler":
         return DopplerLoss(model_cfg.output_grid, cfg.depth_weight, cfg.lambda_grad)
     if s == 3 and b == "velocity":
@@ -479,6 +482,8 @@ def train(cfg: TrainConfig, out: str | Path, data: list | None = None, *, entrie
             if step >= total:
                 done = True
                 break
+        if run_n == 0:  # the cap was reached before this epoch's first step: nothing new to record
+            break
         epoch += 1
         if d.main:
             val = evaluate(model, cfg, val_set, d.device)

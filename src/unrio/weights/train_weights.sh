@@ -46,18 +46,21 @@ if [[ "${1:-all}" == all || "${1:-}" == iq1m ]]; then
   stage s2-grt --stage 2 --branch grt "${IQ1M[@]}" --init "$RUNS/s1-grt/model.safetensors" --model-set speed=abs \
     --max-minutes 12 &
   wait
+  # the shipped s2b run was a 10-min-capped run stopped after its 2nd epoch (648 steps; its last.safetensors
+  # was used) and without the direction term; --epochs 2 is the closest reproducible equivalent
   stage s2b-velocity --stage 2 --branch velocity "${IQ1M[@]}" --init "$RUNS/s2-velocity/model.safetensors" \
-    --model-set speed=abs --max-minutes 10 &
+    --model-set speed=abs --epochs 2 --config configs/train/stage2-velocity-s2b.yaml &
   # stage 3: uncertainty calibration
   stage s3-doppler --stage 3 --branch doppler "${IQ1M[@]}" --init "$RUNS/s2-doppler/model.safetensors" --max-minutes 3 &
   wait
-  stage s3b-velocity --stage 3 --branch velocity "${IQ1M[@]}" --init "$RUNS/s2b-velocity/model.safetensors" --max-minutes 3
+  stage s2c-velocity --stage 2 --branch velocity "${IQ1M[@]}" --init "$RUNS/s2b-velocity/model.safetensors" --max-minutes 10
+  stage s3c-velocity --stage 3 --branch velocity "${IQ1M[@]}" --init "$RUNS/s2c-velocity/model.safetensors" --max-minutes 3
 fi
 if [[ "${1:-all}" == all || "${1:-}" == coloradar ]]; then
   cache "$CACHE" $(printf '%s\n' "${COL[@]}" | grep -v -- --data)
   # transfer onto the coloradar preset: stage 2 then stage 3, architecture unchanged
   TC=(--config configs/train/transfer-coloradar.yaml)
-  stage col-s2-velocity --stage 2 --branch velocity "${COL[@]}" "${TC[@]}" --init "$RUNS/s3b-velocity/model.safetensors" --max-minutes 6 &
+  stage col-s2-velocity --stage 2 --branch velocity "${COL[@]}" "${TC[@]}" --init "$RUNS/s3c-velocity/model.safetensors" --max-minutes 6 &
   stage col-s2-doppler --stage 2 --branch doppler "${COL[@]}" "${TC[@]}" --init "$RUNS/s3-doppler/model.safetensors" --max-minutes 6 &
   wait
   stage col-s3-velocity --stage 3 --branch velocity "${COL[@]}" --init "$RUNS/col-s2-velocity/model.safetensors" --max-minutes 2 &
@@ -71,7 +74,7 @@ from pathlib import Path
 from unrio.model.checkpoint import load_checkpoint, read_metadata, save_checkpoint
 from unrio.resources import weights_dir
 runs = Path(sys.argv[1])
-for run, name in [("s3b-velocity", "unrio-velocity-iq1m"), ("s3-doppler", "unrio-doppler-iq1m"),
+for run, name in [("s3c-velocity", "unrio-velocity-iq1m"), ("s3-doppler", "unrio-doppler-iq1m"),
                   ("s2-grt", "grt-iq1m"), ("col-s3-velocity", "unrio-velocity-coloradar"),
                   ("col-s3-doppler", "unrio-doppler-coloradar")]:
     src = runs / run / "model.safetensors"
