@@ -139,16 +139,17 @@ def phase_network(a):
     m = _manifest(a)
     cfg, ccfg = _cfg(a), _cfg(a, COLO_MODE)
     t0 = time.perf_counter()
-    fits = [(m["train"], cfg.model_dump_json(), a.fit_frames)]
+    sets = []
+    if not a.only_colo:
+        sets.append((m["train"], m["test"], cfg, "runs", "constants.json"))
     if not a.skip_colo:
-        fits.append((m["colo_train"], ccfg.model_dump_json(), a.fit_frames))
+        sets.append((m["colo_train"], m["colo_test"], ccfg, "runs-coloradar", "constants-coloradar.json"))
+    fits = [(tr, c.model_dump_json(), a.fit_frames) for tr, _, c, _, _ in sets]
     with ProcessPoolExecutor(max_workers=max(1, min(a.workers, len(fits)))) as ex:
         consts = list(ex.map(_fit_one, fits))
     print(f"fitted ablation constants in {time.perf_counter() - t0:.0f} s")
     jobs = []
-    for (const, err), (traces, c, runs, fname) in zip(
-            consts, [(m["test"], cfg, "runs", "constants.json"),
-                     (m["colo_test"], ccfg, "runs-coloradar", "constants-coloradar.json")], strict=False):
+    for (const, err), (_, traces, c, runs, fname) in zip(consts, sets, strict=True):
         specs = resolve_methods(list(NETWORK))
         if const is not None:
             (a.out / fname).write_text(json.dumps(json_clean(const.to_dict()), indent=2))
@@ -326,6 +327,7 @@ def main(argv=None):
     p.add_argument("--bench-n", type=int, default=20)
     p.add_argument("--skip-bench", action="store_true")
     p.add_argument("--skip-colo", action="store_true")
+    p.add_argument("--only-colo", action="store_true", help="network phase: only the ColoRadar-preset suite")
     p.add_argument("--docs", action="store_true", help="copy the trajectory figure to docs/trajectories.png")
     p.add_argument("--results", type=Path, default=None)
     p.add_argument("--notes", type=Path, default=None, help="Markdown commentary to include in the report")
