@@ -16,7 +16,6 @@ import statistics
 import time
 
 
-
 def timeit(fn, repeat: int, warmup: int = 3) -> tuple[float, float]:
     for _ in range(warmup):
         fn()

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Reproduces the shipped weights in src/unrio/weights/ (see README.md there for data, times and results).
-# Run from the repository root after generating the data with data/gen_model_data.py (plan in README.md).
+# Run from the repository root after generating the data with src/unrio/weights/gen_model_data.py (plan in README.md).
 set -euo pipefail
 PY=${PY:-.venv/bin/python}
 UNRIO=${UNRIO:-.venv/bin/unrio}
