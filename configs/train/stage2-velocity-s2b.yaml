@@ -1,4 +1,5 @@
-# Stage 2 velocity WITHOUT the direction term — only to reproduce the shipped s2b-velocity step (see weights README).
+# Stage 2 velocity WITHOUT the direction term — only to reproduce the shipped s2-velocity and s2b-velocity steps
+# (see src/unrio/weights/README.md); new runs use stage2-velocity.yaml.
 epochs: 20
 batch: 16
 lr: 3.0e-4

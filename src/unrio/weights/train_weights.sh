@@ -41,7 +41,7 @@ if [[ "${1:-all}" == all || "${1:-}" == iq1m ]]; then
   # stage 2: velocity (first 12 min with the softplus speed, which died on lateral frames, then 10 min more
   # with s = |y0| — exactly what produced the shipped model), Doppler, GRT velocity
   stage s2-velocity --stage 2 --branch velocity "${IQ1M[@]}" --init "$RUNS/s1-unrio/model.safetensors" \
-    --model-set speed=softplus --max-minutes 12 &
+    --model-set speed=softplus --config configs/train/stage2-velocity-s2b.yaml --max-minutes 12 &
   stage s2-doppler --stage 2 --branch doppler "${IQ1M[@]}" --init "$RUNS/s1-unrio/model.safetensors" --max-minutes 12 &
   stage s2-grt --stage 2 --branch grt "${IQ1M[@]}" --init "$RUNS/s1-grt/model.safetensors" --model-set speed=abs \
     --max-minutes 12 &
