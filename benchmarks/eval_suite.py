@@ -243,8 +243,18 @@ def phase_report(a):
         trajectory_figure(cmain, out / "coloradar" / "trajectories.png", mode=COLO_MODE)
         if carms:
             ab_cols = {"ColoRadar (sim)": ablation_rows(rpe_by_trace(carms)), **ab_cols}
-    rt = bench_runtime(("iq1m-indoor", "coloradar"), weights=_bench_weights(a), n=a.bench_n, threads=1,
-                       progress=False) if not a.skip_bench else None
+    rt = None
+    bench_json = a.out / "bench.json"
+    if bench_json.is_file() and not a.rebench:
+        from unrio.eval.runtime import RuntimeReport, StageTimes
+
+        d = json.loads(bench_json.read_text())
+        rt = RuntimeReport([StageTimes(**{k: v for k, v in r.items() if k != "total_ms"}) for r in d["rows"]],
+                           d["threads"], d["device"], d["cpu"])
+    elif not a.skip_bench:
+        rt = bench_runtime(("iq1m-indoor", "coloradar"), weights=_bench_weights(a), n=a.bench_n, threads=1,
+                           progress=False)
+        bench_json.write_text(json.dumps(rt.to_dict(), indent=2))
     consts = []
     for f, name in (("constants.json", "IQ1M"), ("constants-coloradar.json", "ColoRadar")):
         if (a.out / f).is_file():
@@ -257,8 +267,9 @@ def phase_report(a):
     claims = _claims(table, group_of)
     weights_note = _weights_note(a)
     cmd = (f"`.venv/bin/python benchmarks/eval_suite.py --out {a.out} --n {a.n} --n-colo {a.n_colo} "
-           f"--duration {a.duration:g} --workers {a.workers}" + (f" --weights {' '.join(a.weights)}" if a.weights
-                                                                   else "") + "`")
+           f"--duration {a.duration:g} --workers {a.workers}"
+           + (f" --fit-frames {a.fit_frames}" if a.fit_frames else "")
+           + (f" --weights {' '.join(a.weights)}" if a.weights else "") + "`")
     lines = [
         "# unrio end-to-end evaluation (simulated test suites)", "",
         f"Produced by {cmd} on {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} (2 shared CPU cores).", "",
@@ -326,6 +337,7 @@ def main(argv=None):
     p.add_argument("--max-frames", type=int, default=None, help="cap frames per test trace")
     p.add_argument("--bench-n", type=int, default=20)
     p.add_argument("--skip-bench", action="store_true")
+    p.add_argument("--rebench", action="store_true", help="time again even if <out>/bench.json exists")
     p.add_argument("--skip-colo", action="store_true")
     p.add_argument("--only-colo", action="store_true", help="network phase: only the ColoRadar-preset suite")
     p.add_argument("--docs", action="store_true", help="copy the trajectory figure to docs/trajectories.png")
