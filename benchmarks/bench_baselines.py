@@ -19,22 +19,17 @@ from pathlib import Path
 
 import numpy as np
 
+from unrio.timing import time_calls_ms
+
 MINS: dict[int, float] = {}
 MARKER = "<!-- accuracy -->"
 
 
 def median_ms(fn, n: int, warmup: int = 3) -> float:
     """Median wall time (ms); the minimum (closest to an unloaded machine) is appended to MINS in call order."""
-    for _ in range(warmup):
-        fn()
-    ts = []
-    for _ in range(n):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    med = float(np.median(ts) * 1e3)
-    MINS[len(MINS)] = float(np.min(ts) * 1e3)
-    return med
+    ts = time_calls_ms(fn, n, warmup)
+    MINS[len(MINS)] = float(ts.min())
+    return float(np.median(ts))
 
 
 def scene(n: int, seed: int, v_radar) -> list[dict]:

@@ -13,18 +13,12 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import time
+
+from unrio.timing import time_calls_ms
 
 
 def timeit(fn, repeat: int, warmup: int = 3) -> tuple[float, float]:
-    for _ in range(warmup):
-        fn()
-    ts = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        ts.append((time.perf_counter() - t0) * 1e3)
-    ts.sort()
+    ts = sorted(time_calls_ms(fn, repeat, warmup))
     return statistics.median(ts), ts[int(0.9 * (len(ts) - 1))]
 
 

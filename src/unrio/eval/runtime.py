@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from unrio.eval.tables import markdown_table
+from unrio.timing import time_calls_ms
 
 
 @dataclass
@@ -51,14 +52,7 @@ class RuntimeReport:
 
 
 def _median_ms(fn, n: int, warmup: int) -> float:
-    for _ in range(warmup):
-        fn()
-    ts = []
-    for _ in range(n):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(ts)
+    return float(np.median(time_calls_ms(fn, n, warmup)))
 
 
 def bench_backend(radar_cfg, *, n: int = 60, mode: str = "2d", window_s: float = 3.0) -> float:
