@@ -99,3 +99,19 @@ def test_bag_errors(tmp_path):
     write_ros2_bag(bag, n_scans=2)
     with pytest.raises(DatasetError, match="radar scan topic '/nope' not in bag"):
         RosbagTrace(bag, radar_topic="/nope")
+
+
+def test_rio_calibration_radar_frame_is_rotated_into_the_point_frame():
+    """RIO/REVE calibrations describe a radar frame −90° in yaw from the TI driver's points (x forward):
+    the reader right-composes R_z(+90°) unless told the YAML is in the point frame."""
+    if not BAG.is_file() or not CALIB.is_file():
+        pytest.skip(f"real bag not present: {BAG}")
+    raw = read_calib_yaml(CALIB)["T_body_radar"]
+    reve = RosbagTrace(BAG, CALIB).T_body_radar
+    pts = RosbagTrace(BAG, CALIB, calib_radar_frame="points").T_body_radar
+    np.testing.assert_allclose(pts, raw)
+    np.testing.assert_allclose(reve[:3, :3], raw[:3, :3] @ Rotation.from_euler("z", 90.0, degrees=True).as_matrix(),
+                               atol=1e-12)
+    np.testing.assert_allclose(reve[:3, 3], raw[:3, 3])
+    with pytest.raises(DatasetError, match="calib_radar_frame"):
+        RosbagTrace(BAG, CALIB, calib_radar_frame="flu")

@@ -15,7 +15,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
 
 from unrio.odometry.ekf_rio import EkfRio, EkfRioConfig, ekf_rio_imu_params
 from unrio.velocity.measurement import VelocityMeasurement
@@ -24,7 +23,6 @@ from unrio.velocity.pointcloud import CfarVelocityEstimator, RansacConfig
 BAG_DIR = Path("/work/shared/realdata/rio")
 BAG = BAG_DIR / "ti_mmwave_rospkg_demo.bag"
 CALIB = BAG_DIR / "calib_ti_mmwave_rospkg_dataset.yaml"
-R_REVE_TI = Rotation.from_euler("z", 90.0, degrees=True).as_matrix()
 
 
 @pytest.fixture(scope="module")
@@ -36,8 +34,7 @@ def result():
     except ImportError as exc:
         pytest.skip(f"unrio.datasets.rosbag not available ({exc})")
     tr = RosbagTrace(BAG, CALIB)
-    T = tr.T_body_radar.copy()
-    T[:3, :3] = T[:3, :3] @ R_REVE_TI
+    T = tr.T_body_radar  # the reader applies the RIO calibration's radar-frame rotation
     imu = tr.imu()
     front = CfarVelocityEstimator(None, ransac_cfg=RansacConfig(sigma_offset_mps=(0.1, 0.1, 0.1)))
     ekf = EkfRio(ekf_rio_imu_params(), T, mode="3d", config=EkfRioConfig(init_duration_s=5.0))

@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
 
 from unrio.odometry.imu import imu_params
 from unrio.odometry.smoother import Odometry, PoseGraphConfig
@@ -28,8 +27,7 @@ def test_pose_graph_on_the_real_bag():
     except ImportError as exc:
         pytest.skip(f"rosbag reader / point-cloud front end not available ({exc})")
     tr = RosbagTrace(BAG, CALIB)
-    T = tr.T_body_radar.copy()
-    T[:3, :3] = T[:3, :3] @ Rotation.from_euler("z", 90.0, degrees=True).as_matrix()
+    T = tr.T_body_radar  # the reader applies the RIO calibration's radar-frame rotation
     imu = tr.imu()
     front = CfarVelocityEstimator(None, ransac_cfg=RansacConfig(sigma_offset_mps=(0.1, 0.1, 0.1)))
     params = imu_params("adis16448").model_copy(update=dict(acc_noise_density=0.03,

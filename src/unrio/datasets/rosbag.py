@@ -32,6 +32,9 @@ _DOPPLER_FIELDS = ("velocity", "doppler", "v_doppler_mps", "radial_velocity")
 _SNR_FIELDS = ("snr", "intensity", "rcs", "power")
 
 
+_R_Z90 = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  #: R_z(+90°)
+
+
 def read_calib_yaml(path: str | Path) -> dict:
     """Parse a RIO-style calibration YAML → ``{topics…, T_body_radar (4×4), radar_frame_ms, radar_rate}``."""
     import yaml
@@ -98,11 +101,18 @@ class RosbagTrace(Trace):
     Topics come from the arguments, else from ``calib_yaml``, else are auto-detected (the only
     ``sensor_msgs/PointCloud2`` / ``sensor_msgs/Imu`` topic). ``T_body_radar`` from the argument, else the
     calibration, else identity (``meta.extra['extrinsic_source']`` says which).
+
+    ``calib_radar_frame``: the radar frame the calibration YAML's ``q_b_r`` refers to. RIO/REVE
+    calibrations (``"reve"``, the default) describe a radar frame rotated by −90° about z from the TI
+    driver's point frame (x forward, y left), so ``T_body_radar = T_yaml · R_z(+90°)``; ``"points"`` takes the
+    YAML as the point frame. Found on the real RIO bag: with the YAML as is the EKF's predicted radar
+    velocity is 90° off and the filter diverges; with the rotation the mean NIS is 2.4 (3 DOF).
     """
 
     def __init__(self, bag_path: str | Path, calib_yaml: str | Path | None = None, radar_topic: str | None = None,
                  imu_topic: str | None = None, trigger_topic: str | None = None, *,
-                 T_body_radar: np.ndarray | None = None, doppler_sign: float = 1.0):
+                 T_body_radar: np.ndarray | None = None, doppler_sign: float = 1.0,
+                 calib_radar_frame: str = "reve"):
         try:
             from rosbags.highlevel import AnyReader
         except ImportError as exc:  # pragma: no cover - rosbags is a runtime dependency
@@ -211,7 +221,12 @@ class RosbagTrace(Trace):
         if T_body_radar is not None:
             self.T_body_radar, src = np.asarray(T_body_radar, dtype=np.float64), "argument"
         elif "T_body_radar" in calib:
-            self.T_body_radar, src = calib["T_body_radar"], str(calib_yaml)
+            if calib_radar_frame not in ("reve", "points"):
+                raise DatasetError(f"{calib_yaml}: calib_radar_frame: expected 'reve' or 'points', found "
+                                   f"{calib_radar_frame!r}")
+            self.T_body_radar, src = calib["T_body_radar"].copy(), f"{calib_yaml} ({calib_radar_frame} frame)"
+            if calib_radar_frame == "reve":
+                self.T_body_radar[:3, :3] = self.T_body_radar[:3, :3] @ _R_Z90
         else:
             self.T_body_radar, src = np.eye(4), "identity (no calibration given)"
         self.T_radar_lidar = None
