@@ -32,16 +32,6 @@ def median_ms(fn, n: int, warmup: int = 3) -> float:
     return float(np.median(ts))
 
 
-def scene(n: int, seed: int, v_radar) -> list[dict]:
-    rng = np.random.default_rng(seed)
-    rr = rng.uniform(1.0, 9.0, n)
-    az = np.radians(rng.uniform(-60, 60, n))
-    el = np.radians(rng.uniform(-20, 20, n))
-    u = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=1)
-    vel = -(u @ np.asarray(v_radar, float))
-    amp = rng.uniform(0.3, 1.5, n) * 3.0 / rr
-    return [dict(range_m=float(a), velocity_mps=float(b), azimuth_rad=float(c), elevation_rad=float(d),
-                 amplitude=float(e)) for a, b, c, d, e in zip(rr, vel, az, el, amp, strict=True)]
 
 
 def main() -> None:
@@ -61,14 +51,14 @@ def main() -> None:
     from unrio.radar.cfar import CfarConfig, PointCloudExtractor, cfar_2d
     from unrio.radar.config import preset
     from unrio.radar.spectrum import range_doppler
-    from unrio.radar.synth import point_targets_iq
+    from unrio.radar.synth import point_targets_iq, static_scene_targets
     from unrio.sim.imu import imu_preset, simulate_imu
     from unrio.sim.trajectory import make_trajectory
     from unrio.velocity.measurement import VelocityMeasurement
     from unrio.velocity.pointcloud import PointCloudVelocityEstimator
 
     cfg = preset("iq1m-indoor")
-    iq = point_targets_iq(cfg, scene(60, 0, [1.0, 0.0, 0.0]), noise_std=0.05, seed=0)
+    iq = point_targets_iq(cfg, static_scene_targets(60, 0, [1.0, 0.0, 0.0]), noise_std=0.05, seed=0)
     n = args.frames
     ex = PointCloudExtractor(cfg)
     ex_ref = PointCloudExtractor(cfg, CfarConfig(fft_backend="reference"))

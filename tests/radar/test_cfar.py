@@ -5,22 +5,11 @@ import pytest
 
 from unrio.radar.cfar import CfarConfig, PointCloudExtractor, cfar_2d
 from unrio.radar.config import preset
-from unrio.radar.synth import point_targets_iq
+from unrio.radar.synth import point_targets_iq, static_scene_targets
 
 CFG = preset("iq1m-indoor")
 
 
-def scene_targets(n, seed, v_radar, az_deg=60.0, el_deg=20.0, r=(1.0, 9.0)):
-    """Static scatterers (random range/angle, amplitude ∝ 1/r) seen from a radar moving with ``v_radar``."""
-    rng = np.random.default_rng(seed)
-    rr = rng.uniform(*r, n)
-    az = np.radians(rng.uniform(-az_deg, az_deg, n))
-    el = np.radians(rng.uniform(-el_deg, el_deg, n))
-    u = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=1)
-    vel = -(u @ np.asarray(v_radar, float))
-    amp = rng.uniform(0.3, 1.5, n) * 3.0 / rr
-    return [dict(range_m=float(a), velocity_mps=float(b), azimuth_rad=float(c), elevation_rad=float(d),
-                 amplitude=float(e)) for a, b, c, d, e in zip(rr, vel, az, el, amp, strict=True)]
 
 
 @pytest.mark.parametrize("mode", ["ca", "caso"])
@@ -75,7 +64,7 @@ def test_typical_scene_points_and_share_kept():
     ex = PointCloudExtractor(CFG)
     n_pts, share = [], []
     for i in range(3):
-        iq = point_targets_iq(CFG, scene_targets(60, i, [1.0, 0.0, 0.0]), noise_std=0.05, seed=i)
+        iq = point_targets_iq(CFG, static_scene_targets(60, i, [1.0, 0.0, 0.0]), noise_std=0.05, seed=i)
         pts = ex(0.05 * i, iq)
         assert np.isfinite(pts.xyz).all() and np.isfinite(pts.doppler).all()
         n_pts.append(len(pts.doppler))
@@ -96,7 +85,7 @@ def test_noise_only_frame_gives_few_points():
 def test_fast_range_doppler_matches_reference():
     from unrio.radar.spectrum import range_doppler
 
-    iq = point_targets_iq(CFG, scene_targets(10, 5, [0.5, 0.2, 0.0]), noise_std=0.05, seed=5)
+    iq = point_targets_iq(CFG, static_scene_targets(10, 5, [0.5, 0.2, 0.0]), noise_std=0.05, seed=5)
     ex = PointCloudExtractor(CFG)
     ref = range_doppler(iq, CFG, ex.spec)
     fast = ex.range_doppler(iq)

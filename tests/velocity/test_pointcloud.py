@@ -5,7 +5,7 @@ import pytest
 
 from unrio.datasets.trace import RadarPoints
 from unrio.radar.config import preset
-from unrio.radar.synth import point_targets_iq
+from unrio.radar.synth import point_targets_iq, static_scene_targets
 from unrio.velocity.measurement import Rejection, VelocityMeasurement
 from unrio.velocity.pointcloud import CfarVelocityEstimator, PointCloudVelocityEstimator, RansacConfig
 
@@ -22,21 +22,11 @@ def cloud(v_radar, n=40, n_out=0, noise=0.0, seed=0, t_s=0.0, az_deg=60.0, el_de
     return RadarPoints(t_s, u * rng.uniform(1, 8, n)[:, None], d, np.full(n, 20.0))
 
 
-def scene_targets(n, seed, v_radar, az_deg=60.0, el_deg=20.0):
-    rng = np.random.default_rng(seed)
-    rr = rng.uniform(1.0, 9.0, n)
-    az = np.radians(rng.uniform(-az_deg, az_deg, n))
-    el = np.radians(rng.uniform(-el_deg, el_deg, n))
-    u = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=1)
-    vel = -(u @ np.asarray(v_radar, float))
-    amp = rng.uniform(0.3, 1.5, n) * 3.0 / rr
-    return [dict(range_m=float(a), velocity_mps=float(b), azimuth_rad=float(c), elevation_rad=float(d),
-                 amplitude=float(e)) for a, b, c, d, e in zip(rr, vel, az, el, amp, strict=True)]
 
 
 def run_iq(v_radar, n_frames=5, seed=0):
     est = CfarVelocityEstimator(CFG)
-    out = [est(0.05 * i, point_targets_iq(CFG, scene_targets(60, seed + i, v_radar), noise_std=0.05, seed=i))
+    out = [est(0.05 * i, point_targets_iq(CFG, static_scene_targets(60, seed + i, v_radar), noise_std=0.05, seed=i))
            for i in range(n_frames)]
     return est, out
 
@@ -233,7 +223,7 @@ def test_sim_above_vmax_biased_and_rejections_have_reasons():
 
 def test_zero_velocity_from_static_returns_at_rest():
     # at rest every static return is at 0 m/s: DC removal leaves no points, the chirp-mean profile has them
-    tgts = scene_targets(30, 9, [0.0, 0.0, 0.0])
+    tgts = static_scene_targets(30, 9, [0.0, 0.0, 0.0])
     est = CfarVelocityEstimator(CFG)
     m = est(0.0, point_targets_iq(CFG, tgts, noise_std=0.05, seed=9))
     assert isinstance(m, VelocityMeasurement) and m.info["zero_velocity"]

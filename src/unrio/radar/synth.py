@@ -74,3 +74,18 @@ def example_targets(cfg: RadarConfig) -> list[dict[str, float]]:
             {"range_m": 0.7 * r_max, "velocity_mps": 0.1 * v_max, "azimuth_rad": 0.0, "elevation_rad": 0.0,
          "amplitude": 80.0},
     ]
+
+
+def static_scene_targets(n: int, seed: int, v_radar, az_deg: float = 60.0, el_deg: float = 20.0,
+                         range_m: tuple[float, float] = (1.0, 9.0)) -> list[dict[str, float]]:
+    """``n`` static point scatterers (uniform range and angles, amplitude ∝ 1/r) as seen by a radar moving
+    with ``v_radar`` (m/s, radar frame): each has radial velocity ``−u·v_radar`` (DESIGN.md sign)."""
+    rng = np.random.default_rng(seed)
+    rr = rng.uniform(*range_m, n)
+    az = np.radians(rng.uniform(-az_deg, az_deg, n))
+    el = np.radians(rng.uniform(-el_deg, el_deg, n))
+    u = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=1)
+    vel = -(u @ np.asarray(v_radar, float))
+    amp = rng.uniform(0.3, 1.5, n) * 3.0 / rr
+    return [dict(range_m=float(a), velocity_mps=float(b), azimuth_rad=float(c), elevation_rad=float(d),
+                 amplitude=float(e)) for a, b, c, d, e in zip(rr, vel, az, el, amp, strict=True)]
