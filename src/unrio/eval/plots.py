@@ -27,6 +27,15 @@ def _plt():
     return plt
 
 
+def _save(plt, fig, path: str | Path, dpi: int) -> Path:
+    """Write ``fig`` to ``path`` (parents created), close it, return the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
 @dataclass
 class TrajectoryPanel:
     """One trace: ground truth and the *aligned* estimates (``failed``: method → reason, drawn in the legend)."""
@@ -73,11 +82,7 @@ def plot_trajectories(panels: list[TrajectoryPanel], path: str | Path, *, cols: 
     fig_h = panel_size * rows + 0.6
     fig.legend(handles=handles, loc="lower center", ncol=ncol, fontsize=7, frameon=False)
     fig.tight_layout(rect=(0, min(0.4, (0.22 * leg_rows + 0.1) / fig_h), 1, 1))
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path, dpi)
 
 
 @dataclass
@@ -115,11 +120,7 @@ def plot_velocity_errors(series: dict[str, VelocitySeries], path: str | Path, *,
     if title:
         axes[0, 0].set_title(title + " — error with ±1σ bands", fontsize=9)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path, dpi)
 
 
 def plot_calibration(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: str | Path, *, title: str = "",
@@ -141,8 +142,4 @@ def plot_calibration(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: str
     ax.legend(fontsize=7, loc="upper left")
     ax.set_title(title or "Velocity uncertainty calibration", fontsize=9)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path, dpi)
