@@ -345,7 +345,7 @@ def default_imu_preset(trace) -> str:
         if name:
             return str(name)
     kind = getattr(trace.meta, "kind", "")
-    return {"coloradar": "gx5", "rosbag": "adis16448"}.get(kind, "mti3")
+    return {"coloradar": "gx5", "rosbag": "rio-handheld"}.get(kind, "mti3")
 
 
 def make_backend(kind: str, trace, cfg: PipelineConfig):

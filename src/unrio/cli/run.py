@@ -43,6 +43,10 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(0, "--seed", help="Seed of the gt-velocity noise."),
         threads: int = typer.Option(None, "--threads", help="torch CPU threads."),
         progress: bool = typer.Option(True, "--progress/--no-progress"),
+        kind: str = typer.Option(None, "--kind", help="Dataset kind (roverd | coloradar | rosbag); guessed if not given."),
+        calib: Path = typer.Option(None, "--calib",
+                                   help="Calibration: a RIO-style YAML for ROS bags (topics, body→radar "
+                                        "extrinsic), or the ColoRadar calib/ folder."),
     ) -> None:
         """Run odometry METHODs on TRACEs; print APE/RPE per method and where the run directories are."""
         from unrio.errors import ConfigError
@@ -54,7 +58,14 @@ def register(app: typer.Typer) -> None:
         specs = resolve_methods(method)
         cfg = PipelineConfig(mode=mode, weights=parse_weights(weights), max_frames=max_frames, seed=seed,
                              num_threads=threads)
-        for tr in traces:
+        from unrio.datasets.registry import guess_kind, open_trace
+
+        for path in traces:
+            kw = {}
+            if calib is not None:
+                k = (kind or guess_kind(path) or "").lower()
+                kw = {"calib_dir": calib} if k == "coloradar" else {"calib_yaml": calib}
+            tr = open_trace(path, kind=kind, **kw) if (kind or kw) else path
             res = run_methods(tr, specs, out, mode=mode, progress=progress, config=cfg)
             for name, r in res.items():
                 m = r.metrics.get(mode) or {}

@@ -41,7 +41,7 @@ from scipy.stats import chi2
 from unrio.constants import GRAVITY_MPS2
 from unrio.datasets.trace import ImuSamples
 from unrio.errors import ConfigError, EstimationError
-from unrio.odometry.imu import ImuParams, static_init
+from unrio.odometry.imu import ImuParams, imu_params, static_init
 from unrio.odometry.state import State
 from unrio.velocity.measurement import Rejection, VelocityMeasurement
 
@@ -73,9 +73,7 @@ def ekf_rio_imu_params() -> ImuParams:
     """The IMU noise EKF-RIO ships for its real handheld data (rio-algorithms.md §1.5): acc 0.03 m/s²/√Hz,
     gyro 0.2 °/s/√Hz — an order of magnitude above datasheet densities, absorbing vibration, timing and
     scale errors. Bias random walks 1e-3 m/s³/√Hz and 1e-4 °/s²/√Hz (between the cfg and yaml values)."""
-    return ImuParams(name="ekf-rio", acc_noise_density=0.03, gyro_noise_density=math.radians(0.2),
-                     acc_bias_random_walk=1e-3, gyro_bias_random_walk=math.radians(1e-4),
-                     acc_bias_initial_sigma=0.02, gyro_bias_initial_sigma=0.01)
+    return imu_params("rio-handheld")
 
 
 class EkfRioConfig(BaseModel):

@@ -50,6 +50,12 @@ IMU_PARAMS: dict[str, ImuParams] = {
     "adis16448": ImuParams(name="adis16448", acc_noise_density=2.0e-3, gyro_noise_density=1.6968e-4,
                            acc_bias_random_walk=3.0e-3, gyro_bias_random_walk=1.9393e-5,
                            acc_bias_initial_sigma=0.1, gyro_bias_initial_sigma=0.01),
+    # EKF-RIO's noise for its real handheld data (acc 0.03 m/s²/√Hz, gyro 0.2 °/s/√Hz): an order of magnitude
+    # above datasheet densities, absorbing vibration, timing and scale errors. The datasheet ``adis16448``
+    # values are overconfident on the real RIO bag (EKF-RIO diverges), so ROS-bag traces default to this.
+    "rio-handheld": ImuParams(name="rio-handheld", acc_noise_density=0.03, gyro_noise_density=0.2 * _DEG,
+                              acc_bias_random_walk=1e-3, gyro_bias_random_walk=1e-4 * _DEG,
+                              acc_bias_initial_sigma=0.02, gyro_bias_initial_sigma=0.01),
 }
 
 
