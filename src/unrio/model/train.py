@@ -469,7 +469,7 @@ def train(cfg: TrainConfig, out: str | Path, data: list | None = None, *, entrie
                 torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip)
             opt.step()
             step += 1
-            run_loss += float(loss)
+            run_loss += float(loss.detach())
             run_n += 1
             if bar is not None:
                 bar.update(1)
