@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from unrio.datasets.rosbag import RosbagTrace
 from unrio.odometry.ekf_rio import EkfRio, EkfRioConfig, ekf_rio_imu_params
 from unrio.velocity.measurement import VelocityMeasurement
 from unrio.velocity.pointcloud import CfarVelocityEstimator, RansacConfig
@@ -29,10 +30,6 @@ CALIB = BAG_DIR / "calib_ti_mmwave_rospkg_dataset.yaml"
 def result():
     if not BAG.is_file() or not CALIB.is_file():
         pytest.skip(f"real bag not present: {BAG}")
-    try:
-        from unrio.datasets.rosbag import RosbagTrace
-    except ImportError as exc:
-        pytest.skip(f"unrio.datasets.rosbag not available ({exc})")
     tr = RosbagTrace(BAG, CALIB)
     T = tr.T_body_radar  # the reader applies the RIO calibration's radar-frame rotation
     imu = tr.imu()

@@ -10,6 +10,7 @@ range migration adds Doppler ghosts). Bounds: the front end's per-axis error her
 
 import numpy as np
 import pytest
+from test_ekf_rio import umeyama_rigid  # same folder (pytest puts it on sys.path)
 
 from unrio.odometry.ekf_rio import EkfRio
 from unrio.odometry.imu import imu_params
@@ -42,21 +43,13 @@ def run(tmp_path_factory):
     return tr, gt, truth, front, ekf, states, meas
 
 
-def rigid_align(src, dst):
-    mu_s, mu_d = src.mean(0), dst.mean(0)
-    U, _, Vt = np.linalg.svd((dst - mu_d).T @ (src - mu_s))
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
-    R = U @ D @ Vt
-    return R, mu_d - R @ mu_s
-
-
 def test_cfar_ekf_rio_on_simulated_trace(run):
     tr, gt, truth, front, ekf, states, meas = run
     # radar poses from body states; ground truth is the radar pose at radar timestamps
     T = tr.T_body_radar
     p_est = np.array([s.p_world_body + s.R_world_body @ T[:3, 3] for s in states])[gt.frame_index]
     p_gt = gt.p_world_radar
-    R, t = rigid_align(p_est, p_gt)
+    R, t = umeyama_rigid(p_est, p_gt)
     err = p_est @ R.T + t - p_gt
     ape = float(np.sqrt((err**2).sum(1).mean()))
     dist = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(p_gt, axis=0), axis=1))])

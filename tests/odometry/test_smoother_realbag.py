@@ -9,9 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from unrio.datasets.rosbag import RosbagTrace
 from unrio.odometry.imu import imu_params
 from unrio.odometry.smoother import Odometry, PoseGraphConfig
 from unrio.velocity.measurement import VelocityMeasurement
+from unrio.velocity.pointcloud import CfarVelocityEstimator, RansacConfig
 
 BAG_DIR = Path("/work/shared/realdata/rio")
 BAG = BAG_DIR / "ti_mmwave_rospkg_demo.bag"
@@ -21,11 +23,6 @@ CALIB = BAG_DIR / "calib_ti_mmwave_rospkg_dataset.yaml"
 def test_pose_graph_on_the_real_bag():
     if not BAG.is_file() or not CALIB.is_file():
         pytest.skip(f"real bag not present: {BAG}")
-    try:
-        from unrio.datasets.rosbag import RosbagTrace
-        from unrio.velocity.pointcloud import CfarVelocityEstimator, RansacConfig
-    except ImportError as exc:
-        pytest.skip(f"rosbag reader / point-cloud front end not available ({exc})")
     tr = RosbagTrace(BAG, CALIB)
     T = tr.T_body_radar  # the reader applies the RIO calibration's radar-frame rotation
     imu = tr.imu()
