@@ -8,8 +8,8 @@ from unrio.radar.iq import decode_iiqq
 from unrio.radar.spectrum import bin_directions, doppler_bins_mps, range_doppler_power
 from unrio.sim.lidar import label_images
 from unrio.sim.radar import RadarSimConfig, RadarSimulator, beat_signal, radar_pose
-from unrio.sim.scene import Pedestrian, Primitives, Scatterers, corner_scatterers, scene_from_primitives
 from unrio.sim.trajectory import constant_velocity_trajectory
+from unrio.sim.world import Pedestrian, Primitives, Scatterers, corner_scatterers, scene_from_primitives
 
 CFG = preset("iq1m-indoor")
 QUIET = RadarSimConfig(multipath=False, noise_std_counts=1.0, coupling_amplitude_counts=500.0)

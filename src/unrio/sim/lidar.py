@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from unrio.radar.spectrum import bin_directions
-from unrio.sim.scene import Scene
+from unrio.sim.world import Scene
 
 
 def label_images(scene: Scene, t: float, p_world_radar: np.ndarray, R_world_radar: np.ndarray,

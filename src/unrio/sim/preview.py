@@ -8,8 +8,8 @@ import numpy as np
 
 from unrio.radar.config import RadarConfig
 from unrio.sim.radar import RadarSimConfig, RadarSimulator, radar_pose
-from unrio.sim.scene import Scene
 from unrio.sim.trajectory import Trajectory
+from unrio.sim.world import Scene
 
 
 def preview_png(out_png: str | Path, scene: Scene, traj: Trajectory, radar: RadarConfig, T_body_radar: np.ndarray,

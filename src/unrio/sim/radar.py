@@ -31,8 +31,8 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from unrio.radar.config import C_MPS, RadarConfig
 from unrio.radar.iq import encode_iiqq
-from unrio.sim.scene import Scene, reflectivity
 from unrio.sim.trajectory import Trajectory
+from unrio.sim.world import Scene, reflectivity
 
 
 class RadarSimConfig(BaseModel):

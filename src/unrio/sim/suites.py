@@ -37,8 +37,8 @@ from unrio.resources import configs_dir
 from unrio.sim.imu import imu_preset, simulate_imu
 from unrio.sim.lidar import label_images
 from unrio.sim.radar import RadarSimConfig, RadarSimulator, radar_pose
-from unrio.sim.scene import Scene, make_scene
 from unrio.sim.trajectory import KINDS, Trajectory, make_trajectory
+from unrio.sim.world import Scene, make_scene
 
 GENERATOR_VERSION = "unrio-sim 1.0"
 SPLITS = ("train", "val", "test")

@@ -35,7 +35,7 @@ Channel = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
 
 class FreeSpace(Protocol):
-    """What a scene must offer for collision-free planning (see :mod:`unrio.sim.scene`)."""
+    """What a scene must offer for collision-free planning (see :mod:`unrio.sim.world`)."""
 
     def is_free(self, xy: np.ndarray, clearance_m: float) -> np.ndarray: ...  # (N, 2) → (N,) bool
 
