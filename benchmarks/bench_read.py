@@ -22,7 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from unrio.datasets.roverd import ChannelSpec, RoverdTrace, SensorWriter
+from unrio.datasets.roverd.channels import ChannelSpec, SensorWriter
+from unrio.datasets.roverd.trace import RoverdTrace
 from unrio.datasets.sync import Synchronizer
 from unrio.radar.config import preset
 

@@ -23,7 +23,7 @@ import numpy as np
 
 
 def bench_case(suite: str, index: int, n_frames: int) -> dict:
-    from unrio.datasets.roverd import ChannelSpec, SensorWriter
+    from unrio.datasets.roverd.channels import ChannelSpec, SensorWriter
     from unrio.radar.config import preset
     from unrio.sim.lidar import label_images
     from unrio.sim.radar import RadarSimulator, radar_pose

@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from unrio.datasets.roverd import ChannelSpec, OusterInfo, SensorWriter, write_pose_npz
+from unrio.datasets.roverd.channels import ChannelSpec, SensorWriter, write_pose_npz
+from unrio.datasets.roverd.lidar import OusterInfo
 from unrio.radar.config import C_MPS, RadarConfig, preset
 from unrio.radar.iq import encode_iiqq
 
@@ -211,7 +212,7 @@ def write_coloradar_fixture(seq: Path, *, n_frames: int = 4, first_index: int = 
     """A tiny ColoRadar sequence (``coloradar`` preset shapes, 10 Hz radar, 200 Hz IMU, 50 Hz ground truth
     covering frames 1 … n−2, a LiDAR wall ``lidar_wall_m`` in front of the radar) in ``seq`` with ``seq/calib``."""
     from unrio.datasets.coloradar import coupling_time_domain, write_coloradar_sequence
-    from unrio.datasets.trace import ImuSamples
+    from unrio.types import ImuSamples
 
     cfg = preset("coloradar")
     t = T0 + np.arange(n_frames) * cfg.frame_period_s

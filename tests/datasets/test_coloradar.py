@@ -17,10 +17,11 @@ from unrio_dataset_fixtures import (
 
 from unrio.datasets.coloradar import ColoradarTrace, convert_sim_to_coloradar, read_coupling
 from unrio.datasets.registry import open_trace
-from unrio.datasets.roverd import RoverdTrace
+from unrio.datasets.roverd.trace import RoverdTrace
 from unrio.datasets.sync import Synchronizer
 from unrio.errors import DatasetError
-from unrio.radar.spectrum import SpectrumConfig, bin_directions, doppler_bins_mps, range_bins_m, spectrum_cube
+from unrio.geometry import bin_directions
+from unrio.radar.spectrum import SpectrumConfig, doppler_bins_mps, range_bins_m, spectrum_cube
 
 
 @pytest.fixture(scope="module")

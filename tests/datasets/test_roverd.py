@@ -10,14 +10,10 @@ import pytest
 from unrio_dataset_fixtures import T0, imu_signal, write_iq1m_trace
 
 from unrio.datasets.registry import open_trace
-from unrio.datasets.roverd import (
-    IQ1M_T_BODY_RADAR,
-    RoverdTrace,
-    destagger,
-    discover_traces,
-    load_radar_config,
-    load_split,
-)
+from unrio.datasets.roverd.lidar import destagger
+from unrio.datasets.roverd.radar_config import load_radar_config
+from unrio.datasets.roverd.splits import discover_traces, load_split
+from unrio.datasets.roverd.trace import IQ1M_T_BODY_RADAR, RoverdTrace
 from unrio.errors import DatasetError
 from unrio.radar.config import preset
 from unrio.radar.iq import decode_iiqq

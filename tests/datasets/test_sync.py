@@ -7,9 +7,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 from unrio_dataset_fixtures import T0, imu_signal, trajectory, write_iq1m_trace
 
-from unrio.datasets.roverd import RoverdTrace
+from unrio.datasets.roverd.trace import RoverdTrace
 from unrio.datasets.sync import Synchronizer, imu_between, interpolate_poses
-from unrio.datasets.trace import ImuSamples
+from unrio.types import ImuSamples
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from unrio.datasets.roverd import open_channel, read_meta
+from unrio.datasets.roverd.channels import open_channel, read_meta
 from unrio.radar.config import preset
 from unrio.sim.radar import radar_pose
 from unrio.sim.suites import build_trace_world, list_suites, load_suite, simulate_trace

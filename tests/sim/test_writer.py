@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from unrio.datasets.roverd import ChannelSpec, SensorWriter, open_channel, read_meta
+from unrio.datasets.roverd.channels import ChannelSpec, SensorWriter, open_channel, read_meta
 from unrio.radar.config import preset
 from unrio.sim.radar import RadarSimulator, radar_pose
 from unrio.sim.suites import build_trace_world, load_suite, scene_seed, simulate_trace
@@ -81,7 +81,7 @@ def test_writer_round_trip_bit_exact(tmp_path, tiny_suite):
 
 
 def test_trace_reads_back_with_consistent_ground_truth(traces):
-    from unrio.datasets.roverd import RoverdTrace
+    from unrio.datasets.roverd.trace import RoverdTrace
 
     p, _ = traces
     tr = RoverdTrace(p)

@@ -6,7 +6,8 @@ iterates radar frames with their IMU interval and ground truth.
 
 from unrio.datasets.registry import guess_kind, open_trace
 from unrio.datasets.sync import FrameBundle, Synchronizer
-from unrio.datasets.trace import GroundTruth, ImuSamples, RadarPoints, Trace, TraceMeta
+from unrio.datasets.trace import Trace, TraceMeta
+from unrio.types import GroundTruth, ImuSamples, RadarPoints
 
 __all__ = ["FrameBundle", "GroundTruth", "ImuSamples", "RadarPoints", "Synchronizer", "Trace", "TraceMeta",
            "guess_kind", "open_trace"]

@@ -34,11 +34,18 @@ from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
+from scipy.interpolate import make_smoothing_spline
+from scipy.spatial.transform import Rotation
 
-from unrio.datasets.trace import GroundTruth, ImuSamples, Trace, TraceMeta, clean_imu, increasing_keep
+from unrio.datasets.roverd.lidar import points_to_depth_image
+from unrio.datasets.roverd.trace import RoverdTrace
+from unrio.datasets.sync import interpolate_poses, rotation_rates
+from unrio.datasets.trace import Trace, TraceMeta, clean_imu, increasing_keep
 from unrio.errors import ConfigError, DatasetError
+from unrio.geometry import bin_directions
 from unrio.radar.config import AntennaArray, RadarConfig
 from unrio.radar.iq import decode_coloradar, encode_coloradar
+from unrio.types import GroundTruth, ImuSamples
 
 ADC_DIR = Path("single_chip") / "adc_samples"
 
@@ -75,8 +82,6 @@ def read_table(path: str | Path, n_cols: int, what: str) -> np.ndarray:
 
 def read_transform(path: str | Path) -> np.ndarray:
     """``base_to_*.txt`` (line 1 ``tx ty tz``, line 2 ``qx qy qz qw``) → 4×4 ``T_base_sensor``."""
-    from scipy.spatial.transform import Rotation
-
     path = _need_file(Path(path), "ColoRadar transform (line 1 'tx ty tz', line 2 'qx qy qz qw')")
     lines = [ln.replace(",", " ").split() for ln in path.read_text().splitlines() if ln.strip()]
     try:
@@ -94,8 +99,6 @@ def read_transform(path: str | Path) -> np.ndarray:
 
 
 def write_transform(path: Path, T: np.ndarray) -> None:
-    from scipy.spatial.transform import Rotation
-
     T = np.asarray(T, dtype=np.float64)
     q = Rotation.from_matrix(T[:3, :3]).as_quat()
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -147,8 +150,6 @@ def _indexed_files(folder: Path, prefix: str, suffix: str = ".bin") -> dict[int,
 def _smooth_derivative(t: np.ndarray, x: np.ndarray, t_query: np.ndarray) -> np.ndarray:
     """First derivative at ``t_query`` of a smoothing spline fitted to ``x (N, D)`` (GCV-chosen smoothing;
     np.gradient for fewer than 5 samples)."""
-    from scipy.interpolate import make_smoothing_spline
-
     tt = t - t[0]
     if t.shape[0] < 5:
         g = np.gradient(x, tt, axis=0) if t.shape[0] > 1 else np.zeros_like(x)
@@ -297,11 +298,6 @@ class ColoradarTrace(Trace):
         two ends (spline end effects); sparser poses are less accurate."""
         if self._gt is not False:
             return self._gt  # type: ignore[return-value]
-        from scipy.spatial.transform import Rotation
-
-        from unrio.datasets.roverd import _rotation_rates
-        from unrio.datasets.sync import interpolate_poses
-
         raw = self.base_poses()
         if raw is None or raw[0].shape[0] == 0:
             self._gt = None
@@ -316,7 +312,7 @@ class ColoradarTrace(Trace):
         v_world = _smooth_derivative(t, p_wr, tq) if fi.size else np.zeros((0, 3))
         R = vals["R_world_radar"][fi]
         v_radar = np.einsum("nji,nj->ni", R, v_world)
-        w = _rotation_rates(tq, R) if fi.size > 1 else np.full((fi.size, 3), np.nan)
+        w = rotation_rates(tq, R) if fi.size > 1 else np.full((fi.size, 3), np.nan)
         self._gt = GroundTruth(t_s=tq, frame_index=fi, p_world_radar=vals["p_world_radar"][fi], R_world_radar=R,
                                v_radar=v_radar, w_radar=w)
         return self._gt
@@ -348,8 +344,6 @@ class ColoradarTrace(Trace):
         return pts @ T[:3, :3].T + T[:3, 3]
 
     def depth(self, i: int, elevation_size: int, azimuth_size: int) -> np.ndarray | None:
-        from unrio.datasets.roverd import points_to_depth_image
-
         if not (self.path / "lidar" / "timestamps.txt").is_file():
             return None
         return points_to_depth_image(self.lidar_points(i), elevation_size, azimuth_size, self.radar.max_range_m)
@@ -464,11 +458,6 @@ def convert_sim_to_coloradar(sim_trace_dir: str | Path, out_dir: str | Path, *, 
     radar frame is synthesised from the depth label (one point per finite bin, radar frame = LiDAR frame),
     so :meth:`ColoradarTrace.depth` reproduces the label on its own grid.
     """
-    from scipy.spatial.transform import Rotation
-
-    from unrio.datasets.roverd import RoverdTrace
-    from unrio.radar.spectrum import bin_directions
-
     tr = RoverdTrace(sim_trace_dir)
     if tuple(tr.radar.tx_order) != tuple(range(tr.radar.n_tx)):
         raise DatasetError(f"{tr.path}: radar tx_order {tr.radar.tx_order} cannot be expressed in ColoRadar "

@@ -10,6 +10,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from unrio.datasets.coloradar import ColoradarTrace
+from unrio.datasets.rosbag import RosbagTrace
+from unrio.datasets.roverd.trace import RoverdTrace
 from unrio.datasets.trace import Trace
 from unrio.errors import DatasetError
 
@@ -57,13 +60,7 @@ def open_trace(path: str | Path, kind: str | None = None, **kwargs: Any) -> Trac
     if k is None:
         raise DatasetError(f"open_trace: field 'kind': expected one of {sorted(_ALIASES)}, found {kind!r}")
     if k == "roverd":
-        from unrio.datasets.roverd import RoverdTrace
-
         return RoverdTrace(p, **kwargs)
     if k == "coloradar":
-        from unrio.datasets.coloradar import ColoradarTrace
-
         return ColoradarTrace(p, **kwargs)
-    from unrio.datasets.rosbag import RosbagTrace
-
     return RosbagTrace(p, **kwargs)

@@ -22,9 +22,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import yaml
+from scipy.spatial.transform import Rotation
 
-from unrio.datasets.trace import ImuSamples, RadarPoints, Trace, TraceMeta, clean_imu, increasing_keep
+from unrio.datasets.trace import Trace, TraceMeta, clean_imu, increasing_keep
 from unrio.errors import DatasetError
+from unrio.types import ImuSamples, RadarPoints
 
 #: sensor_msgs/PointField datatype codes → numpy base type
 _PF_TYPES = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
@@ -37,9 +40,6 @@ _R_Z90 = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  #: R_z(
 
 def read_calib_yaml(path: str | Path) -> dict:
     """Parse a RIO-style calibration YAML → ``{topics…, T_body_radar (4×4), radar_frame_ms, radar_rate}``."""
-    import yaml
-    from scipy.spatial.transform import Rotation
-
     path = Path(path)
     if not path.is_file():
         raise DatasetError(f"{path}: calibration YAML not found (expected topic_imu, topic_radar_scan, "

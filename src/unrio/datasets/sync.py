@@ -21,8 +21,10 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
 
-from unrio.datasets.trace import GroundTruth, ImuSamples, Trace, log
+from unrio.datasets.trace import Trace, log
+from unrio.types import GroundTruth, ImuSamples
 
 
 @dataclass(frozen=True)
@@ -70,8 +72,6 @@ def interpolate_poses(t_src: np.ndarray, p: np.ndarray, R: np.ndarray, t_query: 
     """Interpolate poses at ``t_query``: positions (and every extra ``linear`` array) linearly, rotations by
     SLERP. Returns ``(values, inside)``; ``inside (M,)`` marks queries within ``[t_src[0], t_src[-1]]`` —
     values outside are NaN (never extrapolated)."""
-    from scipy.spatial.transform import Rotation, Slerp
-
     t_src = np.asarray(t_src, dtype=np.float64)
     tq = np.atleast_1d(np.asarray(t_query, dtype=np.float64))
     m = tq.shape[0]
@@ -95,6 +95,22 @@ def interpolate_poses(t_src: np.ndarray, p: np.ndarray, R: np.ndarray, t_query: 
         vals = np.stack([np.interp(q, t_src, v[:, j]) for j in range(v.shape[1])], axis=1)
         out[k][inside] = vals.reshape((q.shape[0], *out[k].shape[1:]))
     return out, inside
+
+
+def rotation_rates(t_s: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Body-frame angular velocity ``(N, 3)`` from rotations ``R_world_x (N, 3, 3)`` by central differences
+    of ``log(R_kᵀ R_{k+1})``; NaN if fewer than 2 rows."""
+    n = t_s.shape[0]
+    if n < 2:
+        return np.full((n, 3), np.nan)
+    rot = Rotation.from_matrix(R)
+    dt = np.diff(t_s)
+    w_fwd = (rot[:-1].inv() * rot[1:]).as_rotvec() / dt[:, None]  # rate over each interval, x frame
+    w = np.empty((n, 3))
+    w[0], w[-1] = w_fwd[0], w_fwd[-1]
+    if n > 2:
+        w[1:-1] = 0.5 * (w_fwd[:-1] + w_fwd[1:])
+    return w
 
 
 class Synchronizer:

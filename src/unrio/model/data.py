@@ -43,7 +43,7 @@ F16_MAX = 60000.0
 def resolve_trace_dirs(paths: Sequence[str | Path]) -> list[Path]:
     """Expand each path: a trace folder (holds ``radar/meta.json``) stays, any other folder contributes
     every trace folder below it (a suite output). Raises :class:`DatasetError` if nothing is found."""
-    from unrio.datasets.roverd import discover_traces
+    from unrio.datasets.roverd.splits import discover_traces
 
     out: list[Path] = []
     for p in map(Path, paths):

@@ -30,7 +30,7 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from unrio.datasets.roverd import ChannelSpec, SensorWriter, write_pose_npz
+from unrio.datasets.roverd.channels import ChannelSpec, SensorWriter, write_pose_npz
 from unrio.errors import ConfigError
 from unrio.radar.config import preset as radar_preset
 from unrio.resources import configs_dir
