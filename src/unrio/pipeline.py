@@ -278,7 +278,7 @@ class NetworkFrontEnd(FrontEnd):
 
     def _wls(self, t_s, doppler, log_var, scale, tag):
         """WLS with weights exp(−log_var) on the predicted Doppler image (the ``doppler-unc`` read-out)."""
-        from unrio.velocity.doppler import wls_velocity
+        from unrio.geometry import wls_velocity
 
         try:
             v, c = wls_velocity(np.asarray(doppler, float), np.asarray(log_var, float),
@@ -291,7 +291,7 @@ class NetworkFrontEnd(FrontEnd):
 
     def _uniform(self, t_s, doppler):
         """OLS on the predicted Doppler image (weights uniform), Σ = (DᵀD)⁻¹ over the visible bins."""
-        from unrio.velocity.doppler import uniform_covariance, wls_velocity
+        from unrio.geometry import uniform_covariance, wls_velocity
 
         dirs = self.est.dirs.double().numpy()
         vis = self.est.visible.numpy()

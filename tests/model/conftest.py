@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 import torch
 
-from unrio.datasets.trace import GroundTruth, ImuSamples, Trace, TraceMeta
+from unrio.datasets.trace import Trace, TraceMeta
+from unrio.geometry import direction_to_bin
 from unrio.radar.config import RadarConfig, preset
-from unrio.radar.spectrum import direction_to_bin
 from unrio.radar.synth import point_targets_iq
+from unrio.types import GroundTruth, ImuSamples
 
 torch.set_num_threads(1)
 

@@ -5,7 +5,6 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from unrio.constants import GRAVITY_MPS2
-from unrio.datasets.trace import ImuSamples
 from unrio.errors import ConfigError, EstimationError
 from unrio.odometry.imu import (
     IMU_PARAMS,
@@ -15,6 +14,7 @@ from unrio.odometry.imu import (
     static_bias_sigmas,
     static_init,
 )
+from unrio.types import ImuSamples
 
 FIELDS = ("acc_noise_density", "gyro_noise_density", "acc_bias_random_walk", "gyro_bias_random_walk",
           "acc_bias_initial_sigma", "gyro_bias_initial_sigma")

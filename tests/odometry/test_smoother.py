@@ -15,11 +15,11 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from unrio.datasets.sync import imu_between
-from unrio.datasets.trace import ImuSamples
 from unrio.odometry.smoother import Odometry, PoseGraphConfig
 from unrio.odometry.state import State
 from unrio.sim.imu import IMU_PRESETS, simulate_imu
 from unrio.sim.trajectory import make_trajectory
+from unrio.types import ImuSamples
 from unrio.velocity.measurement import VelocityMeasurement
 
 FRAME_S = 0.05

@@ -193,24 +193,6 @@ def test_synth_matches_independent_generator():
 
 
 # ---- bin helpers ----------------------------------------------------------------------------------------
-@pytest.mark.parametrize("n_e, n_a", [(1, 8), (4, 16), (8, 32), (64, 64)])
-def test_bin_directions_unit_norm_and_signs(n_e, n_a):
-    dirs, valid = sp.bin_directions(n_e, n_a)
-    assert dirs.shape == (n_e, n_a, 3) and valid.shape == (n_e, n_a)
-    np.testing.assert_allclose(np.linalg.norm(dirs, axis=-1), 1.0, atol=1e-12)
-    assert np.all(dirs[valid][:, 0] > 0)
-    # higher azimuth bin → further left (+y); higher elevation bin → further up (+z)
-    e0 = n_e // 2
-    assert np.all(np.diff(dirs[e0, :, 1]) > 0)
-    if n_e > 1:
-        assert np.all(np.diff(dirs[:, n_a // 2, 2]) > 0)
-    e, a = sp.direction_to_bin(dirs[valid], n_e, n_a)
-    ee, aa = np.nonzero(valid)
-    np.testing.assert_allclose(a, aa, atol=1e-9)
-    if n_e > 1:
-        np.testing.assert_allclose(e, ee, atol=1e-9)
-
-
 def test_physical_left_and_up_land_in_higher_bins():
     cfg = preset("iq1m-indoor")
     spec = sp.SpectrumConfig(elevation_size=8, azimuth_size=32)
@@ -228,7 +210,6 @@ def test_range_and_doppler_bins():
     v = sp.doppler_bins_mps(cfg)
     assert v.shape == (64,) and v[32] == 0
     assert np.isclose(v[0], -cfg.max_velocity_mps) and v[-1] < cfg.max_velocity_mps
-    np.testing.assert_allclose(sp.angle_bin_sines(4), [-1.0, -0.5, 0.0, 0.5])
 
 
 # ---- encodings ------------------------------------------------------------------------------------------

@@ -3,9 +3,10 @@
 import numpy as np
 import pytest
 
+from unrio.geometry import bin_directions
 from unrio.radar.config import preset
 from unrio.radar.iq import decode_iiqq
-from unrio.radar.spectrum import bin_directions, doppler_bins_mps, range_doppler_power
+from unrio.radar.spectrum import doppler_bins_mps, range_doppler_power
 from unrio.sim.lidar import label_images
 from unrio.sim.radar import RadarSimConfig, RadarSimulator, beat_signal, radar_pose
 from unrio.sim.trajectory import constant_velocity_trajectory

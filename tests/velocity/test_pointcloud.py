@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from unrio.datasets.trace import RadarPoints
 from unrio.radar.config import preset
 from unrio.radar.synth import point_targets_iq, static_scene_targets
+from unrio.types import RadarPoints
 from unrio.velocity.measurement import Rejection, VelocityMeasurement
 from unrio.velocity.pointcloud import CfarVelocityEstimator, PointCloudVelocityEstimator, RansacConfig
 

@@ -58,8 +58,8 @@ def _median_ms(fn, n: int, warmup: int) -> float:
 def bench_backend(radar_cfg, *, n: int = 60, mode: str = "2d", window_s: float = 3.0) -> float:
     """Median ms of one pose-graph step with a full window (stationary IMU, zero-velocity measurement)."""
     from unrio.constants import GRAVITY_MPS2
-    from unrio.datasets.trace import ImuSamples
     from unrio.odometry.smoother import Odometry, PoseGraphConfig
+    from unrio.types import ImuSamples
     from unrio.velocity.measurement import VelocityMeasurement
 
     dt = radar_cfg.frame_period_s

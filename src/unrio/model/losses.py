@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import torch
 
-from unrio.radar.spectrum import bin_directions
+from unrio.geometry import bin_directions
 
 Batch = dict[str, torch.Tensor]
 

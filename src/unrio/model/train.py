@@ -63,6 +63,7 @@ from unrio.model.losses import (
     directions,
 )
 from unrio.model.network import UnrioNet
+from unrio.model.wls import wls_velocity_torch
 
 log = logging.getLogger("unrio.model")
 
@@ -331,10 +332,8 @@ def evaluate(model: UnrioNet, cfg: TrainConfig, dataset: SpectrumDataset, device
                 e = out["velocity"].float() * b["v_max_mps"][:, None] - b["v_radar"]
                 sq += e.double().pow(2).sum(0).cpu()
             if "doppler" in out and cfg.stage == 2:
-                from unrio.velocity.doppler import wls_velocity
-
                 dop = (out["doppler"].float() * b["v_max_mps"][:, None, None]).double().cpu()
-                v, _ = wls_velocity(dop, torch.zeros_like(dop), dirs.double(), vis, ridge=1e-6)
+                v, _ = wls_velocity_torch(dop, torch.zeros_like(dop), dirs.double(), vis, ridge=1e-6)
                 sq_wls += (v - b["v_radar"].double().cpu()).pow(2).sum(0)
     model.train(was)
     res = {k: v / n for k, v in sums.items()}
@@ -552,8 +551,6 @@ def calibrate(model: UnrioNet, dataset: SpectrumDataset, cfg: TrainConfig, devic
       (``depth``: w = exp(−ℓ_r), ``doppler``: w = exp(−ℓ_d)), the closed-form NLL optimum
       ``s = mean(eᵀ (DᵀWD) e) / 3`` — the paper's covariance is defined only up to such a scale.
     """
-    from unrio.velocity.doppler import wls_velocity
-
     ds = SpectrumDataset(dataset.entries, None, dataset.seed, dataset.index[:: max(1, len(dataset) // max_frames)])
     loader = torch.utils.data.DataLoader(ds, batch_sampler=GroupedDistributedBatchSampler(
         ds, 32, shuffle=False, drop_last=False), collate_fn=collate)
@@ -575,7 +572,7 @@ def calibrate(model: UnrioNet, dataset: SpectrumDataset, cfg: TrainConfig, devic
             if "doppler_logvar" in o:
                 weights["doppler"] = o["doppler_logvar"] + 2 * torch.log(vmax)[:, :, None]
             for name, lv in weights.items():
-                v, cov = wls_velocity(dop, lv.double().cpu(), dirs.double(), vis, ridge=1e-6)
+                v, cov = wls_velocity_torch(dop, lv.double().cpu(), dirs.double(), vis, ridge=1e-6)
                 e = v - gt
                 errs.setdefault(name, []).append(e)
                 info = torch.linalg.inv(cov)

@@ -39,34 +39,17 @@ from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
 from unrio.constants import GRAVITY_MPS2
-from unrio.datasets.trace import ImuSamples
 from unrio.errors import ConfigError, EstimationError
+from unrio.geometry import skew, so3_exp
 from unrio.odometry.imu import ImuParams, imu_params, static_init
 from unrio.odometry.state import State
+from unrio.types import ImuSamples
 from unrio.velocity.measurement import Rejection, VelocityMeasurement
 
 _G_W = np.array([0.0, 0.0, -GRAVITY_MPS2])
 # error-state slices
 P_, V_, TH, BA, BG, PBR, THBR = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15),
                                  slice(15, 18), slice(18, 21))
-
-
-def skew(w: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-
-
-def so3_exp(phi: np.ndarray) -> np.ndarray:
-    """Rodrigues: rotation matrix of the rotation vector ``phi`` (rad)."""
-    x, y, z = float(phi[0]), float(phi[1]), float(phi[2])
-    a2 = x * x + y * y + z * z
-    if a2 < 1e-16:
-        A, B = 1.0, 0.5
-    else:
-        a = math.sqrt(a2)
-        A, B = math.sin(a) / a, (1.0 - math.cos(a)) / a2
-    return np.array([[1.0 - B * (y * y + z * z), B * x * y - A * z, B * x * z + A * y],
-                     [B * x * y + A * z, 1.0 - B * (x * x + z * z), B * y * z - A * x],
-                     [B * x * z - A * y, B * y * z + A * x, 1.0 - B * (x * x + y * y)]])
 
 
 def ekf_rio_imu_params() -> ImuParams:

@@ -28,11 +28,7 @@ import gtsam
 import numpy as np
 
 from unrio.errors import EstimationError
-
-
-def skew(w: np.ndarray) -> np.ndarray:
-    """``[w]×`` such that ``[w]× x = w × x``."""
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+from unrio.geometry import skew
 
 
 def body_velocity_from_radar(v_radar: np.ndarray, cov_radar: np.ndarray, omega_body: np.ndarray,

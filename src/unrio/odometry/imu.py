@@ -13,8 +13,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from unrio.constants import GRAVITY_MPS2
-from unrio.datasets.trace import ImuSamples
 from unrio.errors import ConfigError, EstimationError
+from unrio.types import ImuSamples
 
 _DEG = np.pi / 180.0
 _UG = 9.80665e-6  # 1 µg in m/s²

@@ -41,12 +41,12 @@ from gtsam.symbol_shorthand import B, V, X
 from pydantic import BaseModel, ConfigDict, Field
 
 from unrio.constants import GRAVITY_MPS2
-from unrio.datasets.trace import ImuSamples
 from unrio.errors import EstimationError
 from unrio.odometry.factors import radar_velocity_factor, world_velocity_prior
 from unrio.odometry.imu import ImuParams, preintegration_params, static_bias_sigmas, static_init
 from unrio.odometry.imu import imu_params as _imu_preset
 from unrio.odometry.state import State
+from unrio.types import ImuSamples
 from unrio.velocity.measurement import Rejection, VelocityMeasurement
 
 log = logging.getLogger(__name__)

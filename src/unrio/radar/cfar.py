@@ -38,9 +38,9 @@ import scipy.fft as sfft
 from pydantic import BaseModel, ConfigDict, Field
 from scipy import ndimage
 
-from unrio.datasets.trace import RadarPoints
 from unrio.radar.config import RadarConfig
 from unrio.radar.spectrum import SpectrumConfig, check_iq, doppler_bins_mps, hann, range_doppler, tdm_phase
+from unrio.types import RadarPoints
 
 
 class CfarConfig(BaseModel):

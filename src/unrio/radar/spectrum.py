@@ -15,9 +15,9 @@ Steps (paper §III-A, DESIGN.md conventions):
 7. elevation and azimuth FFTs, zero-padded to the requested sizes, fftshifted;
 8. optional range crop to the first N bins.
 
-Bin helpers give range (m), radial velocity (m/s) and the unit direction of each angle bin. Angle bins are
-uniform in sine: azimuth bin ``a`` of ``N_A`` has ``u_y = 2(a − N_A/2)/N_A``, elevation bin ``e`` of ``N_E`` has
-``u_z = 2(e − N_E/2)/N_E`` (for λ/2 spacing), so bin indices grow toward the left and upward.
+Bin helpers give range (m) and radial velocity (m/s); the unit direction of each angle bin is
+:func:`unrio.geometry.bin_directions`. Angle bins are uniform in sine: azimuth bin ``a`` of ``N_A`` has
+``u_y = 2(a − N_A/2)/N_A``, elevation bin ``e`` of ``N_E`` has ``u_z = 2(e − N_E/2)/N_E`` (for λ/2 spacing), so bin indices grow toward the left and upward.
 """
 
 from __future__ import annotations
@@ -136,38 +136,6 @@ def doppler_bins_mps(cfg: RadarConfig) -> np.ndarray:
     """Radial velocity (m/s) of each fftshifted Doppler bin: ``(k − N/2) · Δv``, spanning [−v_max, v_max)."""
     n = cfg.chirp_loops
     return (np.arange(n) - n // 2) * cfg.velocity_resolution_mps
-
-
-def angle_bin_sines(n: int) -> np.ndarray:
-    """Sine coordinate of each fftshifted angle bin for λ/2 spacing: ``2(k − n/2)/n`` in [−1, 1)."""
-    return 2.0 * (np.arange(n) - n // 2) / n
-
-
-def bin_directions(elevation_size: int, azimuth_size: int) -> tuple[np.ndarray, np.ndarray]:
-    """Unit direction ``u = (u_x, u_y, u_z)`` of each (elevation, azimuth) bin, radar frame (FLU).
-
-    ``u_z = sin φ`` from the elevation bin and ``u_y = cos φ sin θ`` from the azimuth bin; ``u_x`` is the
-    positive root. Returns ``(dirs (E, A, 3) float64, valid (E, A) bool)``; bins with ``u_y² + u_z² ≥ 1``
-    (outside the visible hemisphere) are invalid and get ``u_x = 0`` and the direction renormalised.
-    With a single elevation bin (no elevation FFT resolution) ``u_z = 0``.
-    """
-    s_e = angle_bin_sines(elevation_size) if elevation_size > 1 else np.zeros(1)
-    s_a = angle_bin_sines(azimuth_size) if azimuth_size > 1 else np.zeros(1)
-    uz, uy = np.meshgrid(s_e, s_a, indexing="ij")
-    r2 = uy**2 + uz**2
-    valid = r2 < 1.0
-    ux = np.sqrt(np.clip(1.0 - r2, 0.0, None))
-    d = np.stack([ux, uy, uz], axis=-1)
-    d /= np.linalg.norm(d, axis=-1, keepdims=True)
-    return d, valid
-
-
-def direction_to_bin(u: np.ndarray, elevation_size: int, azimuth_size: int) -> tuple[np.ndarray, np.ndarray]:
-    """Nearest (fractional) angle-bin coordinates of unit directions ``u (…, 3)``: ``(e, a)``."""
-    u = np.asarray(u, dtype=np.float64)
-    e = u[..., 2] * elevation_size / 2 + elevation_size // 2
-    a = u[..., 1] * azimuth_size / 2 + azimuth_size // 2
-    return e, a
 
 
 # ---- encodings ---------------------------------------------------------------------------------------

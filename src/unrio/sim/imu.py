@@ -14,9 +14,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from unrio.constants import GRAVITY_MPS2
-from unrio.datasets.trace import ImuSamples
 from unrio.errors import ConfigError
 from unrio.sim.trajectory import Trajectory
+from unrio.types import ImuSamples
 
 _DEG = np.pi / 180.0
 _UG = 9.80665e-6  # 1 µg in m/s²

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from unrio.radar.spectrum import bin_directions
+from unrio.geometry import bin_directions
 from unrio.sim.world import Scene
 
 

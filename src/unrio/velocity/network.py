@@ -27,6 +27,7 @@ import numpy as np
 import torch
 
 from unrio.errors import ConfigError, EstimationError, ModelError
+from unrio.geometry import wls_velocity
 from unrio.radar.config import RadarConfig
 from unrio.velocity.measurement import Rejection, VelocityEstimator, VelocityMeasurement
 
@@ -164,8 +165,6 @@ class NetworkVelocityEstimator(VelocityEstimator):
                 cov = torch.diag_embed(torch.exp(lv))
             res["cov"] = cov.numpy().copy()
             return res
-        from unrio.velocity.doppler import wls_velocity
-
         dop = (o["doppler"] * g.v_max_mps).double()
         lv_r = (o["depth_logvar"] + g.log_depth_scale).double()
         res.update(depth_m=(o["depth"] * g.depth_max_m).numpy(), doppler_mps=dop.numpy(), depth_logvar=lv_r.numpy())

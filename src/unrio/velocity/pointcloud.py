@@ -28,10 +28,10 @@ from collections import Counter
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from unrio.datasets.trace import RadarPoints
 from unrio.errors import ConfigError
 from unrio.radar.cfar import CfarConfig, PointCloudExtractor
 from unrio.radar.config import RadarConfig
+from unrio.types import RadarPoints
 from unrio.velocity.measurement import Rejection, VelocityEstimator, VelocityMeasurement
 
 

@@ -1,14 +1,19 @@
-"""Doppler-branch WLS: exact recovery, weighting, batching, numpy/torch agreement, guards."""
+"""The floor's geometry: SO(3) helpers, angle-bin directions, the numpy Doppler WLS core."""
 
 import numpy as np
 import pytest
-import torch
+from scipy.spatial.transform import Rotation
 
 from unrio.errors import EstimationError
-from unrio.radar.spectrum import bin_directions
-from unrio.velocity.doppler import uniform_covariance, wls_velocity
-
-torch.set_num_threads(1)
+from unrio.geometry import (
+    angle_bin_sines,
+    bin_directions,
+    direction_to_bin,
+    skew,
+    so3_exp,
+    uniform_covariance,
+    wls_velocity,
+)
 
 
 @pytest.fixture(scope="module")
@@ -18,6 +23,40 @@ def grid():
 
 def _doppler(v, dirs):
     return -np.einsum("...i,eai->...ea", v, dirs)
+
+
+def test_skew_is_the_cross_product():
+    w, x = np.array([0.3, -1.2, 0.7]), np.array([2.0, 0.5, -0.4])
+    np.testing.assert_allclose(skew(w) @ x, np.cross(w, x), atol=1e-15)
+    np.testing.assert_allclose(skew(w), -skew(w).T)
+
+
+@pytest.mark.parametrize("phi", [[0.0, 0.0, 0.0], [1e-9, 0.0, 0.0], [0.3, -0.2, 1.1], [0.0, 3.0, 0.0]])
+def test_so3_exp_matches_scipy(phi):
+    np.testing.assert_allclose(so3_exp(np.array(phi)), Rotation.from_rotvec(phi).as_matrix(), atol=1e-12)
+
+
+def test_angle_bin_sines():
+    np.testing.assert_allclose(angle_bin_sines(4), [-1.0, -0.5, 0.0, 0.5])
+
+
+@pytest.mark.parametrize("n_e, n_a", [(1, 8), (4, 16), (8, 32), (64, 64)])
+def test_bin_directions_unit_norm_and_signs(n_e, n_a):
+    dirs, valid = bin_directions(n_e, n_a)
+    assert dirs.shape == (n_e, n_a, 3) and valid.shape == (n_e, n_a)
+    np.testing.assert_allclose(np.linalg.norm(dirs, axis=-1), 1.0, atol=1e-12)
+    assert np.all(dirs[valid][:, 0] > 0)
+    # higher azimuth bin → further left (+y); higher elevation bin → further up (+z)
+    e0 = n_e // 2
+    assert np.all(np.diff(dirs[e0, :, 1]) > 0)
+    if n_e > 1:
+        assert np.all(np.diff(dirs[:, n_a // 2, 2]) > 0)
+    e, a = direction_to_bin(dirs[valid], n_e, n_a)
+    ee, aa = np.nonzero(valid)
+    np.testing.assert_allclose(a, aa, atol=1e-9)
+    if n_e > 1:
+        np.testing.assert_allclose(e, ee, atol=1e-9)
+
 
 
 def test_recovers_known_velocity_exactly(grid):
@@ -83,36 +122,6 @@ def test_batch_equals_loop(grid):
             np.testing.assert_allclose(cb[i, j], ci, atol=1e-12)
 
 
-def test_numpy_equals_torch_and_torch_is_differentiable(grid):
-    dirs, valid = grid
-    rng = np.random.default_rng(3)
-    d = _doppler(rng.normal(size=(4, 3)), dirs) + rng.normal(0, 0.05, (4,) + dirs.shape[:2])
-    lv = rng.normal(size=d.shape)
-    vn, cn = wls_velocity(d, lv, dirs, valid)
-    dt = torch.tensor(d, dtype=torch.float64, requires_grad=True)
-    lt = torch.tensor(lv, dtype=torch.float64, requires_grad=True)
-    vt, ct = wls_velocity(dt, lt, torch.tensor(dirs), torch.tensor(valid))
-    assert isinstance(vt, torch.Tensor)
-    np.testing.assert_allclose(vt.detach().numpy(), vn, atol=1e-10)
-    np.testing.assert_allclose(ct.detach().numpy(), cn, atol=1e-10)
-    (vt.sum() + ct.diagonal(dim1=-2, dim2=-1).sum()).backward()
-    assert torch.isfinite(dt.grad).all() and torch.isfinite(lt.grad).all()
-    assert dt.grad.abs().sum() > 0 and lt.grad.abs().sum() > 0
-    # float32 path works too
-    v32, _ = wls_velocity(dt.detach().float(), lt.detach().float(), dirs, valid)
-    assert v32.dtype == torch.float32
-    np.testing.assert_allclose(v32.numpy(), vn, atol=1e-4)
-
-
-def test_torch_gradient_matches_finite_difference(grid):
-    dirs, valid = grid
-    rng = np.random.default_rng(4)
-    d = torch.tensor(_doppler(rng.normal(size=3), dirs), requires_grad=True)
-    lv = torch.tensor(rng.normal(size=d.shape), requires_grad=True)
-    dirs_t = torch.tensor(dirs)
-    assert torch.autograd.gradcheck(lambda a, b: wls_velocity(a, b, dirs_t, valid)[0], (d, lv))
-
-
 def test_wrong_shapes_raise(grid):
     dirs, valid = grid
     d = np.zeros((8, 32))
@@ -134,8 +143,6 @@ def test_thin_band_is_ill_conditioned_unless_ridge(grid):
     lv[4, :] = 0.0  # all the weight in one elevation row: u_z is (almost) constant -> x/z degenerate
     with pytest.raises(EstimationError, match="condition"):
         wls_velocity(d, lv, dirs, valid)
-    with pytest.raises(EstimationError, match="condition"):
-        wls_velocity(torch.tensor(d), torch.tensor(lv), dirs, valid)
     v_hat, cov = wls_velocity(d, lv, dirs, valid, ridge=1e-6)
     assert np.isfinite(v_hat).all() and np.isfinite(cov).all()
     with pytest.raises(EstimationError, match="total weight"):
