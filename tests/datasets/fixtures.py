@@ -14,6 +14,7 @@ from scipy.spatial.transform import Rotation
 
 from unrio.datasets.roverd.channels import ChannelSpec, SensorWriter, write_pose_npz
 from unrio.datasets.roverd.lidar import OusterInfo
+from unrio.datasets.roverd.writer import TraceWriter
 from unrio.radar.config import C_MPS, RadarConfig, preset
 from unrio.radar.iq import encode_iiqq
 
@@ -101,7 +102,14 @@ def wall_range_image(info: OusterInfo, wall_x_lidar: float) -> np.ndarray:
     return np.broadcast_to(r_mm, (h, w)).astype(np.uint16)
 
 
-def write_iq1m_trace(root: Path, *, cfg: RadarConfig | None = None, n_frames: int = 4, with_config_key: bool = False,
+def write_iq1m_trace(root: Path, *, sim: bool = False, marker: bool = True, **kwargs) -> dict:
+    """:func:`_write_iq1m_trace` through :class:`TraceWriter` (atomic; simulated traces get the completeness
+    marker unless ``marker=False``, which leaves an incomplete-looking simulated trace)."""
+    with TraceWriter(root, force=True, marker=sim and marker) as tmp:
+        return _write_iq1m_trace(tmp, sim=sim, **kwargs)
+
+
+def _write_iq1m_trace(root: Path, *, cfg: RadarConfig | None = None, n_frames: int = 4, with_config_key: bool = False,
                      targets=((3.0, 0.5, 0.3),), pose_mask: np.ndarray | None = None, radar_ts: np.ndarray | None = None,
                      valid: np.ndarray | None = None, imu_rate_hz: float = 100.0, imu_nan_rows: tuple[int, ...] = (),
                      imu_duplicate_rows: tuple[int, ...] = (), lidar_wall_m: float | None = None,

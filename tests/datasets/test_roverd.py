@@ -15,15 +15,10 @@ from unrio.datasets.roverd.radar_config import load_radar_config
 from unrio.datasets.roverd.splits import discover_traces, load_split
 from unrio.datasets.roverd.trace import IQ1M_T_BODY_RADAR, RoverdTrace
 from unrio.errors import DatasetError
+from unrio.geometry import bin_directions
 from unrio.radar.config import preset
 from unrio.radar.iq import decode_iiqq
-from unrio.radar.spectrum import (
-    SpectrumConfig,
-    bin_directions,
-    doppler_bins_mps,
-    range_bins_m,
-    spectrum_cube,
-)
+from unrio.radar.spectrum import SpectrumConfig, doppler_bins_mps, range_bins_m, spectrum_cube
 
 
 @pytest.fixture(scope="module")
@@ -163,15 +158,6 @@ def test_missing_paths_name_what_was_expected(tmp_path):
         tr.imu()
     with pytest.raises(DatasetError, match="cannot tell the dataset kind.*single_chip"):
         open_trace(tmp_path / "empty")
-
-
-def test_truncated_frame_is_named(tmp_path):
-    write_iq1m_trace(tmp_path / "t", n_frames=3)
-    iq = tmp_path / "t" / "radar" / "iq"
-    data = iq.read_bytes()
-    iq.write_bytes(data[: len(data) - 1000])
-    with pytest.raises(DatasetError, match="truncated frame 2"):
-        RoverdTrace(tmp_path / "t")
 
 
 def test_nonmonotonic_timestamps_and_nan_imu_are_dropped_and_counted(tmp_path, caplog):

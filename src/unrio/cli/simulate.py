@@ -26,6 +26,7 @@ def register(app: typer.Typer) -> None:
         radar_rate_divider: int = typer.Option(1, "--radar-rate-divider",
                                                help="Write only every k-th radar frame (IMU stays full rate)."),
         preview: bool = typer.Option(False, "--preview", help="Also save a preview PNG per split."),
+        force: bool = typer.Option(False, "--force", help="Replace traces that already exist (default: refuse)."),
     ) -> None:
         """Simulate raw-IQ radar + IMU + LiDAR-label traces for a scenario suite."""
         from unrio.sim.suites import SPLITS, generate_suite, list_suites, load_suite, trace_name
@@ -37,7 +38,7 @@ def register(app: typer.Typer) -> None:
             return
         cfg = load_suite(suite)
         paths = generate_suite(cfg, out, split=split, n_traces=traces, duration_s=duration, seed=seed,
-                               workers=workers, radar_rate_divider=radar_rate_divider, progress=True)
+                               workers=workers, radar_rate_divider=radar_rate_divider, progress=True, force=force)
         typer.echo(f"wrote {len(paths)} trace(s) of suite '{cfg.name}' under {Path(out) / cfg.name}")
         if preview:
             from unrio.sim.preview import preview_trace

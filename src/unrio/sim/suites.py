@@ -31,7 +31,8 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from unrio.datasets.roverd.channels import ChannelSpec, SensorWriter, write_pose_npz
-from unrio.errors import ConfigError
+from unrio.datasets.roverd.writer import TraceWriter
+from unrio.errors import ConfigError, DatasetError
 from unrio.radar.config import preset as radar_preset
 from unrio.resources import configs_dir
 from unrio.sim.imu import imu_preset, simulate_imu
@@ -173,8 +174,11 @@ def build_trace_world(suite: str | SuiteConfig, *, split: str = "train", index: 
 def simulate_trace(out_dir: str | Path, suite: str | SuiteConfig, *, split: str = "train", index: int = 0,
                    seed: int = 0, duration_s: float | None = None, radar_rate_divider: int = 1,
                    label_grid: tuple[int, int] | None = (8, 32),
-                   progress: Callable[[int, int], None] | None = None) -> Path:
+                   progress: Callable[[int, int], None] | None = None, force: bool = False) -> Path:
     """Simulate one trace into ``<out_dir>/<suite>/<split>/<suite>-<split>-<index:03d>``; returns that path.
+
+    Crash-safe (:class:`~unrio.datasets.roverd.writer.TraceWriter`): written into a temporary sibling folder,
+    ``_sim/complete.json`` last, then renamed into place; an existing trace is replaced only with ``force``.
 
     ``radar_rate_divider = k`` writes only every k-th radar frame (timestamps keep their true values; the
     IMU stays at full rate). ``label_grid = (E_out, A_out)`` (None: the suite's). ``progress(done, total)``
@@ -190,102 +194,103 @@ def simulate_trace(out_dir: str | Path, suite: str | SuiteConfig, *, split: str 
     T_br = cfg.T_body_radar()
     tseed = _h("trace", seed, cfg.name, split, index)
 
-    path = Path(out_dir) / cfg.name / split / trace_name(cfg.name, split, index)
-    path.mkdir(parents=True, exist_ok=True)
+    final = Path(out_dir) / cfg.name / split / trace_name(cfg.name, split, index)
+    with TraceWriter(final, force=force) as path:  # temp folder; marker + rename into place on success
 
-    # IMU (full rate)
-    noise = imu_preset(cfg.imu_preset)
-    imu, truth = simulate_imu(traj, rate_hz=cfg.imu_rate_hz, noise=noise, seed=_h("imu", tseed), t_end=dur,
-                              jitter_s=cfg.imu_jitter_s)
-    from scipy.spatial.transform import Rotation
+        # IMU (full rate)
+        noise = imu_preset(cfg.imu_preset)
+        imu, truth = simulate_imu(traj, rate_hz=cfg.imu_rate_hz, noise=noise, seed=_h("imu", tseed), t_end=dur,
+                                  jitter_s=cfg.imu_jitter_s)
+        from scipy.spatial.transform import Rotation
 
-    eul = Rotation.from_matrix(traj.rotation(truth["t_true"])).as_euler("XYZ")
-    with SensorWriter(path / "imu", {
-            "acc": ChannelSpec(type="f4", shape=(3,), desc="specific force m/s², gravity included, IMU frame"),
-            "avel": ChannelSpec(type="f4", shape=(3,), desc="angular rate rad/s, IMU frame"),
-            "rot": ChannelSpec(type="f4", shape=(3,), desc="true orientation, Euler XYZ (roll, pitch, yaw) rad"),
-            "ts": ChannelSpec(type="f8", shape=(), desc="s")}) as w:
-        for k in range(len(imu)):
-            w.write(acc=imu.acc[k], avel=imu.gyro[k], rot=eul[k], ts=imu.t_s[k])
-    (path / "_sim").mkdir(exist_ok=True)
-    np.savez(path / "_sim" / "imu_truth.npz", t=truth["t_true"], acc_bias=truth["acc_bias"],
-             gyro_bias=truth["gyro_bias"])
+        eul = Rotation.from_matrix(traj.rotation(truth["t_true"])).as_euler("XYZ")
+        with SensorWriter(path / "imu", {
+                "acc": ChannelSpec(type="f4", shape=(3,), desc="specific force m/s², gravity included, IMU frame"),
+                "avel": ChannelSpec(type="f4", shape=(3,), desc="angular rate rad/s, IMU frame"),
+                "rot": ChannelSpec(type="f4", shape=(3,), desc="true orientation, Euler XYZ (roll, pitch, yaw) rad"),
+                "ts": ChannelSpec(type="f8", shape=(), desc="s")}) as w:
+            for k in range(len(imu)):
+                w.write(acc=imu.acc[k], avel=imu.gyro[k], rot=eul[k], ts=imu.t_s[k])
+        (path / "_sim").mkdir(exist_ok=True)
+        np.savez(path / "_sim" / "imu_truth.npz", t=truth["t_true"], acc_bias=truth["acc_bias"],
+                 gyro_bias=truth["gyro_bias"])
 
-    # radar frames (frame centres), labels, pose
-    period = rc.frame_period_s
-    n_raw = int(np.floor(dur / period + 1e-9))
-    raw_idx = np.arange(0, n_raw, radar_rate_divider)
-    ts = (raw_idx + 0.5) * period
-    sim = RadarSimulator(rc, cfg.radar_sim, scene, traj, T_br, seed=tseed)
-    pose = radar_pose(traj, T_br, ts)
-    v_radar = np.einsum("nji,nj->ni", pose.R, pose.v)
-    C, T, R, S = rc.iq_shape
-    E, A = grid
-    rjson = {"shape": [C, T, R, S], "range_resolution": rc.range_resolution_m,
-             "doppler_resolution": rc.velocity_resolution_mps, "config": rc.model_dump(mode="json")}
-    (path / "radar").mkdir(exist_ok=True)
-    (path / "radar" / "radar.json").write_text(json.dumps(rjson, indent=2))
-    stats = {"n_scatterers": [], "n_dynamic": [], "clipped_fraction": []}
-    with SensorWriter(path / "radar", {
-            "iq": ChannelSpec(type="i2", shape=(C, T, R, 2 * S), desc="DCA1000 IIQQ int16"),
-            "ts": ChannelSpec(type="f8", shape=(), desc="frame centre time, s"),
-            "valid": ChannelSpec(type="u1", shape=(), desc="1 = complete frame")}) as wr, \
-         SensorWriter(path / "_sim", {
-            "depth": ChannelSpec(type="f4", shape=(E, A), desc="ray-cast depth m on bin_directions(E, A); NaN = none"),
-            "doppler": ChannelSpec(type="f4", shape=(E, A), desc="true radial velocity m/s (+ = receding); NaN = none"),
-            "v_radar": ChannelSpec(type="f8", shape=(3,), desc="radar velocity in the radar frame m/s"),
-            "w_radar": ChannelSpec(type="f8", shape=(3,), desc="radar angular velocity in the radar frame rad/s"),
-            "ts": ChannelSpec(type="f8", shape=(), desc="s")}) as ws:
-        for j, (k, t) in enumerate(zip(raw_idx, ts, strict=True)):
-            frng = np.random.default_rng([tseed, int(k), 5])
-            iq, finfo = sim.frame(float(t), frng)
-            valid = 1
-            if cfg.frame_drop_probability > 0 and frng.random() < cfg.frame_drop_probability:
-                a = int(frng.integers(0, C))
-                iq[a:a + int(frng.integers(1, max(2, C // 4)))] = 0  # zero-filled lost packets
-                valid = 0
-            depth, dop, _ = label_images(scene, float(t), pose.p[j], pose.R[j], pose.v[j], E, A, rc.max_range_m)
-            wr.write(iq=iq, ts=t, valid=np.uint8(valid))
-            ws.write(depth=depth, doppler=dop, v_radar=v_radar[j], w_radar=pose.w[j], ts=t)
-            for key in stats:
-                stats[key].append(finfo[key])
-            if progress is not None:
-                progress(j + 1, len(ts))
-    write_pose_npz(path / "_radar" / "pose.npz", t=ts, pos=pose.p, vel=pose.v, acc=pose.a, rot=pose.R,
-                   mask=np.ones(len(ts), bool))
-    speed = np.linalg.norm(pose.v, axis=1)
-    meta = {
-        "generator_version": GENERATOR_VERSION, "seed": int(seed), "suite": cfg.name, "split": split,
-        "index": int(index), "scene_kind": scene.kind, "scene_layout": info["scene_layout"],
-        "scene_seed": int(info["scene_seed"]), "trajectory_kind": info["trajectory_kind"], "planar": traj.planar,
-        "radar_preset": rc.name, "imu_preset": noise.name, "imu_rate_hz": cfg.imu_rate_hz,
-        "imu_jitter_s": cfg.imu_jitter_s, "label_grid": [E, A], "T_body_radar": T_br.tolist(),
-        "T_radar_lidar": np.eye(4).tolist(), "acc_bias": truth["acc_bias"][0].tolist(),
-        "gyro_bias": truth["gyro_bias"][0].tolist(), "dynamic": bool(info["dynamic"]),
-        "n_pedestrians": info["n_pedestrians"], "n_cars": info["n_cars"], "duration_s": dur,
-        "stationary_s": traj.stationary_s, "radar_rate_divider": int(radar_rate_divider),
-        "n_frames": int(len(ts)), "radar_ts": "frame centre", "max_speed_mps": float(speed.max(initial=0.0)),
-        "v_max_mps": rc.max_velocity_mps, "scene_scatterers": int(scene.scatterers.n),
-        "mean_frame_scatterers": float(np.mean(stats["n_scatterers"])) if len(ts) else 0.0,
-        "max_clipped_fraction": float(np.max(stats["clipped_fraction"], initial=0.0)),
-        "trajectory_info": {k: v for k, v in traj.info.items() if isinstance(v, (int, float, bool, list, str))},
-        "radar_sim": cfg.radar_sim.model_dump(mode="json"), "suite_config": cfg.model_dump(mode="json"),
-    }
-    (path / "_sim" / "sim.json").write_text(json.dumps(meta, indent=2))
-    return path
+        # radar frames (frame centres), labels, pose
+        period = rc.frame_period_s
+        n_raw = int(np.floor(dur / period + 1e-9))
+        raw_idx = np.arange(0, n_raw, radar_rate_divider)
+        ts = (raw_idx + 0.5) * period
+        sim = RadarSimulator(rc, cfg.radar_sim, scene, traj, T_br, seed=tseed)
+        pose = radar_pose(traj, T_br, ts)
+        v_radar = np.einsum("nji,nj->ni", pose.R, pose.v)
+        C, T, R, S = rc.iq_shape
+        E, A = grid
+        rjson = {"shape": [C, T, R, S], "range_resolution": rc.range_resolution_m,
+                 "doppler_resolution": rc.velocity_resolution_mps, "config": rc.model_dump(mode="json")}
+        (path / "radar").mkdir(exist_ok=True)
+        (path / "radar" / "radar.json").write_text(json.dumps(rjson, indent=2))
+        stats = {"n_scatterers": [], "n_dynamic": [], "clipped_fraction": []}
+        with SensorWriter(path / "radar", {
+                "iq": ChannelSpec(type="i2", shape=(C, T, R, 2 * S), desc="DCA1000 IIQQ int16"),
+                "ts": ChannelSpec(type="f8", shape=(), desc="frame centre time, s"),
+                "valid": ChannelSpec(type="u1", shape=(), desc="1 = complete frame")}) as wr, \
+             SensorWriter(path / "_sim", {
+                "depth": ChannelSpec(type="f4", shape=(E, A), desc="ray-cast depth m on bin_directions(E, A); NaN = none"),
+                "doppler": ChannelSpec(type="f4", shape=(E, A), desc="true radial velocity m/s (+ = receding); NaN = none"),
+                "v_radar": ChannelSpec(type="f8", shape=(3,), desc="radar velocity in the radar frame m/s"),
+                "w_radar": ChannelSpec(type="f8", shape=(3,), desc="radar angular velocity in the radar frame rad/s"),
+                "ts": ChannelSpec(type="f8", shape=(), desc="s")}) as ws:
+            for j, (k, t) in enumerate(zip(raw_idx, ts, strict=True)):
+                frng = np.random.default_rng([tseed, int(k), 5])
+                iq, finfo = sim.frame(float(t), frng)
+                valid = 1
+                if cfg.frame_drop_probability > 0 and frng.random() < cfg.frame_drop_probability:
+                    a = int(frng.integers(0, C))
+                    iq[a:a + int(frng.integers(1, max(2, C // 4)))] = 0  # zero-filled lost packets
+                    valid = 0
+                depth, dop, _ = label_images(scene, float(t), pose.p[j], pose.R[j], pose.v[j], E, A, rc.max_range_m)
+                wr.write(iq=iq, ts=t, valid=np.uint8(valid))
+                ws.write(depth=depth, doppler=dop, v_radar=v_radar[j], w_radar=pose.w[j], ts=t)
+                for key in stats:
+                    stats[key].append(finfo[key])
+                if progress is not None:
+                    progress(j + 1, len(ts))
+        write_pose_npz(path / "_radar" / "pose.npz", t=ts, pos=pose.p, vel=pose.v, acc=pose.a, rot=pose.R,
+                       mask=np.ones(len(ts), bool))
+        speed = np.linalg.norm(pose.v, axis=1)
+        meta = {
+            "generator_version": GENERATOR_VERSION, "seed": int(seed), "suite": cfg.name, "split": split,
+            "index": int(index), "scene_kind": scene.kind, "scene_layout": info["scene_layout"],
+            "scene_seed": int(info["scene_seed"]), "trajectory_kind": info["trajectory_kind"], "planar": traj.planar,
+            "radar_preset": rc.name, "imu_preset": noise.name, "imu_rate_hz": cfg.imu_rate_hz,
+            "imu_jitter_s": cfg.imu_jitter_s, "label_grid": [E, A], "T_body_radar": T_br.tolist(),
+            "T_radar_lidar": np.eye(4).tolist(), "acc_bias": truth["acc_bias"][0].tolist(),
+            "gyro_bias": truth["gyro_bias"][0].tolist(), "dynamic": bool(info["dynamic"]),
+            "n_pedestrians": info["n_pedestrians"], "n_cars": info["n_cars"], "duration_s": dur,
+            "stationary_s": traj.stationary_s, "radar_rate_divider": int(radar_rate_divider),
+            "n_frames": int(len(ts)), "radar_ts": "frame centre", "max_speed_mps": float(speed.max(initial=0.0)),
+            "v_max_mps": rc.max_velocity_mps, "scene_scatterers": int(scene.scatterers.n),
+            "mean_frame_scatterers": float(np.mean(stats["n_scatterers"])) if len(ts) else 0.0,
+            "max_clipped_fraction": float(np.max(stats["clipped_fraction"], initial=0.0)),
+            "trajectory_info": {k: v for k, v in traj.info.items() if isinstance(v, (int, float, bool, list, str))},
+            "radar_sim": cfg.radar_sim.model_dump(mode="json"), "suite_config": cfg.model_dump(mode="json"),
+        }
+        (path / "_sim" / "sim.json").write_text(json.dumps(meta, indent=2))
+    return final
 
 
 def _one(args: tuple) -> str:
-    out_dir, cfg, split, index, seed, duration_s, divider = args
+    out_dir, cfg, split, index, seed, duration_s, divider, force = args
     return str(simulate_trace(out_dir, cfg, split=split, index=index, seed=seed, duration_s=duration_s,
-                              radar_rate_divider=divider))
+                              radar_rate_divider=divider, force=force))
 
 
 def generate_suite(name: str | SuiteConfig, out_dir: str | Path, *, split: str = "train",
                    n_traces: int | None = None, duration_s: float | None = None, seed: int = 0, workers: int = 1,
-                   radar_rate_divider: int = 1, progress: bool = True) -> list[Path]:
+                   radar_rate_divider: int = 1, progress: bool = True, force: bool = False) -> list[Path]:
     """Generate ``n_traces`` (default: the suite's count for ``split``) traces of a suite; ``split='all'``
-    does train, val and test. ``workers > 1`` runs traces in parallel processes. Returns the trace paths."""
+    does train, val and test. ``workers > 1`` runs traces in parallel processes. Returns the trace paths.
+    Existing traces are refused up front (:class:`DatasetError` listing them) unless ``force``."""
     cfg = load_suite(name) if isinstance(name, str) else name
     splits = SPLITS if split == "all" else (split,)
     jobs = []
@@ -293,7 +298,12 @@ def generate_suite(name: str | SuiteConfig, out_dir: str | Path, *, split: str =
         if sp not in SPLITS:
             raise ConfigError(f"split: expected one of {SPLITS + ('all',)}, found {sp!r}")
         n = int(n_traces if n_traces is not None else cfg.n_traces.get(sp, 0))
-        jobs += [(str(out_dir), cfg, sp, i, seed, duration_s, radar_rate_divider) for i in range(n)]
+        jobs += [(str(out_dir), cfg, sp, i, seed, duration_s, radar_rate_divider, force) for i in range(n)]
+    existing = [Path(out_dir) / cfg.name / sp / trace_name(cfg.name, sp, i) for _, _, sp, i, *_ in jobs]
+    existing = [p for p in existing if p.exists()]
+    if existing and not force:
+        raise DatasetError(f"{existing[0].parent}: {len(existing)} trace(s) already exist (e.g. {existing[0].name}); "
+                           f"refusing to overwrite them (pass force=True, or --force on the command line)")
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -303,7 +313,7 @@ def generate_suite(name: str | SuiteConfig, out_dir: str | Path, *, split: str =
     try:
         if workers <= 1:
             for job in jobs:
-                out_dir, c, sp, i, sd, dur, div = job
+                out_dir, c, sp, i, sd, dur, div, frc = job
                 fbar = None
                 if bar is not None:
                     from tqdm.auto import tqdm
@@ -316,7 +326,7 @@ def generate_suite(name: str | SuiteConfig, out_dir: str | Path, *, split: str =
                         fbar.update(done - fbar.n)
 
                 paths.append(simulate_trace(out_dir, c, split=sp, index=i, seed=sd, duration_s=dur,
-                                            radar_rate_divider=div, progress=cb))
+                                            radar_rate_divider=div, progress=cb, force=frc))
                 if fbar is not None:
                     fbar.close()
                 if bar is not None:

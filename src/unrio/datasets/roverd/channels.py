@@ -30,7 +30,7 @@ def read_json_object(path: Path, what: str) -> dict:
         raise DatasetError(f"{path}: {what} not found")
     try:
         data = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
+    except (ValueError, OSError) as exc:  # JSONDecodeError, UnicodeDecodeError, unreadable
         raise DatasetError(f"{path}: expected JSON ({what}), found invalid content ({exc})") from exc
     if not isinstance(data, dict):
         raise DatasetError(f"{path}: expected a JSON object ({what}), found {type(data).__name__}")
@@ -57,24 +57,36 @@ class ChannelSpec(BaseModel):
 
 
 def read_meta(sensor_dir: str | Path) -> dict[str, ChannelSpec]:
-    """Parse ``<sensor_dir>/meta.json``; raises :class:`DatasetError` naming the file on any problem."""
+    """Parse ``<sensor_dir>/meta.json``; raises :class:`DatasetError` naming the file and field on any problem."""
     path = Path(sensor_dir) / META
     if not path.is_file():
         raise DatasetError(f"{path}: sensor metadata not found (a roverd sensor folder holds meta.json)")
-    try:
-        raw = json.loads(path.read_text())
-        specs = {k: ChannelSpec(**v) for k, v in raw.items()}
-    except (json.JSONDecodeError, TypeError, ValueError) as exc:
-        raise DatasetError(f"{path}: expected {{channel: {{format, type, shape, desc}}}}, found invalid "
-                           f"content ({exc})") from exc
-    for name, s in specs.items():
-        if s.format not in ("raw", "lzmaf"):
-            raise DatasetError(f"{path}: channel '{name}' field 'format': expected raw or lzmaf, found {s.format}")
+    raw = read_json_object(path, "sensor metadata {channel: {format, type, shape, desc}}")
+    specs = {}
+    for name, v in raw.items():
+        if not isinstance(v, dict):
+            raise DatasetError(f"{path}: channel '{name}': expected an object {{format, type, shape, desc}}, found "
+                               f"{type(v).__name__}")
+        try:
+            spec = ChannelSpec(**v)
+            spec.frame_bytes  # noqa: B018 - validates the numpy type code and the shape
+        except (TypeError, ValueError) as exc:
+            raise DatasetError(f"{path}: channel '{name}': expected {{format, type (numpy code), shape (list of "
+                               f"ints ≥ 0), desc}}, found {v} ({exc})") from exc
+        if any(d < 0 for d in spec.shape):
+            raise DatasetError(f"{path}: channel '{name}' field 'shape': expected sizes ≥ 0, found {list(spec.shape)}")
+        if spec.format not in ("raw", "lzmaf"):
+            raise DatasetError(f"{path}: channel '{name}' field 'format': expected raw or lzmaf, found {spec.format}")
+        specs[name] = spec
     return specs
 
 
 class RawChannel:
-    """A memory-mapped ``raw`` channel: ``len()`` frames, ``ch[i]`` one frame, ``ch.array`` all (lazy)."""
+    """A memory-mapped ``raw`` channel: ``len()`` frames, ``ch[i]`` one frame, ``ch.array`` all (lazy).
+
+    A file that ends inside a record (a copy or recording cut short) keeps its whole records;
+    ``partial_tail_bytes`` says how many bytes of the cut record were ignored (readers count it as skipped).
+    """
 
     def __init__(self, path: Path, spec: ChannelSpec):
         self.path, self.spec = path, spec
@@ -82,10 +94,8 @@ class RawChannel:
             raise DatasetError(f"{path}: channel file not found (listed in {path.parent / META})")
         size = path.stat().st_size
         fb = spec.frame_bytes
-        n, rem = divmod(size, fb) if fb else (0, 0)
-        if rem:
-            raise DatasetError(f"{path}: truncated frame {n}: file has {size} bytes, not a multiple of the "
-                               f"{fb}-byte frame ({spec.type} {list(spec.shape)})")
+        n, rem = divmod(size, fb) if fb else (0, size)
+        self.partial_tail_bytes = int(rem)
         self._n = n
         self.array = (np.memmap(path, dtype=spec.dtype, mode="r", shape=(n, *spec.shape)) if n
                       else np.zeros((0, *spec.shape), dtype=spec.dtype))
@@ -111,14 +121,16 @@ class LzmafChannel:
         for p in (path, idx_path):
             if not p.is_file():
                 raise DatasetError(f"{p}: lzmaf channel file not found (listed in {path.parent / META})")
-        self.offsets = np.fromfile(idx_path, dtype="<u8")
+        idx_size = idx_path.stat().st_size
+        self.offsets = np.fromfile(idx_path, dtype="<u8", count=idx_size // 8)
         if self.offsets.size < 1 or np.any(np.diff(self.offsets.astype(np.int64)) < 0):
             raise DatasetError(f"{idx_path}: expected non-decreasing uint64 frame offsets, found "
                                f"{self.offsets[:8].tolist()}…")
         size = path.stat().st_size
-        if int(self.offsets[-1]) > size:
-            raise DatasetError(f"{path}: truncated: index says {int(self.offsets[-1])} bytes, file has {size}")
-        self._n = self.offsets.size - 1
+        # frames whose data (or index entry) was cut off are dropped, whole frames stay readable
+        n = int(np.searchsorted(self.offsets, size, side="right")) - 1
+        self.partial_tail_bytes = int(size - self.offsets[n]) + idx_size % 8 + 8 * (self.offsets.size - 1 - n)
+        self._n = max(n, 0)
 
     def __len__(self) -> int:
         return self._n

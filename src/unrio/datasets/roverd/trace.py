@@ -5,6 +5,8 @@ Conventions (DESIGN.md): radar, IMU (body) and LiDAR frames are FLU; ``T_a_b`` m
 
 from __future__ import annotations
 
+import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -26,10 +28,11 @@ from unrio.datasets.roverd.lidar import (
     resample_angle_image,
 )
 from unrio.datasets.roverd.radar_config import load_radar_config
+from unrio.datasets.roverd.writer import COMPLETE_MARKER, is_complete, read_marker
 from unrio.datasets.sync import rotation_rates
-from unrio.datasets.trace import Trace, TraceMeta, clean_imu, increasing_keep
+from unrio.datasets.trace import Finding, Trace, TraceMeta, clean_imu, increasing_keep
 from unrio.errors import DatasetError
-from unrio.radar.config import RadarConfig
+from unrio.radar.config import PRESETS, RadarConfig
 from unrio.radar.iq import decode_iiqq
 from unrio.types import GroundTruth, ImuSamples
 
@@ -61,14 +64,37 @@ class RoverdTrace(Trace):
     * extrinsics: ``_sim/sim.json`` ``T_body_radar`` (simulated) else :data:`IQ1M_T_BODY_RADAR` (uncertain
       lever arm); ``T_radar_lidar`` = :data:`IQ1M_T_RADAR_LIDAR` when a ``lidar`` sensor exists.
     * depth: ``_sim/depth`` (resampled nearest-bin if the grid differs), else from ``lidar/rng``.
+    * damage: a channel cut inside a record keeps its whole records (the cut one is counted in
+      ``skipped``); an empty radar channel, a malformed ``meta.json`` and non-finite ground truth raise
+      :class:`DatasetError` at open. A simulated trace (``_sim/``) must hold the completeness marker
+      ``_sim/complete.json`` written last by :class:`~unrio.datasets.roverd.writer.TraceWriter`, else it is
+      refused (``require_complete=False`` reads it anyway). :meth:`validate` adds the roverd checks: sim
+      metadata and marker against the files, the radar config against ``radar.json`` / the simulator's preset,
+      the ``pose.npz`` mask against the radar frames.
     """
 
     def __init__(self, path: str | Path, *, radar: RadarConfig | None = None,
-                 T_body_radar: np.ndarray | None = None, T_radar_lidar: np.ndarray | None = None):
+                 T_body_radar: np.ndarray | None = None, T_radar_lidar: np.ndarray | None = None,
+                 require_complete: bool = True):
         self.path = Path(path)
         if not self.path.is_dir():
             raise DatasetError(f"{self.path}: trace folder not found (expected a roverd trace folder holding "
                                f"radar/meta.json, imu/meta.json)")
+        self.imu_source = str(self.path / "imu")
+        self.gt_source = str(self.path / "_radar" / "pose.npz")
+        self.marker: dict | None = None
+        if (self.path / "_sim").is_dir():
+            if is_complete(self.path):
+                self.marker = read_marker(self.path)
+            elif require_complete:
+                raise DatasetError(f"{self.path}: simulated trace is incomplete: {self.path / COMPLETE_MARKER} is "
+                                   f"missing (the simulator stopped before finishing, or wrote this trace before "
+                                   f"completeness markers existed); re-simulate it with `unrio simulate … --force` "
+                                   f"(or open it with require_complete=False to read what is there)")
+            else:
+                self._note("warn", COMPLETE_MARKER.as_posix(), f"{self.path}: simulated trace without the "
+                           f"completeness marker {COMPLETE_MARKER} (opened with require_complete=False)",
+                           "re-simulate it with --force")
         radar_dir = self.path / "radar"
         if not radar_dir.is_dir():
             raise DatasetError(f"{radar_dir}: radar sensor folder not found (expected radar/meta.json with "
@@ -84,12 +110,24 @@ class RoverdTrace(Trace):
             raise DatasetError(f"{radar_dir / META}: channel 'iq': expected i2 shape {[c, t, r, 2 * s]} for radar "
                                f"'{self.radar.name}', found {iq_spec.type} {list(iq_spec.shape)}")
         self._iq = open_channel(radar_dir, "iq", rmeta)
-        ts = np.asarray(open_channel(radar_dir, "ts", rmeta).read_all(), dtype=np.float64).reshape(-1)
-        valid = (np.asarray(open_channel(radar_dir, "valid", rmeta).read_all()).reshape(-1) != 0
-                 if "valid" in rmeta else np.ones(ts.shape[0], dtype=bool))
+        ts_ch = open_channel(radar_dir, "ts", rmeta)
+        chans = [self._iq, ts_ch]
+        for ch in chans:
+            if len(ch) == 0:
+                raise DatasetError(f"{ch.path}: radar channel '{ch.path.name}' holds no complete frame "
+                                   f"({ch.path.stat().st_size} bytes; one frame is {ch.spec.frame_bytes} bytes)")
+        ts = np.asarray(ts_ch.read_all(), dtype=np.float64).reshape(-1)
+        if "valid" in rmeta:
+            valid_ch = open_channel(radar_dir, "valid", rmeta)
+            chans.append(valid_ch)
+            valid = np.asarray(valid_ch.read_all()).reshape(-1) != 0
+        else:
+            valid = np.ones(ts.shape[0], dtype=bool)
+        self.n_ts_records = int(ts.shape[0])
         n = min(len(self._iq), ts.shape[0], valid.shape[0])
-        self._count_skipped("radar_channel_length_mismatch",
-                            max(len(self._iq), ts.shape[0], valid.shape[0]) - n, radar_dir)
+        cut = [ch.path for ch in chans if ch.partial_tail_bytes]  # a copy or recording cut inside a frame
+        self._count_skipped("radar_frame_cut_short" if cut else "radar_channel_length_mismatch",
+                            max(len(self._iq), ts.shape[0], valid.shape[0]) - n, cut[0] if cut else radar_dir)
         keep = increasing_keep(ts[:n])
         self._count_skipped("radar_ts_nonmonotonic", n - keep.shape[0], radar_dir / "ts")
         self.raw_index = keep
@@ -125,6 +163,7 @@ class RoverdTrace(Trace):
         self._gt: GroundTruth | None | bool = False
         self._lidar = None
         self._sim_channels: dict[str, Channel] | None = None
+        self.ground_truth()  # non-finite or malformed ground truth fails here, at open, not after a pass
 
     # ---- radar ------------------------------------------------------------------------------------
     @property
@@ -156,12 +195,12 @@ class RoverdTrace(Trace):
     def imu(self) -> ImuSamples:
         if self._imu is None:
             imu_dir, meta = self._imu_channels()
-            t = open_channel(imu_dir, "ts", meta).read_all()
-            acc = open_channel(imu_dir, "acc", meta).read_all()
-            gyro = open_channel(imu_dir, "avel", meta).read_all()
+            chans = [open_channel(imu_dir, k, meta) for k in ("ts", "acc", "avel")]
+            t, acc, gyro = (ch.read_all() for ch in chans)
             n = min(t.shape[0], acc.shape[0], gyro.shape[0])
-            self._count_skipped("imu_channel_length_mismatch", max(t.shape[0], acc.shape[0], gyro.shape[0]) - n,
-                                imu_dir)
+            cut = [ch.path for ch in chans if ch.partial_tail_bytes]
+            self._count_skipped("imu_sample_cut_short" if cut else "imu_channel_length_mismatch",
+                                max(t.shape[0], acc.shape[0], gyro.shape[0]) - n, cut[0] if cut else imu_dir)
             imu, counts = clean_imu(t[:n], acc[:n], gyro[:n])
             for k, v in counts.items():
                 self._count_skipped(k, v, imu_dir)
@@ -200,10 +239,21 @@ class RoverdTrace(Trace):
             self._gt = None
             return None
         try:
-            z = np.load(path)
-            t, pos, vel, rot, mask = (np.asarray(z[k]) for k in ("t", "pos", "vel", "rot", "mask"))
-        except (KeyError, ValueError, OSError) as exc:
-            raise DatasetError(f"{path}: expected npz keys t, pos, vel, acc, rot, mask ({exc})") from exc
+            with np.load(path) as z:
+                t, pos, vel, rot, mask = (np.asarray(z[k]) for k in ("t", "pos", "vel", "rot", "mask"))
+        except (KeyError, ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+            raise DatasetError(f"{path}: expected npz keys t, pos, vel, acc, rot, mask ({type(exc).__name__}: "
+                               f"{exc})") from exc
+        for key, arr in (("t", t), ("pos", pos), ("vel", vel), ("rot", rot)):
+            if not np.issubdtype(arr.dtype, np.number):
+                raise DatasetError(f"{path}: field '{key}': expected numbers, found dtype {arr.dtype}")
+            bad = ~np.isfinite(arr.reshape(arr.shape[0], -1)).all(1) if arr.ndim and arr.size else ~np.isfinite(arr)
+            if np.any(bad):
+                rows = np.flatnonzero(bad)
+                raise DatasetError(f"{path}: field '{key}': expected finite values, found NaN/inf in {rows.size} "
+                                   f"row(s) (first: row {int(rows[0])}); remove those rows and their mask entries, "
+                                   f"or delete the file to run without ground truth")
+        self.pose_mask_length = int(np.asarray(mask).reshape(-1).shape[0])
         mask = mask.astype(bool).reshape(-1)
         n_raw = self._raw_to_frame.shape[0]
         if mask.shape[0] < n_raw:
@@ -228,6 +278,84 @@ class RoverdTrace(Trace):
         self._gt = GroundTruth(t_s=t.astype(np.float64), frame_index=frame, p_world_radar=pos.astype(np.float64),
                                R_world_radar=rot.astype(np.float64), v_radar=v_radar, w_radar=w)
         return self._gt
+
+    # ---- checks (see Trace.validate) --------------------------------------------------------------
+    def _declared_imu_rate_hz(self) -> float | None:
+        rate = (self.sim_info or {}).get("imu_rate_hz")
+        return float(rate) if isinstance(rate, (int, float)) and rate > 0 else None
+
+    def _validate(self) -> list[Finding]:
+        out: list[Finding] = []
+        if self.sim_info is not None:
+            n_sim = self.sim_info.get("n_frames")
+            if isinstance(n_sim, int) and n_sim != self.n_ts_records:
+                out.append(Finding("warn", "_sim/sim.json", f"{self.path / '_sim' / 'sim.json'}: field 'n_frames': "
+                                   f"the simulator wrote {n_sim} radar frames, radar/ts holds {self.n_ts_records}",
+                                   "the trace was changed after simulation; re-simulate it with --force"))
+        if self.marker is not None and isinstance(self.marker.get("files"), dict):
+            changed = []
+            for rel, size in self.marker["files"].items():
+                p = self.path / rel
+                now = p.stat().st_size if p.is_file() else None
+                if now != size:
+                    changed.append(f"{rel} ({size} → {'missing' if now is None else now} bytes)")
+            if changed:
+                out.append(Finding("warn", COMPLETE_MARKER.as_posix(), f"{self.path}: {len(changed)} file(s) changed "
+                                   f"after the trace was written: {', '.join(changed[:5])}"
+                                   + (" …" if len(changed) > 5 else ""), "re-simulate it with --force"))
+        out += self._check_radar_config()
+        if self._gt is not None and self._gt is not False and self.pose_mask_length != self.n_ts_records:
+            out.append(Finding("warn", "_radar/pose.npz:mask", f"{self.gt_source}: field 'mask': expected one entry per "
+                               f"radar record ({self.n_ts_records}), found {self.pose_mask_length}",
+                               "the pose file may belong to another version of this trace"))
+        return out
+
+    def _check_radar_config(self) -> list[Finding]:
+        """The radar config in use against ``radar/radar.json`` (its ``config`` key, else its Δr/Δv intrinsics:
+        Δv ∝ λ exposes a wrong start frequency) and against the preset recorded in ``_sim/sim.json``."""
+        out: list[Finding] = []
+        fields = ("start_frequency_hz", "frequency_slope_hz_per_s", "adc_sample_rate_hz", "idle_time_s",
+                  "ramp_end_time_s", "iq_shape")
+
+        def differ(a: RadarConfig, b: RadarConfig) -> list[str]:
+            return [f"{f} {getattr(a, f)} vs {getattr(b, f)}" for f in fields
+                    if not (getattr(a, f) == getattr(b, f) or (isinstance(getattr(a, f), float)
+                            and np.isclose(getattr(a, f), getattr(b, f), rtol=1e-6)))]
+
+        rj_path = self.path / "radar" / "radar.json"
+        rj = read_json_object(rj_path, "radar intrinsics") if rj_path.is_file() else {}
+        if isinstance(rj.get("config"), dict):
+            try:
+                stored = RadarConfig(**rj["config"])
+            except (TypeError, ValueError) as exc:
+                return [Finding("error", "radar/radar.json:config", f"{rj_path}: field 'config': invalid ({exc})")]
+            d = differ(self.radar, stored)
+            if d:
+                out.append(Finding("error", "radar/radar.json:config", f"{rj_path}: the radar config in use "
+                                   f"('{self.radar.name}') disagrees with the one recorded with the data: "
+                                   f"{'; '.join(d)}", "open the trace without overriding radar="))
+        elif "range_resolution" in rj and "doppler_resolution" in rj:
+            try:
+                dr, dv = float(rj["range_resolution"]), float(rj["doppler_resolution"])
+            except (TypeError, ValueError):
+                dr = dv = float("nan")
+            if not (np.isclose(dr, self.radar.range_resolution_m, rtol=0.02)
+                    and np.isclose(dv, self.radar.velocity_resolution_mps, rtol=0.02)):
+                out.append(Finding("error", "radar/radar.json", f"{rj_path}: the radar config in use "
+                                   f"('{self.radar.name}': Δr {self.radar.range_resolution_m:.5g} m, Δv "
+                                   f"{self.radar.velocity_resolution_mps:.5g} m/s, start "
+                                   f"{self.radar.start_frequency_hz / 1e9:.4g} GHz) disagrees with the recorded "
+                                   f"range_resolution {dr:.5g} m / doppler_resolution {dv:.5g} m/s",
+                                   "a wrong slope/sample rate changes Δr, a wrong start frequency changes Δv"))
+        name = (self.sim_info or {}).get("radar_preset")
+        if isinstance(name, str) and name in PRESETS:
+            d = differ(self.radar, PRESETS[name])
+            if d:
+                out.append(Finding("error", "_sim/sim.json:radar_preset", f"{self.path / '_sim' / 'sim.json'}: the "
+                                   f"radar config in use ('{self.radar.name}') disagrees with the preset "
+                                   f"'{name}' the simulator recorded: {'; '.join(d)}",
+                                   "open the trace without overriding radar="))
+        return out
 
     # ---- labels -----------------------------------------------------------------------------------
     def sim_labels(self, i: int) -> dict[str, np.ndarray] | None:
