@@ -16,7 +16,7 @@ def _free_port() -> int:
 def _worker(rank: int, world: int, port: int, entries, out: str) -> None:
     import torch.distributed as dist
 
-    from unrio.model.train import load_train_config, train
+    from unrio.model.training import load_train_config, train
 
     os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE=str(world),
                       LOCAL_RANK=str(rank))

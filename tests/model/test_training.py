@@ -10,7 +10,7 @@ from conftest import PointTrace
 from unrio.model.checkpoint import load_checkpoint, read_metadata
 from unrio.model.data import build_cache
 from unrio.model.network import UNCERTAINTY_MODULES
-from unrio.model.train import load_train_config, train
+from unrio.model.training import load_train_config, train
 from unrio.radar.config import preset
 
 

@@ -1,4 +1,9 @@
-"""``unrio train``: one training stage of the spectrum transformer (thin shell over unrio.model.train).
+"""``unrio train``: one training stage of the spectrum transformer (thin shell over unrio.model.training).
+
+Data: ``--data`` trace/suite folders, or ``--stream`` (fresh simulated scenes, :mod:`unrio.sim.stream`;
+held-out validation scenes by default). ``--resume RUN`` continues a run folder exactly (model, optimiser,
+schedule position, stream position, RNG) with the configs recorded in ``RUN/config.json``; only the
+per-invocation knobs (``--max-minutes``, ``--threads``, ``--workers``) may change.
 
 Multi-GPU / multi-node: ``torchrun --nproc_per_node N -m unrio.cli.train ...`` (or ``torchrun $(which unrio)
 train ...``) — the trainer initialises DDP from torchrun's environment.
@@ -11,22 +16,82 @@ from pathlib import Path
 import typer
 
 
+def load_stream_config(path: str | Path | None):
+    """``default`` / None → the defaults; else a YAML of :class:`unrio.sim.stream.StreamConfig` fields (or a
+    train YAML with a ``stream:`` section)."""
+    import yaml
+
+    from unrio.errors import ConfigError
+    from unrio.sim.stream import StreamConfig
+
+    if path is None or str(path) == "default":
+        return StreamConfig()
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"{p}: stream config not found (expected a YAML file or 'default')")
+    data = yaml.safe_load(p.read_text()) or {}
+    data = data.get("stream", data) if isinstance(data, dict) else data
+    try:
+        return StreamConfig(**data)
+    except ConfigError:
+        raise
+    except Exception as exc:  # pydantic ValidationError → our error naming the file
+        raise ConfigError(f"{p}: invalid stream config: {exc}") from exc
+
+
+def resume_args(run: Path, **knobs) -> dict:
+    """``train`` keyword arguments that continue run folder ``run`` (from its ``config.json``)."""
+    import json
+
+    from unrio.errors import ConfigError
+    from unrio.model.training import TrainConfig
+    from unrio.sim.stream import StreamConfig
+
+    f = Path(run) / "config.json"
+    if not f.is_file():
+        raise ConfigError(f"{f}: cannot resume: no config.json (expected a run folder written by unrio train)")
+    rec = json.loads(f.read_text())
+    cfg = TrainConfig(**{**rec["train"], **{k: v for k, v in knobs.items() if v is not None}})
+    kw: dict = {"cfg": cfg, "out": Path(run), "init": rec.get("init"), "resume": True}
+    data = rec.get("data") or {}
+    if "stream" in data:
+        kw["stream"] = StreamConfig(**data["stream"])
+    else:
+        kw["data"] = [t["trace"] for t in data.get("traces", [])]
+        val = rec.get("val_data")
+        if isinstance(val, dict):
+            kw["val_data"] = [t["trace"] for t in val.get("traces", [])]
+    return kw
+
+
 def register(app: typer.Typer) -> None:
     @app.command("train")
     def train_cmd(
-        stage: int = typer.Option(..., "--stage", help="1 depth pretraining, 2 velocity/Doppler, 3 uncertainty."),
+        stage: int = typer.Option(None, "--stage", help="1 depth pretraining, 2 velocity/Doppler, 3 uncertainty."),
         branch: str = typer.Option("velocity", "--branch", help="velocity | doppler | grt (GRT baseline)."),
-        data: list[Path] = typer.Option(..., "--data", help="Trace folders or suite folders (repeatable)."),
-        out: Path = typer.Option(..., "--out", help="Run folder (model.safetensors, config.json, log.jsonl)."),
+        data: list[Path] = typer.Option(None, "--data", help="Trace folders or suite folders (repeatable)."),
+        stream: str = typer.Option(None, "--stream", help="Train on fresh simulated scenes: 'default' or a stream "
+                                                          "YAML (StreamConfig fields); needs --max-steps."),
+        out: Path = typer.Option(None, "--out", help="Run folder (model.safetensors, config.json, log.jsonl)."),
         preset: str = typer.Option("cpu", "--preset", help="Model size preset (configs/model/*.yaml)."),
         config: Path = typer.Option(None, "--config", help="Train YAML (default configs/train/stage<S>-<branch>.yaml)."),
         init: Path = typer.Option(None, "--init", help="Checkpoint to start from (stage ≥ 2, transfer)."),
-        val: list[Path] = typer.Option(None, "--val", help="Validation traces (default: tail of each trace)."),
-        resume: bool = typer.Option(False, "--resume", help="Continue from OUT/last.safetensors + state.pt."),
+        val: list[Path] = typer.Option(None, "--val", help="Validation traces (default: held-out stream scenes for "
+                                                           "--stream, else the tail of each trace)."),
+        resume: Path = typer.Option(None, "--resume", help="Continue this run folder exactly (configs from its "
+                                                           "config.json)."),
         epochs: int = typer.Option(None, "--epochs"),
         batch: int = typer.Option(None, "--batch"),
         lr: float = typer.Option(None, "--lr"),
-        max_minutes: float = typer.Option(None, "--max-minutes", help="Wall-clock cap; the LR schedule anneals to it."),
+        max_minutes: float = typer.Option(None, "--max-minutes", help="Wall-clock cap of this invocation (traces: "
+                                                                      "the LR schedule anneals to it)."),
+        max_steps: int = typer.Option(None, "--max-steps", help="Run length in optimiser steps (stream: the "
+                                                                "schedule's end)."),
+        eval_every: int = typer.Option(None, "--eval-every", help="Stream: steps between held-out evaluations."),
+        patience: int = typer.Option(None, "--patience", help="Stream: evaluations without improvement before "
+                                                              "stopping."),
+        val_frames: int = typer.Option(None, "--val-frames", help="Stream: held-out validation frames."),
+        workers: int = typer.Option(None, "--workers", help="Stream: DataLoader processes simulating frames."),
         seed: int = typer.Option(None, "--seed"),
         threads: int = typer.Option(None, "--threads", help="torch CPU threads."),
         bf16: str = typer.Option(None, "--bf16", help="auto | on | off (autocast)."),
@@ -35,21 +100,34 @@ def register(app: typer.Typer) -> None:
                                             help="KEY=VALUE shape-preserving model-config change with --init "
                                                  "(e.g. speed=abs)."),
     ) -> None:
-        """Train one stage; prints the final validation metrics and the checkpoint path."""
+        """Train one stage; prints the final held-out metrics, the checkpoint path and the cumulative compute."""
         import json
         import logging
 
-        from unrio.model.train import load_train_config, train
+        from unrio.errors import ConfigError
+        from unrio.model.training import load_train_config, train
 
         logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-        overrides = dict(kv.split("=", 1) for kv in (model_set or []))
-        cfg = load_train_config(stage, branch, config, preset=preset, epochs=epochs, batch=batch, lr=lr,
-                                max_minutes=max_minutes, seed=seed, threads=threads, bf16=bf16,
-                                model_overrides=overrides or None)
-        res = train(cfg, out, data=[str(p) for p in data], val_data=[str(p) for p in val] if val else None,
-                    init=init, resume=resume, cache_root=cache)
-        typer.echo(json.dumps({"checkpoint": str(res.checkpoint), "steps": res.steps,
-                               "minutes": round(res.minutes, 2), "val": res.val}, indent=1))
+        if resume is not None:
+            kw = resume_args(resume, max_minutes=max_minutes, threads=threads, workers=workers)
+        else:
+            if stage is None or out is None:
+                raise ConfigError("unrio train: options '--stage' and '--out': expected both (or --resume RUN), "
+                                  f"found stage={stage}, out={out}")
+            if not data and stream is None:
+                raise ConfigError("unrio train: option '--data' or '--stream': expected one, found neither")
+            overrides = dict(kv.split("=", 1) for kv in (model_set or []))
+            cfg = load_train_config(stage, branch, config, preset=preset, epochs=epochs, batch=batch, lr=lr,
+                                    max_minutes=max_minutes, max_steps=max_steps, seed=seed, threads=threads,
+                                    bf16=bf16, eval_every=eval_every, patience=patience, val_frames=val_frames,
+                                    workers=workers, model_overrides=overrides or None)
+            kw = {"cfg": cfg, "out": out, "init": init, "data": [str(p) for p in data] if data else None,
+                  "val_data": [str(p) for p in val] if val else None,
+                  "stream": load_stream_config(stream) if stream is not None else None}
+        res = train(**kw, cache_root=cache)
+        typer.echo(json.dumps({"checkpoint": str(res.checkpoint), "best": str(res.best) if res.best else None,
+                               "steps": res.steps, "minutes": round(res.minutes, 2), "val": res.val,
+                               "compute": res.compute}, indent=1))
 
 
 def main() -> None:  # torchrun entry: python -m unrio.cli.train ...

@@ -63,7 +63,7 @@ def _frontend(radar: RadarConfig, cfg: ModelConfig):
     """A batched callable complex IQ ``(B, C, T, R, S)`` → cube ``(B, D, E, A, R)`` complex64 numpy."""
     spec = cfg.spectrum_config(radar)
     try:
-        from unrio.radar.spectrum import TorchSpectrum
+        from unrio.radar.spectrum_torch import TorchSpectrum
 
         mod = TorchSpectrum(radar, spec)
 
@@ -196,7 +196,7 @@ def manifest(entries: Sequence[CacheEntry]) -> dict:
     for e in entries:
         sim = e.meta.get("sim") or {}
         rows.append({"trace": e.meta["trace"], "radar_preset": e.meta["radar_preset"], "frames": e.n,
-                     **{k: sim[k] for k in ("suite", "split", "seed", "scene_seed", "trajectory_kind",
+                     **{k: sim[k] for k in ("suite", "split", "seed", "scene_seed", "scene_seeds", "trajectory_kind",
                                             "duration_s") if k in sim}})
     return {"n_traces": len(rows), "n_frames": int(sum(r["frames"] for r in rows)), "traces": rows}
 
@@ -205,7 +205,8 @@ class SpectrumDataset(Dataset):
     """Frames of cached traces as dicts of tensors (optionally augmented).
 
     Item keys: ``spectrum (D, E, A, R, 2)`` float32, ``v_radar (3,)`` m/s, ``depth_m``/``doppler_true_mps``
-    ``(O_E, O_A)``, ``depth_max_m``/``v_max_mps`` scalars, ``group`` (index of the input shape). Augment
+    ``(O_E, O_A)``, ``depth_max_m``/``v_max_mps`` scalars, ``group`` (index of the input shape), ``ood``
+    (an out-of-distribution negative of a stream pool; False for traces). Augment
     draws come from ``numpy.random.default_rng([seed, epoch, index])``: reproducible and identical on
     every DDP rank; call :meth:`set_epoch` each epoch.
     """
@@ -245,6 +246,7 @@ class SpectrumDataset(Dataset):
              "v_radar": torch.from_numpy(lab["v_radar"][k].astype(np.float32)),
              "depth_m": torch.from_numpy(lab["depth_m"][k].astype(np.float32)),
              "doppler_true_mps": torch.from_numpy(lab["doppler_true_mps"][k].astype(np.float32))}
+        s["ood"] = torch.tensor(bool(lab["ood"][k]) if "ood" in lab else False)
         if self.augment is not None:
             s = self.augment(s, np.random.default_rng([self.seed, self.epoch, i]))
         s["depth_max_m"] = torch.tensor(ent.geometry.depth_max_m, dtype=torch.float32)
@@ -327,3 +329,71 @@ def nll_gaussian_np(err: np.ndarray, sigma: np.ndarray) -> float:
     """Mean per-axis Gaussian NLL ``e²/(2σ²) + ln σ + ½ ln 2π`` (numpy; for evaluation)."""
     err, sigma = np.asarray(err, np.float64), np.asarray(sigma, np.float64)
     return float(np.mean(0.5 * (err / sigma) ** 2 + np.log(sigma) + 0.5 * math.log(2 * math.pi)))
+
+
+# ---- pools of stream frames ---------------------------------------------------------------------------------
+def stream_pool(stream_cfg, cfg: ModelConfig, n_frames: int, cache_root: str | Path, batch: int = 16,
+                progress: bool = True) -> list[CacheEntry]:
+    """The first ``n_frames`` frames of ``stream_cfg`` (a :class:`unrio.sim.stream.StreamConfig`) simulated
+    once and cached like traces (one entry per radar preset, keyed by the stream config, frame count and
+    model input settings), so :class:`SpectrumDataset` serves them: the held-out validation pool of stream
+    training, and the pre-generated alternative to on-the-fly frames. Labels add ``ood`` and ``scene_seed``."""
+    from unrio.sim.stream import stream_for_model
+
+    spec = {p: cfg.spectrum_config(RadarConfig(**_preset_json(p))).model_dump(mode="json") for p in stream_cfg.presets}
+    blob = json.dumps({"v": CACHE_VERSION, "stream": stream_cfg.model_dump(mode="json"), "n": n_frames,
+                       "spec": spec, "grid": list(cfg.output_grid), "batch": batch}, sort_keys=True, default=str)
+    root = Path(cache_root) / f"stream-{stream_cfg.split}-{hashlib.sha1(blob.encode()).hexdigest()[:12]}"
+    done = root / "complete.json"
+    if done.is_file():
+        return [load_cache_entry(root / p) for p in json.loads(done.read_text())["presets"]]
+    stream = stream_for_model(stream_cfg, cfg.spectrum_config, cfg.geometry, batch)
+    names = list(stream_cfg.presets)
+    rows: dict[str, list[dict]] = {p: [] for p in names}
+    n_b = -(-n_frames // batch)
+    it = range(n_b)
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, desc=f"stream pool {stream_cfg.split}", unit="batch", leave=False)
+    parts: dict[str, list[np.ndarray]] = {p: [] for p in names}
+    for b in it:
+        x = stream.make_batch(b)
+        for i in range(x["v_radar"].shape[0]):
+            if b * batch + i >= n_frames:
+                break
+            p = names[int(x["preset"][i])]
+            stored, _ = cube_to_storage(torch.view_as_complex(x["spectrum"][i].contiguous()).numpy()[None])
+            parts[p].append(stored[0])
+            rows[p].append({k: x[k][i].numpy() for k in ("v_radar", "depth_m", "doppler_true_mps", "ood",
+                                                           "scene_seed")} | {"k": b * batch + i})
+    out = []
+    for p in names:
+        if not rows[p]:
+            continue
+        folder = root / p
+        folder.mkdir(parents=True, exist_ok=True)
+        np.save(folder / "spectrum.npy", np.stack(parts[p]))
+        r = rows[p]
+        np.savez(folder / "labels.npz", frame_index=np.array([x["k"] for x in r], np.int64),
+                 t_s=np.zeros(len(r)), v_radar=np.stack([x["v_radar"] for x in r]).astype(np.float32),
+                 depth_m=np.stack([x["depth_m"] for x in r]), doppler_true_mps=np.stack([x["doppler_true_mps"] for x in r]),
+                 ood=np.array([bool(x["ood"]) for x in r]), scene_seed=np.array([int(x["scene_seed"]) for x in r]))
+        radar = RadarConfig(**_preset_json(p))
+        meta = {"version": CACHE_VERSION, "trace": f"stream:{stream_cfg.split}:seed{stream_cfg.seed}:{root.name}",
+                "trace_kind": "sim-stream", "radar_preset": p, "radar": radar.model_dump(mode="json"),
+                "spectrum": spec[p], "output_grid": list(cfg.output_grid), "geometry": cfg.geometry(radar).__dict__,
+                "n_frames": len(r), "n_f16_clipped": 0,
+                "sim": {"split": stream_cfg.split, "seed": stream_cfg.seed, "stream": stream_cfg.model_dump(mode="json"),
+                        "scene_seeds": [int(min(x["scene_seed"] for x in r)), int(max(x["scene_seed"] for x in r))]},
+                "complete": True}
+        (folder / "meta.json").write_text(json.dumps(meta, indent=1, default=str))
+        out.append(load_cache_entry(folder))
+    done.write_text(json.dumps({"presets": [e.meta["radar_preset"] for e in out], "n_frames": n_frames}))
+    return out
+
+
+def _preset_json(name: str) -> dict:
+    from unrio.radar.config import preset
+
+    return preset(name).model_dump()

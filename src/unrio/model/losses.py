@@ -2,7 +2,10 @@
 
 ``outputs`` is the :class:`~unrio.model.network.UnrioNet` dict (normalised units); ``batch`` holds the
 labels as produced by :class:`unrio.model.data.SpectrumDataset` (SI units) plus the per-sample normalisers
-``depth_max_m (B,)`` and ``v_max_mps (B,)``. Losses are scalars; metrics are floats in SI units.
+``depth_max_m (B,)`` and ``v_max_mps (B,)``, and optionally ``ood (B,)`` bool: out-of-distribution
+negatives (all-zero or noise-only I/Q from :mod:`unrio.sim.stream`) that carry no usable label. Supervised
+terms ignore them; the stage-3 objectives require them to get a large variance
+(:func:`ood_logvar_loss`). Losses are scalars; metrics are floats in SI units.
 """
 
 from __future__ import annotations
@@ -17,6 +20,22 @@ Batch = dict[str, torch.Tensor]
 def _masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     m = mask.to(x.dtype)
     return (x * m).sum() / m.sum().clamp_min(1.0)
+
+
+def in_distribution(batch: Batch, n: int, device=None) -> torch.Tensor:
+    """``(B,)`` bool: the frames that are not flagged ``ood`` (all of them when the batch has no flag)."""
+    if "ood" not in batch:
+        return torch.ones(n, dtype=torch.bool, device=device)
+    return ~batch["ood"].to(torch.bool)
+
+
+def ood_logvar_loss(log_var: torch.Tensor, ood: torch.Tensor, target: float) -> torch.Tensor:
+    """Mean ``softplus(target − ℓ)`` over the elements of OOD frames (``log_var (B, …)`` normalised units,
+    ``ood (B,)``); 0 when the batch has none. Pushes ℓ above ``target`` (0 ↔ σ = v_max resp. depth_max), and
+    costs nothing once it is a few units above. Only the variance model gets this gradient."""
+    if not bool(ood.any()):
+        return log_var.new_zeros(())
+    return torch.nn.functional.softplus(target - log_var[ood]).mean()
 
 
 def directions(grid: tuple[int, int], device=None) -> tuple[torch.Tensor, torch.Tensor]:
@@ -45,7 +64,7 @@ class DepthLoss:
         pred = outputs["depth"]
         dmax = batch["depth_max_m"].to(pred.dtype)[:, None, None]
         gt_m = batch["depth_m"]
-        valid = torch.isfinite(gt_m) & (gt_m < dmax)
+        valid = torch.isfinite(gt_m) & (gt_m < dmax) & in_distribution(batch, pred.shape[0], pred.device)[:, None, None]
         gt = torch.where(valid, gt_m, torch.zeros_like(gt_m)) / dmax
         err = (pred - gt).abs()
         l1 = _masked_mean(err, valid)
@@ -60,7 +79,8 @@ class DepthLoss:
         return loss, {"depth_l1": float(l1.detach()), "depth_grad": float(gl.detach()), "depth_mae_m": float(mae_m)}
 
 
-def direction_loss(outputs: dict, v_radar: torch.Tensor, min_speed_mps: float = 0.05) -> torch.Tensor:
+def direction_loss(outputs: dict, v_radar: torch.Tensor, min_speed_mps: float = 0.05,
+                   mask: torch.Tensor | None = None) -> torch.Tensor:
     """Mean ``1 − cos(n̂, v*)`` over frames moving faster than ``min_speed_mps`` (dimensionless).
 
     Why: with ``v = s·n`` the direction's gradient is proportional to the speed, and a frame whose
@@ -70,6 +90,8 @@ def direction_loss(outputs: dict, v_radar: torch.Tensor, min_speed_mps: float = 
     n = outputs["direction"]
     speed = torch.linalg.vector_norm(v_radar, dim=-1)
     moving = speed > min_speed_mps
+    if mask is not None:
+        moving = moving & mask
     cos = (n * v_radar).sum(-1) / speed.clamp_min(1e-6)
     return _masked_mean(1.0 - cos, moving)
 
@@ -88,12 +110,13 @@ class VelocityLoss:
 
     def __call__(self, outputs: dict, batch: Batch) -> tuple[torch.Tensor, dict[str, float]]:
         v_hat = outputs["velocity"] * batch["v_max_mps"].to(outputs["velocity"].dtype)[:, None]
-        err = v_hat - batch["v_radar"].to(v_hat.dtype)
-        l1 = err.abs().sum(-1).mean()
+        ind = in_distribution(batch, v_hat.shape[0], v_hat.device)
+        err = (v_hat - batch["v_radar"].to(v_hat.dtype))[ind]
+        l1 = err.abs().sum(-1).mean() if err.shape[0] else v_hat.sum() * 0.0
         loss = l1
         metrics = {"vel_l1_mps": float(l1.detach())}
         if self.direction_weight > 0 and "direction" in outputs:
-            dl = direction_loss(outputs, batch["v_radar"].to(v_hat.dtype))
+            dl = direction_loss(outputs, batch["v_radar"].to(v_hat.dtype), mask=ind)
             loss = loss + self.direction_weight * dl
             metrics["direction_loss"] = float(dl.detach())
         with torch.no_grad():
@@ -127,7 +150,7 @@ class DopplerLoss:
         vmax = batch["v_max_mps"].to(pred.dtype)[:, None, None]
         target = ego_doppler(batch["v_radar"].to(pred.dtype), u) / vmax
         err = (pred - target).abs()
-        mask = vis.expand_as(err)
+        mask = vis.expand_as(err) & in_distribution(batch, pred.shape[0], pred.device)[:, None, None]
         loss = _masked_mean(err, mask)
         metrics = {"doppler_l1": float(loss.detach()), "doppler_mae_mps": float(_masked_mean(err.detach() * vmax, mask))}
         if self.depth_weight > 0:
@@ -152,21 +175,32 @@ def gaussian_nll(est: torch.Tensor, gt: torch.Tensor, log_var: torch.Tensor,
 
 
 class VelocityNLL:
-    """Stage-3 NLL of the velocity branch, per axis, in SI units.
+    """Stage-3 NLL of the velocity branch, per axis, in SI units (+ ``ood_weight`` × :func:`ood_logvar_loss`).
 
-    ``est = velocity · v_max`` (m/s), ``ℓ_v = velocity_logvar + ln v_max²`` (ln (m/s)²). Metrics: NLL and
-    the share of per-axis errors within 1σ / 2σ.
+    ``est = velocity · v_max`` (m/s), ``ℓ_v = velocity_logvar + ln v_max²`` (ln (m/s)²); the NLL is over
+    in-distribution frames, the OOD term over flagged frames (normalised ``velocity_logvar`` ≥ ``ood_log_var``).
+    Metrics: NLL and the share of per-axis errors within 1σ / 2σ.
     """
+
+    def __init__(self, ood_weight: float = 1.0, ood_log_var: float = 0.0):
+        self.ood_weight, self.ood_log_var = ood_weight, ood_log_var
 
     def __call__(self, outputs: dict, batch: Batch) -> tuple[torch.Tensor, dict[str, float]]:
         vmax = batch["v_max_mps"].to(outputs["velocity"].dtype)[:, None]
         est = outputs["velocity"] * vmax
         lv = outputs["velocity_logvar"] + 2.0 * torch.log(vmax)
-        loss = gaussian_nll(est, batch["v_radar"].to(est.dtype), lv)
+        ind = in_distribution(batch, est.shape[0], est.device)
+        mask = ind[:, None].expand_as(est)
+        loss = gaussian_nll(est, batch["v_radar"].to(est.dtype), lv, mask)
+        metrics = {"vel_nll": float(loss.detach())}
+        if self.ood_weight > 0 and not bool(ind.all()):
+            ol = ood_logvar_loss(outputs["velocity_logvar"], ~ind, self.ood_log_var)
+            loss = loss + self.ood_weight * ol
+            metrics["ood_loss"] = float(ol.detach())
         with torch.no_grad():
-            z = (est - batch["v_radar"]).abs() * torch.exp(-0.5 * lv)
-        return loss, {"vel_nll": float(loss.detach()), "within_1sigma": float((z < 1).float().mean()),
-                      "within_2sigma": float((z < 2).float().mean())}
+            z = ((est - batch["v_radar"]).abs() * torch.exp(-0.5 * lv))[ind]
+        return loss, {**metrics, "within_1sigma": float((z < 1).float().mean()) if z.numel() else float("nan"),
+                      "within_2sigma": float((z < 2).float().mean()) if z.numel() else float("nan")}
 
 
 class DenseNLL:
@@ -179,15 +213,18 @@ class DenseNLL:
     with the ego-motion); ``ℓ_d = doppler_logvar + ln v_max²``.
     """
 
-    def __init__(self, grid: tuple[int, int], doppler_weight: float = 1.0):
+    def __init__(self, grid: tuple[int, int], doppler_weight: float = 1.0, ood_weight: float = 1.0,
+                 ood_log_var: float = 0.0):
         self.grid = grid
         self.doppler_weight = doppler_weight
+        self.ood_weight, self.ood_log_var = ood_weight, ood_log_var
         self._dop = DopplerLoss(grid)
 
     def __call__(self, outputs: dict, batch: Batch) -> tuple[torch.Tensor, dict[str, float]]:
         dmax = batch["depth_max_m"].to(outputs["depth"].dtype)[:, None, None]
         gt_m = batch["depth_m"]
-        valid = torch.isfinite(gt_m) & (gt_m < dmax)
+        ind = in_distribution(batch, gt_m.shape[0], gt_m.device)
+        valid = torch.isfinite(gt_m) & (gt_m < dmax) & ind[:, None, None]
         gt = torch.where(valid, gt_m, torch.zeros_like(gt_m))
         est = outputs["depth"] * dmax
         lv = outputs["depth_logvar"] + 2.0 * torch.log(dmax)
@@ -199,9 +236,16 @@ class DenseNLL:
             true = batch["doppler_true_mps"]
             target = torch.where(torch.isfinite(true), true, ego_doppler(batch["v_radar"].to(est.dtype), u))
             dl = gaussian_nll(outputs["doppler"] * vmax, target, outputs["doppler_logvar"] + 2.0 * torch.log(vmax),
-                              vis.expand_as(target))
+                              vis.expand_as(target) & ind[:, None, None])
             loss = loss + self.doppler_weight * dl
             metrics["doppler_nll"] = float(dl.detach())
+        if self.ood_weight > 0 and not bool(ind.all()):
+            ood = ~ind
+            ol = ood_logvar_loss(outputs["depth_logvar"], ood, self.ood_log_var)
+            if "doppler_logvar" in outputs:
+                ol = ol + ood_logvar_loss(outputs["doppler_logvar"], ood, self.ood_log_var)
+            loss = loss + self.ood_weight * ol
+            metrics["ood_loss"] = float(ol.detach())
         return loss, metrics
 
 
@@ -217,7 +261,9 @@ class GrtVelocityLoss:
     def __call__(self, outputs: dict, batch: Batch) -> tuple[torch.Tensor, dict[str, float]]:
         _, metrics = self._l1(outputs, batch)
         v_hat = outputs["velocity"] * batch["v_max_mps"].to(outputs["velocity"].dtype)[:, None]
-        loss = torch.sqrt((v_hat - batch["v_radar"].to(v_hat.dtype)).pow(2).sum(-1) + self.eps).mean()
+        ind = in_distribution(batch, v_hat.shape[0], v_hat.device)
+        per = torch.sqrt((v_hat - batch["v_radar"].to(v_hat.dtype)).pow(2).sum(-1) + self.eps)
+        loss = _masked_mean(per, ind)
         if self.direction_weight > 0 and "direction" in outputs:
-            loss = loss + self.direction_weight * direction_loss(outputs, batch["v_radar"].to(v_hat.dtype))
+            loss = loss + self.direction_weight * direction_loss(outputs, batch["v_radar"].to(v_hat.dtype), mask=ind)
         return loss, metrics

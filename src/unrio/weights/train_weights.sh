@@ -20,7 +20,7 @@ cache() {  # preprocess once (single process: the cache writer is not concurrenc
   "$PY" - "$@" <<'PYEOF'
 import sys
 from unrio.model.config import load_model_config
-from unrio.model.train import prepare_entries
+from unrio.model.training import prepare_entries
 args = sys.argv[1:]
 cache, dirs = args[0], args[1:]
 e = prepare_entries(dirs, load_model_config("cpu"), cache)
