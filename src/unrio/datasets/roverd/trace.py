@@ -129,6 +129,10 @@ class RoverdTrace(Trace):
         self._count_skipped("radar_frame_cut_short" if cut else "radar_channel_length_mismatch",
                             max(len(self._iq), ts.shape[0], valid.shape[0]) - n, cut[0] if cut else radar_dir)
         keep = increasing_keep(ts[:n])
+        if keep.size == 0:
+            raise DatasetError(f"{radar_dir}: no usable radar frame: {len(self._iq)} iq, {ts.shape[0]} ts"
+                               + (f", {valid.shape[0]} valid" if "valid" in rmeta else "") + " records, "
+                               f"{int(np.isfinite(ts[:n]).sum())} finite timestamps among the first {n}")
         self._count_skipped("radar_ts_nonmonotonic", n - keep.shape[0], radar_dir / "ts")
         self.raw_index = keep
         self._t = ts[keep]
