@@ -1,0 +1,63 @@
+"""Training on the simulation stream: exact resume, held-out metrics and cumulative compute in the metadata."""
+
+import json
+import math
+
+import pytest
+import torch
+
+from unrio.model.checkpoint import read_metadata
+from unrio.model.training import load_train_config, train, velocity_metrics
+from unrio.sim.stream import StreamConfig, split_of_scene_seed
+
+torch.set_num_threads(1)
+STREAM = StreamConfig(presets={"iq1m-indoor": 1.0}, max_scatterers=48, frames_per_scene=2, ood_fraction=0.25)
+
+
+def _cfg(**kw):
+    kw = {"preset": "tiny", "batch": 2, "max_steps": 6, "eval_every": 3, "val_frames": 4, "workers": 0,
+          "lr": 1e-2, **kw}
+    return load_train_config(2, "velocity", **kw)
+
+
+def test_resume_continues_bit_for_bit(tmp_path):
+    cache = tmp_path / "cache"
+    straight = train(_cfg(), tmp_path / "a", stream=STREAM, cache_root=cache, progress=False)
+    assert len(straight.losses) == 6 and all(math.isfinite(x) for x in straight.losses)
+
+    def kill(n, rec):
+        if n == 1:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train(_cfg(), tmp_path / "b", stream=STREAM, cache_root=cache, progress=False, on_epoch_end=kill)
+    resumed = train(_cfg(), tmp_path / "b", stream=STREAM, cache_root=cache, resume=True, progress=False)
+    assert resumed.losses == straight.losses[3:]  # exactly the same floats
+    a = read_metadata(straight.checkpoint)
+    b = read_metadata(resumed.checkpoint)
+    assert b["compute"]["run"]["steps"] == a["compute"]["run"]["steps"] == 6
+    assert b["compute"]["run"]["frames_seen"] == 12 and b["compute"]["total"]["cpu_hours"] > 0
+    # validation is on held-out scenes of the stream's val split, and is reported per axis
+    val_seeds = b["val_data"]["traces"][0]["scene_seeds"]
+    assert {split_of_scene_seed(s) for s in val_seeds} == {"val"}
+    rec = json.loads((tmp_path / "b" / "log.jsonl").read_text().splitlines()[-1])
+    assert {"rmse_x_mps", "bias_y_mps", "vel_rmse_mps"} <= set(rec["val"])
+    assert (tmp_path / "b" / "best.safetensors").is_file()
+
+
+def test_resume_via_the_cli_reads_the_run_folder(tmp_path):
+    from unrio.cli.train import resume_args
+
+    r = train(_cfg(max_steps=3), tmp_path / "run", stream=STREAM, cache_root=tmp_path / "c", progress=False)
+    kw = resume_args(tmp_path / "run", max_minutes=5.0)
+    assert kw["stream"] == STREAM and kw["cfg"].max_steps == 3 and kw["cfg"].max_minutes == 5.0
+    again = train(**kw, cache_root=tmp_path / "c", progress=False)
+    assert again.steps == r.steps and again.losses == []  # already complete: nothing more to do
+
+
+def test_velocity_metrics_per_axis():
+    e = torch.tensor([[0.1, -0.2, 0.0], [0.3, -0.2, 0.0]]).numpy()
+    m = velocity_metrics(e, sigma=torch.full((2, 3), 0.25).numpy())
+    assert m["bias_x_mps"] == pytest.approx(0.2) and m["bias_y_mps"] == pytest.approx(-0.2)
+    assert m["rmse_x_mps"] == pytest.approx(math.sqrt(0.05))
+    assert m["cov1_x"] == 0.5 and m["cov1_y"] == 1.0 and m["cov2_x"] == 1.0
