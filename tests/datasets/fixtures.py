@@ -315,3 +315,64 @@ def write_ros2_bag(path: Path, *, n_scans: int = 5, points_per_scan: int = 7, im
                           linear_acceleration_covariance=z9)
                 w.write(c_imu, int(tb * 1e9), ts.serialize_cdr(msg, "sensor_msgs/msg/Imu"))
     return {"t_radar": t_radar, "scans": scans, "t_imu": t_imu, "acc": acc, "gyro": gyro}
+
+
+# ---- ROS1 bag -----------------------------------------------------------------------------------------
+def write_ros1_bag(path: Path, *, n_scans: int = 30, points_per_scan: int = 6, imu_rate_hz: float = 100.0,
+                   zero_stamps: bool = True, with_trigger: bool = True, chunk_bytes: int = 4000,
+                   seed: int = 0) -> dict:
+    """A tiny ROS1 bag (several small uncompressed chunks of ``chunk_bytes``): ``/radar/points``
+    PointCloud2 (x, y, z, intensity, velocity float32; header stamp 0 with ``zero_stamps``), ``/imu/data``
+    Imu and, ``with_trigger``, ``/radar/trigger`` std_msgs/Header carrying the scan start times 1 ms before
+    each scan. Returns the truth."""
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    T = ts.types
+    Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
+    PF, PC2 = T["sensor_msgs/msg/PointField"], T["sensor_msgs/msg/PointCloud2"]
+    Imu, V3, Q = T["sensor_msgs/msg/Imu"], T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Quaternion"]
+
+    def stamp(t: float):
+        ns = int(round(t * 1e9))
+        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+    rng = np.random.default_rng(seed)
+    names = ["x", "y", "z", "intensity", "velocity"]
+    fields = [PF(name=n, offset=4 * k, datatype=7, count=1) for k, n in enumerate(names)]
+    t_radar = T0 + 0.1 * np.arange(n_scans) + 0.013
+    t_imu = np.arange(T0, t_radar[-1] + 0.05, 1 / imu_rate_hz)
+    acc, gyro = imu_signal(t_imu)
+    scans = [rng.normal(size=(points_per_scan, 5)).astype(np.float32) for _ in range(n_scans)]
+    events = [(t + 0.03, "scan", i) for i, t in enumerate(t_radar)]
+    if with_trigger:
+        events += [(t + 0.001, "trig", i) for i, t in enumerate(t_radar)]
+    events += [(t + 0.002, "imu", k) for k, t in enumerate(t_imu)]
+    events.sort()
+    w = Writer(path)
+    w.chunk_threshold = chunk_bytes
+    with w:
+        c_pc = w.add_connection("/radar/points", "sensor_msgs/msg/PointCloud2", typestore=ts)
+        c_imu = w.add_connection("/imu/data", "sensor_msgs/msg/Imu", typestore=ts)
+        c_tr = w.add_connection("/radar/trigger", "std_msgs/msg/Header", typestore=ts) if with_trigger else None
+        for tb, kind, i in events:
+            if kind == "scan":
+                hdr = Header(seq=i, stamp=stamp(0.0) if zero_stamps else stamp(t_radar[i]), frame_id="radar")
+                msg = PC2(header=hdr, height=1, width=points_per_scan, fields=fields, is_bigendian=False,
+                          point_step=20, row_step=20 * points_per_scan, data=scans[i].view(np.uint8).ravel(),
+                          is_dense=True)
+                w.write(c_pc, int(tb * 1e9), ts.serialize_ros1(msg, "sensor_msgs/msg/PointCloud2"))
+            elif kind == "trig":
+                w.write(c_tr, int(tb * 1e9), ts.serialize_ros1(Header(seq=i, stamp=stamp(t_radar[i]), frame_id="t"),
+                                                              "std_msgs/msg/Header"))
+            else:
+                z9 = np.zeros(9)
+                msg = Imu(header=Header(seq=i, stamp=stamp(t_imu[i]), frame_id="imu"),
+                          orientation=Q(x=0, y=0, z=0, w=1), orientation_covariance=z9,
+                          angular_velocity=V3(x=gyro[i, 0], y=gyro[i, 1], z=gyro[i, 2]),
+                          angular_velocity_covariance=z9,
+                          linear_acceleration=V3(x=acc[i, 0], y=acc[i, 1], z=acc[i, 2]),
+                          linear_acceleration_covariance=z9)
+                w.write(c_imu, int(tb * 1e9), ts.serialize_ros1(msg, "sensor_msgs/msg/Imu"))
+    return {"t_radar": t_radar, "scans": scans, "t_imu": t_imu, "acc": acc, "gyro": gyro}

@@ -14,7 +14,7 @@ from unrio.datasets.rosbag import RosbagTrace, read_calib_yaml
 from unrio.datasets.sync import Synchronizer
 from unrio.errors import DatasetError
 
-REAL = Path("/work/shared/realdata/rio")
+REAL = Path(__file__).resolve().parents[2] / ".." / "shared" / "realdata" / "rio"
 BAG = REAL / "ti_mmwave_rospkg_demo.bag"
 CALIB = REAL / "calib_ti_mmwave_rospkg_dataset.yaml"
 

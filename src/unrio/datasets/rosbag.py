@@ -19,6 +19,8 @@ All scans are held in memory (point-cloud bags are small: ~40 points per scan).
 
 from __future__ import annotations
 
+import io
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -59,11 +61,134 @@ def read_calib_yaml(path: str | Path) -> dict:
             q = np.array([float(d[k]) for k in qk])
         except (KeyError, TypeError, ValueError) as exc:
             raise DatasetError(f"{path}: expected all of {lk + qk} as numbers ({exc})") from exc
+        if not (np.isfinite(q).all() and np.isfinite(T[:3, 3]).all()) or np.linalg.norm(q) < 1e-6:
+            raise DatasetError(f"{path}: fields {', '.join(qk)}: expected a finite non-zero quaternion (and finite "
+                               f"{', '.join(lk)}), found q = {q.tolist()}, l = {T[:3, 3].tolist()}")
         T[:3, :3] = Rotation.from_quat(q / np.linalg.norm(q)).as_matrix()
         out["T_body_radar"] = T
     out["radar_frame_ms"] = d.get("radar_frame_ms")
     out["radar_rate"] = d.get("radar_rate")
     return out
+
+
+def _is_ros1_file(path: Path) -> bool:
+    if not path.is_file():
+        return False
+    with open(path, "rb") as f:
+        return f.read(13) == b"#ROSBAG V2.0\n"
+
+
+def _ros1_record(f, where: str) -> tuple[dict[str, bytes], bytes] | None:
+    """One ROS1 record ``(header fields, data)`` from a file object; None at a clean end of file.
+    Raises :class:`EOFError` when the record is cut off, :class:`ValueError` when it is garbage."""
+    raw = f.read(4)
+    if not raw:
+        return None
+    if len(raw) < 4:
+        raise EOFError(where)
+    (hlen,) = struct.unpack("<I", raw)
+    hdr = f.read(hlen)
+    if len(hdr) < hlen:
+        raise EOFError(where)
+    fields: dict[str, bytes] = {}
+    pos = 0
+    while pos < hlen:
+        (n,) = struct.unpack_from("<I", hdr, pos)
+        pos += 4
+        name, sep, value = hdr[pos:pos + n].partition(b"=")
+        if not sep or pos + n > hlen:
+            raise ValueError(f"{where}: malformed record header")
+        fields[name.decode("ascii", "replace")] = value
+        pos += n
+    raw = f.read(4)
+    if len(raw) < 4:
+        raise EOFError(where)
+    (dlen,) = struct.unpack("<I", raw)
+    data = f.read(dlen)
+    if len(data) < dlen:
+        raise EOFError(where)
+    return fields, data
+
+
+def scan_ros1(path: Path, types: tuple[str, ...], topics: set[str] = frozenset()):
+    """Read a ROS1 (v2.0) bag record by record, ignoring its index — what ``rosbag reindex`` would recover.
+
+    Keeps messages of connections whose type is in ``types`` (normalised ``pkg/msg/Name``) or whose topic is
+    in ``topics``. A chunk that fails to decompress or parse is skipped and counted; reading stops at a record
+    cut off by the end of the file. Returns ``({topic: msgtype}, [(topic, t_bag_ns, message)], stats)`` with
+    ``stats = {chunks, bad_chunks, bad_messages, messages, tail_bytes}``.
+    """
+    from rosbags.rosbag1.reader import decompressors
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.ROS1_NOETIC)
+    conns: dict[int, tuple[str, str]] = {}
+    out: list[tuple[str, int, object]] = []
+    stats = {"chunks": 0, "bad_chunks": 0, "bad_messages": 0, "messages": 0, "tail_bytes": 0}
+    size = path.stat().st_size
+
+    def connection(fields: dict[str, bytes], data: bytes) -> None:
+        cid = struct.unpack("<I", fields["conn"])[0]
+        topic = fields["topic"].decode()
+        inner: dict[str, bytes] = {}
+        pos = 0
+        while pos + 4 <= len(data):
+            (n,) = struct.unpack_from("<I", data, pos)
+            name, _, value = data[pos + 4:pos + 4 + n].partition(b"=")
+            inner[name.decode("ascii", "replace")] = value
+            pos += 4 + n
+        typ = inner.get("type", b"").decode()
+        msgtype = typ if "/msg/" in typ else typ.replace("/", "/msg/", 1)
+        if msgtype not in store.types and (msgtype in types or topic in topics):
+            try:
+                store.register(get_types_from_msg(inner.get("message_definition", b"").decode(), msgtype))
+            except Exception:  # noqa: BLE001 - an unparsable definition only loses this topic
+                pass
+        conns[cid] = (topic, msgtype)
+
+    with open(path, "rb") as f:
+        f.readline()  # magic
+        while True:
+            start = f.tell()
+            try:
+                rec = _ros1_record(f, str(path))
+            except EOFError:
+                stats["tail_bytes"] = size - start
+                break
+            except (ValueError, struct.error):
+                stats["tail_bytes"] = size - start  # garbage where a record should start: nothing after is safe
+                break
+            if rec is None:
+                break
+            fields, data = rec
+            op = fields.get("op", b"\x00")[:1]
+            if op == b"\x07":
+                connection(fields, data)
+            elif op == b"\x05":
+                stats["chunks"] += 1
+                try:
+                    comp = fields.get("compression", b"none").decode()
+                    body = io.BytesIO(decompressors[comp](data))
+                    while (inner := _ros1_record(body, str(path))) is not None:
+                        h, d = inner
+                        iop = h.get("op", b"\x00")[:1]
+                        if iop == b"\x07":
+                            connection(h, d)
+                        elif iop == b"\x02":
+                            cid = struct.unpack("<I", h["conn"])[0]
+                            topic, msgtype = conns[cid]
+                            if msgtype in types or topic in topics:
+                                sec, nsec = struct.unpack("<II", h["time"])
+                                try:
+                                    msg = store.deserialize_ros1(d, msgtype)
+                                except Exception:  # noqa: BLE001 - one undecodable message
+                                    stats["bad_messages"] += 1
+                                    continue
+                                out.append((topic, sec * 1_000_000_000 + nsec, msg))
+                except Exception:  # noqa: BLE001 - any failure inside a chunk loses only that chunk
+                    stats["bad_chunks"] += 1
+    stats["messages"] = len(out)
+    return {t: m for t, m in conns.values()}, out, stats
 
 
 def pointcloud2_fields(msg) -> dict[str, np.ndarray]:
@@ -122,51 +247,59 @@ class RosbagTrace(Trace):
         if not self.path.exists():
             raise DatasetError(f"{self.path}: ROS bag not found (expected a ROS1 .bag file or a ROS2 bag folder "
                                f"with metadata.yaml)")
+        self.imu_source = str(self.path)
         calib = read_calib_yaml(calib_yaml) if calib_yaml is not None else {}
         radar_topic = radar_topic or calib.get("topic_radar_scan")
         imu_topic = imu_topic or calib.get("topic_imu")
         trigger_topic = trigger_topic or calib.get("topic_radar_trigger")
+        self._trigger_topic_given = trigger_topic is not None
+        wanted_types = ("sensor_msgs/msg/PointCloud2", "sensor_msgs/msg/Imu", "std_msgs/msg/Header")
         try:
             reader = AnyReader([self.path])
             reader.open()
         except Exception as exc:  # rosbags raises several unrelated types (AnyReaderError, ReaderError, …)
-            raise DatasetError(f"{self.path}: cannot open as a ROS1/ROS2 bag ({type(exc).__name__}: {exc})") from exc
-        try:
-            by_topic = {c.topic: c for c in reader.connections}
-            types = {c.topic: c.msgtype for c in reader.connections}
-
-            def pick(topic: str | None, msgtype: str, what: str) -> str:
-                if topic is not None:
-                    if topic not in by_topic:
-                        raise DatasetError(f"{self.path}: {what} topic '{topic}' not in bag (has {sorted(types)})")
-                    return topic
-                cands = [t for t, m in types.items() if m == msgtype]
-                if len(cands) != 1:
-                    raise DatasetError(f"{self.path}: expected exactly one {msgtype} topic for the {what}, found "
-                                       f"{cands}; pass the topic name or a calibration YAML")
-                return cands[0]
-
-            radar_topic = pick(radar_topic, "sensor_msgs/msg/PointCloud2", "radar scan")
-            imu_topic = pick(imu_topic, "sensor_msgs/msg/Imu", "IMU")
-            if trigger_topic is not None and trigger_topic not in by_topic:
-                raise DatasetError(f"{self.path}: trigger topic '{trigger_topic}' not in bag (has {sorted(types)})")
-            conns = [by_topic[radar_topic], by_topic[imu_topic]] + ([by_topic[trigger_topic]] if trigger_topic else [])
-            scans: list[tuple[int, int, dict[str, np.ndarray]]] = []  # (bag_ns, header_ns, fields)
-            imu_rows: list[tuple[int, int, tuple[float, ...]]] = []
-            trig: list[tuple[int, int]] = []
-            for conn, t_bag, raw in reader.messages(connections=conns):
-                msg = reader.deserialize(raw, conn.msgtype)
-                if conn.topic == radar_topic:
+            if not _is_ros1_file(self.path):
+                raise DatasetError(f"{self.path}: cannot open as a ROS1/ROS2 bag ({type(exc).__name__}: {exc})") \
+                    from exc
+            conns, stream = self._scan_ros1(f"its index is missing or damaged ({exc})", wanted_types,
+                                            {radar_topic, imu_topic, trigger_topic} - {None})
+        else:
+            try:
+                conns = {c.topic: c.msgtype for c in reader.connections}
+                wanted = self._topics(conns, radar_topic, imu_topic, trigger_topic)
+                sel = [c for c in reader.connections if c.topic in wanted]
+                stream = [(c.topic, t, reader.deserialize(raw, c.msgtype)) for c, t, raw in reader.messages(sel)]
+            except DatasetError:
+                raise
+            except Exception as exc:  # damaged chunk / message inside an indexed bag
+                if not _is_ros1_file(self.path):
+                    raise DatasetError(f"{self.path}: bag is damaged: reading messages failed "
+                                       f"({type(exc).__name__}: {exc})") from exc
+                conns, stream = self._scan_ros1(f"reading through its index failed ({type(exc).__name__}: {exc})",
+                                                wanted_types, {radar_topic, imu_topic, trigger_topic} - {None})
+            finally:
+                reader.close()
+        radar_topic, imu_topic, trigger_topic = self._topics(conns, radar_topic, imu_topic, trigger_topic)
+        scans: list[tuple[int, int, dict[str, np.ndarray]]] = []  # (bag_ns, header_ns, fields)
+        imu_rows: list[tuple[int, int, tuple[float, ...]]] = []
+        trig: list[tuple[int, int]] = []
+        bad = {radar_topic: 0, imu_topic: 0, trigger_topic: 0}
+        for topic, t_bag, msg in stream:
+            try:
+                if topic == radar_topic:
                     scans.append((t_bag, _stamp_ns(msg.header.stamp), pointcloud2_fields(msg)))
-                elif conn.topic == imu_topic:
+                elif topic == imu_topic:
                     a, g = msg.linear_acceleration, msg.angular_velocity
                     imu_rows.append((t_bag, _stamp_ns(msg.header.stamp), (a.x, a.y, a.z, g.x, g.y, g.z)))
-                else:
+                elif topic == trigger_topic:
                     trig.append((t_bag, _stamp_ns(msg.stamp)))
-        finally:
-            reader.close()
+            except (DatasetError, AttributeError, TypeError, ValueError):
+                bad[topic] = bad.get(topic, 0) + 1
+        self._count_skipped("radar_scan_undecodable", bad.get(radar_topic, 0), radar_topic)
+        self._count_skipped("imu_msg_undecodable", bad.get(imu_topic, 0), imu_topic)
         if not scans:
             raise DatasetError(f"{self.path}: radar topic '{radar_topic}' has no messages")
+        self.imu_source = f"{self.path}:{imu_topic}"
 
         # --- pick one clock for radar and IMU ---
         scan_bag = np.array([s[0] for s in scans], dtype=np.int64)
@@ -201,6 +334,16 @@ class RosbagTrace(Trace):
             clock = "bag"
             scan_t = scan_bag.astype(np.float64)
             imu_t = imu_bag
+            if not imu_hdr_ok:
+                why = f"IMU topic '{imu_topic}' has zero or missing header stamps"
+            elif trigger_topic is None:
+                why = (f"radar scans on '{radar_topic}' have header stamp 0 and no trigger topic is known "
+                       f"({'the calibration has no topic_radar_trigger' if calib_yaml is not None else 'no calibration given'})")
+            else:
+                why = f"radar scans have header stamp 0 and trigger topic '{trigger_topic}' has no messages"
+            self._note("warn", "clock", f"{self.path}: radar and IMU use the bag receive clock because {why}; the "
+                       f"transport latency between radar and IMU is not compensated",
+                       "give the trigger topic (calibration topic_radar_trigger, or trigger_topic=)")
         scan_t = scan_t * 1e-9
         keep = increasing_keep(scan_t)  # NaN (no trigger) and non-increasing stamps are dropped
         self._count_skipped("radar_ts_nonmonotonic", int(np.isfinite(scan_t).sum()) - keep.shape[0], radar_topic)
@@ -228,7 +371,15 @@ class RosbagTrace(Trace):
             if calib_radar_frame == "reve":
                 self.T_body_radar[:3, :3] = self.T_body_radar[:3, :3] @ _R_Z90
         else:
-            self.T_body_radar, src = np.eye(4), "identity (no calibration given)"
+            if calib_yaml is None:
+                why = "no calibration given"
+            elif not any(calib.get(k) for k in ("topic_imu", "topic_radar_scan", "topic_radar_trigger")):
+                why = f"calibration {calib_yaml} is empty (no topics, no l_b_r_*/q_b_r_*)"
+            else:
+                why = f"calibration {calib_yaml} has no extrinsic (l_b_r_*, q_b_r_*)"
+            self.T_body_radar, src = np.eye(4), f"identity ({why})"
+            self._note("warn", "calibration", f"{self.path}: {why}: assuming T_body_radar = identity (radar frame = "
+                       f"IMU frame, no lever arm)", "pass the rig's calibration YAML (calib_yaml= / --calib)")
         self.T_radar_lidar = None
         fields = sorted(self._scans[0]) if self._scans else []
         self.meta = TraceMeta(kind="rosbag", name=self.path.stem, extra={
@@ -236,6 +387,46 @@ class RosbagTrace(Trace):
             "trigger_topic": trigger_topic, "clock": clock, "scan_stamps_from_trigger": n_from_trigger,
             "fields": fields, "extrinsic_source": src, "radar_frame_ms": calib.get("radar_frame_ms"),
             "radar_rate_hz": calib.get("radar_rate")})
+
+    def _topics(self, conns: dict[str, str], radar_topic: str | None, imu_topic: str | None,
+                trigger_topic: str | None) -> tuple[str, str, str | None]:
+        """Resolve the radar / IMU / trigger topics against the bag's ``{topic: msgtype}``."""
+        def pick(topic: str | None, msgtype: str, what: str) -> str:
+            if topic is not None:
+                if topic not in conns:
+                    raise DatasetError(f"{self.path}: {what} topic '{topic}' not in bag (has {sorted(conns)})")
+                return topic
+            cands = [t for t, m in conns.items() if m == msgtype]
+            if len(cands) != 1:
+                raise DatasetError(f"{self.path}: expected exactly one {msgtype} topic for the {what}, found "
+                                   f"{cands}; pass the topic name or a calibration YAML")
+            self._note("info", "topics", f"{self.path}: {what} topic auto-detected: '{cands[0]}'")
+            return cands[0]
+
+        radar_topic = pick(radar_topic, "sensor_msgs/msg/PointCloud2", "radar scan")
+        imu_topic = pick(imu_topic, "sensor_msgs/msg/Imu", "IMU")
+        if trigger_topic is not None and trigger_topic not in conns:
+            raise DatasetError(f"{self.path}: trigger topic '{trigger_topic}' not in bag (has {sorted(conns)})")
+        return radar_topic, imu_topic, trigger_topic
+
+    def _scan_ros1(self, why: str, types: tuple[str, ...], topics: set[str]):
+        """Read a ROS1 bag record by record without its index (:func:`scan_ros1`); note what was recovered."""
+        conns, stream, stats = scan_ros1(self.path, types, topics)
+        lost = []
+        if stats["bad_chunks"]:
+            lost.append(f"{stats['bad_chunks']} damaged chunk(s) skipped")
+        if stats["tail_bytes"]:
+            lost.append(f"the last {stats['tail_bytes']} bytes are an incomplete record (cut off)")
+        if stats["bad_messages"]:
+            lost.append(f"{stats['bad_messages']} undecodable message(s) skipped")
+        self._count_skipped("bag_chunk_damaged", stats["bad_chunks"], self.path)
+        self._count_skipped("bag_message_undecodable", stats["bad_messages"], self.path)
+        self._count_skipped("bag_record_cut_off", int(stats["tail_bytes"] > 0), self.path)
+        self._note("warn", "bag", f"{self.path}: {why}; read the bag sequentially instead: {stats['chunks']} chunk(s), "
+                   f"{stats['messages']} message(s) recovered" + (f", {'; '.join(lost)}" if lost else ""),
+                   f"repair the file with `rosbag reindex {self.path.name}` (ROS1 tools) to read it through its index"
+                   if why.startswith("its index") else "the file is damaged: copy it again from its source")
+        return conns, stream
 
     @property
     def radar_t_s(self) -> np.ndarray:
