@@ -40,13 +40,13 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--sim-accuracy", type=Path, default=None, metavar="DIR",
                     help="instead of timing: simulate (into DIR, if missing) 10 s val traces of the indoor/fast "
-                         "suites with range_blocks=1 and print the front end's velocity error per trace")
+                         "suites and print the front end's velocity error per trace")
     args = ap.parse_args()
     if args.sim_accuracy is not None:
         sim_accuracy(args.sim_accuracy)
         return
 
-    from unrio.odometry.ekf_rio import EkfRio
+    from unrio.odometry.ekf_rio import EkfRio, EkfRioConfig
     from unrio.odometry.imu import imu_params
     from unrio.radar.cfar import CfarConfig, PointCloudExtractor, cfar_2d
     from unrio.radar.config import preset
@@ -77,14 +77,14 @@ def main() -> None:
     # EKF-RIO
     traj = make_trajectory("forward", duration_s=20.0, seed=1)
     imu, _ = simulate_imu(traj, rate_hz=100.0, noise=imu_preset("mti3"), seed=1)
-    ekf = EkfRio(imu_params("mti3"), np.eye(4), mode="3d")
+    ekf = EkfRio(EkfRioConfig(mode="3d"), np.eye(4), imu_params("mti3"))
     ekf.initialize(0.0)
     t0 = time.perf_counter()
     ekf._propagate(imu)
     t_imu = (time.perf_counter() - t0) / len(imu) * 1e6
     m = VelocityMeasurement(ekf.t_s, np.array([1.0, 0.0, 0.0]), np.eye(3) * 1e-2)
     t_upd = median_ms(lambda: ekf.update(m, np.zeros(3)), 200) * 1e3
-    ekf2 = EkfRio(imu_params("mti3"), np.eye(4), mode="2d")
+    ekf2 = EkfRio(EkfRioConfig(mode="2d"), np.eye(4), imu_params("mti3"))
     ekf2.initialize(0.0)
     t0 = time.perf_counter()
     ekf2._propagate(imu)
@@ -145,7 +145,7 @@ def sim_accuracy(root: Path) -> None:
     import json
 
     from unrio.datasets.registry import open_trace
-    from unrio.odometry.ekf_rio import EkfRio
+    from unrio.odometry.ekf_rio import EkfRio, EkfRioConfig
     from unrio.odometry.imu import imu_params
     from unrio.sim.suites import load_suite, simulate_trace, trace_name
     from unrio.velocity.measurement import VelocityMeasurement
@@ -158,7 +158,6 @@ def sim_accuracy(root: Path) -> None:
     for spec in SIM_TRACES:
         suite, idx = spec.split(":")
         cfg = load_suite(suite)
-        cfg = cfg.model_copy(update={"radar_sim": cfg.radar_sim.model_copy(update={"range_blocks": 1})})
         path = root / suite / "val" / trace_name(suite, "val", int(idx))
         if not (path / "_sim" / "sim.json").is_file():
             path = simulate_trace(root, cfg, split="val", index=int(idx), seed=0, duration_s=10.0,
@@ -168,7 +167,7 @@ def sim_accuracy(root: Path) -> None:
         est = CfarVelocityEstimator(tr.radar)
         meta = json.loads((path / "_sim" / "sim.json").read_text())
         mode = "2d" if meta["planar"] else "3d"
-        ekf = EkfRio(imu_params(meta["imu_preset"]), tr.T_body_radar, mode=mode)
+        ekf = EkfRio(EkfRioConfig(mode=mode), tr.T_body_radar, imu_params(meta["imu_preset"]))
         imu = tr.imu()
         states, t_prev = [], -np.inf
         errs, npts, share, speeds, rej = [], [], [], [], 0

@@ -90,9 +90,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--threads", type=int, default=None, help="informational: set OMP_NUM_THREADS yourself")
+    ap.add_argument("--indoor-only", action="store_true", help="only the three indoor-forward cases")
     args = ap.parse_args()
     cases = [("indoor-forward", 0), ("indoor-forward", 1), ("indoor-forward", 2), ("indoor-dynamic", 1),
              ("outdoor-fast", 0), ("coloradar-handheld", 0)]
+    if args.indoor_only:
+        cases = cases[:3]
     rows = [bench_case(s, i, args.frames) for s, i in cases]
     print(f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}, {os.cpu_count()} CPUs, "
           f"load average {os.getloadavg()[0]:.1f}, {args.frames} frames per case")

@@ -1,8 +1,7 @@
 """The whole classical baseline on a simulated trace written to disk: IQ → CFAR → RANSAC velocity → EKF-RIO.
 
 Trace: ``indoor-forward`` test split, 14 s (2 s at rest, then ~0.7 m/s), radar at 10 Hz (every 2nd frame),
-MTi-3 IMU at 100 Hz, simulator ``range_blocks=1`` (see tests/velocity/test_pointcloud.py: the default block-wise
-range migration adds Doppler ghosts). Bounds: the front end's per-axis error here is ≈ 0.03 m/s, including a
+MTi-3 IMU at 100 Hz, the suite's simulator settings (exact per-chirp range migration). Bounds: the front end's per-axis error here is ≈ 0.03 m/s, including a
 −2.7 % Doppler scale error of the simulator (f0 instead of the ADC-window centre frequency, reported), i.e. a
 ≈ 0.02 m/s bias along travel → ≈ 0.25 m over 12 s; the rest integrates like the GT+noise case
 (test_ekf_rio.py). APE (rigid alignment) ≤ 0.3 m, RPE over 2 m ≤ 0.15 m.
@@ -12,7 +11,7 @@ import numpy as np
 import pytest
 from test_ekf_rio import umeyama_rigid  # same folder (pytest puts it on sys.path)
 
-from unrio.odometry.ekf_rio import EkfRio
+from unrio.odometry.ekf_rio import EkfRio, EkfRioConfig
 from unrio.odometry.imu import imu_params
 from unrio.velocity.measurement import VelocityMeasurement
 from unrio.velocity.pointcloud import CfarVelocityEstimator
@@ -24,7 +23,6 @@ def run(tmp_path_factory):
     from unrio.datasets.registry import open_trace
 
     cfg = suites.load_suite("indoor-forward")
-    cfg = cfg.model_copy(update={"radar_sim": cfg.radar_sim.model_copy(update={"range_blocks": 1})})
     path = suites.simulate_trace(tmp_path_factory.mktemp("sim"), cfg, split="test", index=1, seed=0,
                                  duration_s=14.0, radar_rate_divider=2)
     tr = open_trace(path)
@@ -32,7 +30,7 @@ def run(tmp_path_factory):
     imu = tr.imu()
     truth = np.load(path / "_sim" / "imu_truth.npz")
     front = CfarVelocityEstimator(tr.radar)
-    ekf = EkfRio(imu_params(cfg.imu_preset), tr.T_body_radar, mode="2d")
+    ekf = EkfRio(EkfRioConfig(mode="2d"), tr.T_body_radar, imu_params(cfg.imu_preset))
     states, meas, t_prev = [], [], -np.inf
     for i in range(tr.n_frames):
         t = float(tr.radar_t_s[i])

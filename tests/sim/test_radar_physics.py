@@ -141,7 +141,7 @@ def test_pedestrian_returns_violate_static_doppler():
 
 
 def test_beat_signal_matches_direct_sum():
-    """The factorised GEMM equals the literal per-sample beat-signal sum of the convention."""
+    """The non-uniform-FFT synthesis equals the literal per-sample beat-signal sum of the convention."""
     rng = np.random.default_rng(0)
     n = 3
     L, T, R, S = CFG.iq_shape
@@ -151,7 +151,7 @@ def test_beat_signal_matches_direct_sum():
     u[:, 0] = np.abs(u[:, 0]) + 1
     u /= np.linalg.norm(u, axis=1, keepdims=True)
     amp = rng.uniform(10, 100, n)
-    x = beat_signal(CFG, ranges, u, amp, n_blocks=L)
+    x = beat_signal(CFG, ranges, u, amp)
     from unrio.radar.config import C_MPS
 
     tau = 2 * ranges / C_MPS
@@ -161,5 +161,5 @@ def test_beat_signal_matches_direct_sum():
                        + CFG.frequency_slope_hz_per_s * tau[:, :, None, :, None] * t_s)
           + np.pi * (vp[None, :, :, 0, None, None] * u[:, 1][:, None] - vp[None, :, :, 1, None, None] * u[:, 2][:, None]))
     ref = (amp[:, None] * np.exp(1j * ph)).sum(axis=3)
-    # residual: the fast-time term uses the block-mean delay (here 3 TX slots apart, ~1e-3 rad)
-    assert np.max(np.abs(x - ref)) < 3e-3 * amp.sum()
+    # exact per chirp: only the kernel approximation (≤ 3e-4) and float32 rounding remain
+    assert np.max(np.abs(x - ref)) < 5e-4 * amp.sum()

@@ -141,16 +141,15 @@ def test_point_cloud_only_estimator():
 
 # ---- on the scene simulator (unrio.sim) -----------------------------------------------------------------
 # Frames are synthesised directly (no trace on disk) at times inside the motion part of a test-split trace.
-# range_blocks=1: the simulator's block-wise range migration (default 'auto') steps the fast-time phase
-# between chirp blocks, which puts strong spurious Doppler sidelobes into frames above ~0.5 m/s (more than
-# half of the CFAR points then violate the static-world Doppler relation; reported to the simulator owner).
-def sim_frames(suite: str, index: int, times, range_blocks: int | None = 1):
+# (The simulator evaluates range migration exactly per chirp; its old block model put spurious Doppler
+# sidelobes into frames above ~0.5 m/s.)
+def sim_frames(suite: str, index: int, times):
     sim_mod = pytest.importorskip("unrio.sim.suites")
     from unrio.radar.iq import decode_iiqq
     from unrio.sim.radar import RadarSimulator, radar_pose
 
     cfg, scene, traj, _ = sim_mod.build_trace_world(suite, split="test", index=index, duration_s=12.0)
-    rs = cfg.radar_sim.model_copy(update={"range_blocks": range_blocks})
+    rs = cfg.radar_sim
     rc = preset(cfg.radar_preset)
     T_br = cfg.T_body_radar()
     sim = RadarSimulator(rc, rs, scene, traj, T_br, seed=index)

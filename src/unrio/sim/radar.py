@@ -1,48 +1,76 @@
-"""FMCW TDM-MIMO radar forward model: scene + trajectory → raw ADC frames (int16).
+"""FMCW TDM-MIMO radar forward model: scene + trajectory (or one pose) → raw ADC frames (int16).
 
-Beat-signal convention (common to every generator in unrio): a scatterer at range ``r`` (radar → scatterer
-at the chirp's start time, evaluated per chirp loop ``l`` and TX slot ``m``), direction ``u`` (radar frame),
-contributes to sample ``s`` of virtual element ``(a, e) = tx_pos + rx_pos``::
+Beat-signal convention (common to every generator in unrio): a scatterer at range ``r`` (half the round-trip
+path length at the chirp's start time, evaluated per chirp loop ``l`` and TX slot ``m``), apparent direction
+``u`` (radar frame, the direction of the path's last leg), contributes to sample ``s`` of virtual element
+``(a, e) = tx_pos + rx_pos``::
 
     A · exp(j [2π (f0 τ + S τ t_s) + π (a u_y − e u_z)]),   τ = 2r/c,  t_s = adc_start + s/fs,
 
-chirp start ``t_frame + l·T_c + m·single_chirp_time``. Doppler and its aliasing therefore come from the
-phase progression of the true ranges, not from a formula.
+chirp start ``t_frame + l·T_c + m·single_chirp_time``. Doppler, its aliasing and range migration therefore
+come from the true path lengths of every chirp, not from a formula.
 
-Vectorisation: ``exp(j2π f0 τ_{l,m,i}) · exp(jπ(a u_y − e u_z)_i)`` is a (chirp·tx·rx, N) matrix ``W`` and
-``exp(j2π S τ̄_{b,i} t_s)`` a (N, samples) matrix ``F_b`` (two-level factorised exponentials), so one frame is
-``X = W_b @ F_b`` per block ``b`` of chirp loops — a complex64 GEMM, O(N·chirps·tx·rx·samples) multiply-adds
-but only O(N·(chirps·tx + samples)) transcendental calls. Range migration within the frame is kept at block
-resolution (``τ̄_b`` is the block mean; blocks are chosen so a scatterer moves ≤ ¼ range bin within a block).
+Synthesis (:func:`beat_signal`) is EXACT per chirp and TX slot: each chirp's fast-time signal is a sum of
+complex tones ``exp(j2π ν s)`` with ``ν = S τ / fs`` (cycles per sample), evaluated as a type-1 non-uniform FFT
+(exponential-of-semicircle kernel of width 5 on a 2× oversampled grid, deconvolved after one FFT per chirp
+and channel; ≤ 3e-4 relative error). The tones are spread onto the grid through one sparse matrix per TX
+(``(loops · grid, N) @ (N, rx)``), so the cost is O(N · chirps · tx · (rx + kernel)) plus the FFTs, and there
+are no range-migration blocks (the block model put Doppler sidebands ≈ −30 dB below every moving return).
 
 Amplitude (radar equation): ``A = K · √(σ · ρ(incidence)) · G(θ, φ) / r²`` with the one-way power pattern
 ``G = cos(θ)^{q_az} · cos(φ)^{q_el}`` (−3 dB at ±``az_half_power_deg`` / ±``el_half_power_deg``).
-Also modelled: occlusion by ray casting, thermal noise, a static TX→RX coupling tone at near range plus ADC
-DC offsets (constant over chirps — what DC removal removes), optional floor-bounce multipath ghosts, a fixed
-small gain/phase imbalance per virtual channel (uncalibrated array), int16 quantisation with clipping.
+
+Propagation: occlusion by ray casting; walls (and doors) pass a share of the power, so rooms behind them
+return, attenuated (:meth:`~unrio.sim.world.Primitives.path_transmission`). First-order specular multipath
+off large planes (walls, facades, floor, ceiling; :func:`mirror_planes`): for a scatterer ``q`` and a mirror
+with images ``p'`` (radar) and ``q'`` (scatterer),
+
+* radar → mirror → q → radar and the reverse: range ``(|q' − p| + |q − p|)/2``, apparent direction ``q`` resp.
+  the specular point; Doppler from that path's rate — NOT the static-world Doppler of the direction seen;
+* radar → mirror → q → mirror → radar: the image ``q'`` at ``|q' − p|`` (static-world consistent).
+
+Amplitudes carry the material's specular reflection factor (:func:`~unrio.sim.world.specular_amplitude`:
+``|Γ|`` from the power reflection coefficient, reduced by surface roughness).
+
+Receiver (per trace, :class:`SimPhysics`): thermal noise with an IF-filter/ADC floor rising with range,
+static TX→RX coupling tone + ADC DC offsets, per-channel gain/phase errors, per-channel I/Q imbalance,
+LO phase noise (a slow-time phase jitter scaled by range: the range-correlation effect), int16 quantisation
+with clipping. :func:`draw_physics` draws those parameters from documented ranges around the values
+calibrated against real recordings (``benchmarks/RESULTS_realism.md``); :func:`nominal_physics` gives the
+calibrated values themselves.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.fft as sfft
+import scipy.sparse as sparse
 from pydantic import BaseModel, ConfigDict, Field
+from scipy.signal import lfilter
 
 from unrio.radar.config import C_MPS, RadarConfig
 from unrio.radar.iq import encode_iiqq
 from unrio.sim.trajectory import Trajectory
-from unrio.sim.world import Scene, reflectivity
+from unrio.sim.world import MATERIAL_RF, Scene, reflectivity, specular_amplitude
+from unrio.sim.world.scatterers import box_faces
+
+#: primitive tags whose large faces act as specular mirrors
+MIRROR_TAGS = ("wall", "facade", "door", "shelf", "car", "floor", "ceiling", "ground")
 
 
 class RadarSimConfig(BaseModel):
-    """Forward-model settings (ADC counts are int16 LSBs)."""
+    """Forward-model settings (ADC counts are int16 LSBs). The physical receiver/material values here are the
+    calibrated NOMINAL ones; with ``randomize`` each trace draws its own around them (:func:`draw_physics`)."""
 
     model_config = ConfigDict(frozen=True)
 
     amplitude_scale: float = Field(4000.0, gt=0, description="counts for σ = 1 m² at 1 m on boresight")
-    noise_std_counts: float = Field(3.0, ge=0, description="thermal noise, per I and per Q")
-    max_scatterers: int = Field(1200, ge=1, description="strongest visible scatterers kept per frame")
+    noise_std_counts: float = Field(20.0, ge=0, description="thermal noise at near range, per I and per Q")
+    noise_floor_slope_db: float = Field(2.2, description="IF/ADC noise floor, far minus near range (dB)")
+    max_scatterers: int = Field(900, ge=1, description="strongest visible scatterers kept per frame")
     preselect_factor: float = Field(1.6, ge=1)
     min_range_m: float = 0.15
     max_range_fraction: float = Field(0.95, gt=0, le=1, description="IF low-pass: drop beyond this × r_max")
@@ -53,15 +81,87 @@ class RadarSimConfig(BaseModel):
     coupling_range_m: float = 0.06
     dc_offset_counts: float = 25.0
     multipath: bool = True
-    multipath_gain: float = Field(0.3, ge=0, description="amplitude factor of a floor-bounce ghost")
-    n_ghosts: int = 60
+    multipath_gain: float = Field(1.0, ge=0, description="scale on the physical specular-multipath amplitude")
+    n_ghosts: int = Field(80, ge=0, description="strongest static scatterers that get multipath images")
+    max_mirrors: int = Field(8, ge=0, description="nearest mirror planes used per frame")
+    transmission: bool = Field(True, description="walls pass a share of the power (rooms behind them return)")
     occlusion: bool = True
-    channel_gain_error_db: float = Field(0.3, ge=0, description="1σ fixed per-(tx, rx) gain imbalance")
-    channel_phase_error_deg: float = Field(3.0, ge=0, description="1σ fixed per-(tx, rx) phase imbalance")
-    range_blocks: int | None = Field(None, description="chirp-loop blocks for range migration (None = auto)")
+    channel_gain_error_db: float = Field(0.9, ge=0, description="1σ fixed per-(tx, rx) gain error")
+    channel_phase_error_deg: float = Field(7.0, ge=0, description="1σ fixed per-(tx, rx) phase error")
+    iq_gain_imbalance_db: float = Field(0.2, ge=0, description="1σ per-channel I/Q gain imbalance")
+    iq_phase_imbalance_deg: float = Field(2.0, ge=0, description="1σ per-channel I/Q phase imbalance")
+    phase_noise_deg: float = Field(1.0, ge=0, description="rms slow-time LO phase jitter seen at 10 m")
+    randomize: bool = Field(True, description="draw each trace's physics around these values (draw_physics)")
 
 
-def antenna_gain(u: np.ndarray, sim: RadarSimConfig) -> np.ndarray:
+class SimPhysics(BaseModel):
+    """The physical parameters of one trace (recorded in ``_sim/sim.json``). See :func:`draw_physics`."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    noise_std_counts: float = Field(ge=0)
+    noise_floor_slope_db: float
+    channel_gain_error_db: float = Field(ge=0)
+    channel_phase_error_deg: float = Field(ge=0)
+    iq_gain_imbalance_db: float = Field(ge=0)
+    iq_phase_imbalance_deg: float = Field(ge=0)
+    phase_noise_deg: float = Field(ge=0)
+    reflection_scale: float = Field(1.0, gt=0, description="× every material's power reflection coefficient")
+    roughness_scale: float = Field(1.0, gt=0, description="× every material's rms roughness")
+    transmission_scale: float = Field(1.0, ge=0, description="× every material's one-way power transmission")
+    multipath_gain: float = Field(1.0, ge=0)
+    az_half_power_deg: float = Field(gt=0, lt=90)
+    el_half_power_deg: float = Field(gt=0, lt=90)
+    clutter_density: float = Field(1.0, gt=0, le=1, description="share of the scene's static scatterers kept")
+    rcs_offset_db: float = Field(0.0, description="added to every scatterer's RCS")
+
+
+#: domain-randomisation ranges: (kind, low, high) around the nominal value (× for 'mul'/'logmul', + for 'add',
+#: absolute for 'abs')
+PHYSICS_RANGES: dict[str, tuple[str, float, float]] = {
+    "noise_std_counts": ("logmul", 0.7, 1.4),  # CNR ±3 dB around the calibrated ~33 dB
+    "noise_floor_slope_db": ("abs", 1.2, 3.0),  # real: +1.9…2.5 dB
+    "channel_gain_error_db": ("mul", 0.7, 1.3),  # real residual 0.87 dB
+    "channel_phase_error_deg": ("mul", 0.7, 1.3),  # real residual 6.1°
+    "iq_gain_imbalance_db": ("mul", 0.25, 2.0),  # image rejection ≈ −25…−45 dBc
+    "iq_phase_imbalance_deg": ("mul", 0.25, 1.5),
+    "phase_noise_deg": ("mul", 0.3, 2.0),
+    "reflection_scale": ("logmul", 0.6, 1.5),  # walls 5–12 % of the power
+    "roughness_scale": ("logmul", 0.5, 2.0),
+    "transmission_scale": ("abs", 0.5, 1.5),
+    "multipath_gain": ("abs", 0.6, 1.4),
+    "az_half_power_deg": ("add", -6.0, 6.0),  # datasheet pattern tolerance
+    "el_half_power_deg": ("add", -4.0, 4.0),
+    "clutter_density": ("abs", 0.7, 1.0),
+    "rcs_offset_db": ("abs", -2.0, 2.0),
+}
+
+
+def nominal_physics(sim: RadarSimConfig | None = None) -> SimPhysics:
+    """The calibrated physics of ``sim`` (defaults: :class:`RadarSimConfig`), with no randomisation."""
+    sim = sim or RadarSimConfig()
+    return SimPhysics(**{k: getattr(sim, k) for k in SimPhysics.model_fields if hasattr(sim, k)})
+
+
+def draw_physics(rng: np.random.Generator, sim: RadarSimConfig | None = None) -> SimPhysics:
+    """Draw one trace's physics from :data:`PHYSICS_RANGES` around ``nominal_physics(sim)`` (uniform draws;
+    log-uniform for 'logmul'). Models trained on the simulator then cannot rely on one fixed setting."""
+    base = nominal_physics(sim).model_dump()
+    out = {}
+    for key, (kind, lo, hi) in PHYSICS_RANGES.items():
+        u = float(rng.uniform(0.0, 1.0))
+        if kind == "logmul":
+            out[key] = base[key] * float(np.exp(np.log(lo) + u * (np.log(hi) - np.log(lo))))
+        elif kind == "mul":
+            out[key] = base[key] * (lo + u * (hi - lo))
+        elif kind == "add":
+            out[key] = base[key] + lo + u * (hi - lo)
+        else:
+            out[key] = lo + u * (hi - lo)
+    return SimPhysics(**out)
+
+
+def antenna_gain(u: np.ndarray, sim: RadarSimConfig | SimPhysics) -> np.ndarray:
     """One-way power gain ``G(u)`` for unit directions ``u (…, 3)`` in the radar frame (0 behind)."""
     q_az = np.log(0.5) / np.log(np.cos(np.deg2rad(sim.az_half_power_deg)))
     q_el = np.log(0.5) / np.log(np.cos(np.deg2rad(sim.el_half_power_deg)))
@@ -89,66 +189,91 @@ def chirp_times(cfg: RadarConfig, t_frame_start: float) -> np.ndarray:
     return t_frame_start + loops[:, None] * cfg.chirp_period_s + slot[None, :] * cfg.single_chirp_time_s
 
 
-def _fast_time(cfg: RadarConfig, tau: np.ndarray) -> np.ndarray:
-    """``(N, samples)`` = exp(j2π S τ (adc_start + s/fs)) via an outer product of two short exponentials."""
-    n_s = cfg.samples_per_chirp
-    q_n = 16 if n_s >= 16 else n_s
-    p_n = -(-n_s // q_n)
-    slope = cfg.frequency_slope_hz_per_s
-    c0 = slope * tau * cfg.adc_start_time_s
-    f = slope * tau / cfg.adc_sample_rate_hz
-    e1 = _cis(c0[:, None] + f[:, None] * (q_n * np.arange(p_n))[None])
-    e2 = _cis(f[:, None] * np.arange(q_n)[None])
-    return (e1[:, :, None] * e2[:, None, :]).reshape(tau.size, p_n * q_n)[:, :n_s]
+# ---- exact synthesis: type-1 non-uniform FFT per chirp --------------------------------------------------
+_NUFFT_W = 5  # kernel width (grid points): ≤ 3e-4 relative error (−70 dB)
+_NUFFT_SIGMA = 2  # grid oversampling
+_NUFFT_BETA = 2.30 * _NUFFT_W
 
 
-def auto_blocks(cfg: RadarConfig, ranges: np.ndarray, max_blocks: int = 8) -> int:
-    """Number of chirp-loop blocks so a scatterer migrates ≤ ½ range bin within a block (≤ ¼ bin error)."""
-    if ranges.size == 0:
-        return 1
-    mig = float(np.max(np.abs(ranges[-1, -1] - ranges[0, 0]))) / cfg.range_resolution_m
-    need = max(1, int(np.ceil(mig / 0.5)))
-    nb = 1
-    while nb < need and nb < max_blocks and cfg.chirp_loops % (2 * nb) == 0:
-        nb *= 2
-    return nb
+def _es_kernel(z: np.ndarray) -> np.ndarray:
+    """Exponential-of-semicircle kernel ``exp(β(√(1 − z²) − 1))`` on ``|z| ≤ 1`` (Barnett et al., FINUFFT)."""
+    return np.exp(_NUFFT_BETA * (np.sqrt(np.clip(1.0 - z * z, 0.0, None)) - 1.0))
+
+
+@functools.lru_cache(maxsize=1)
+def _kernel_table(n: int = 1 << 15) -> np.ndarray:
+    """Kernel samples ``(n, W)`` at offsets ``frac − W/2 + k`` for ``frac`` on a uniform grid over [0, 1]."""
+    frac = np.linspace(0.0, 1.0, n)[:, None]
+    off = frac - _NUFFT_W / 2 + np.arange(_NUFFT_W)[None]
+    return _es_kernel(off * (2.0 / _NUFFT_W)).astype(np.float32)
+
+
+@functools.lru_cache(maxsize=8)
+def _deapodisation(n_samples: int) -> np.ndarray:
+    """``1 / ψ̂(s')`` for centred sample indices ``s' = −S/2 … S/2 − 1`` (Gauss–Legendre quadrature of the
+    kernel's Fourier transform on the oversampled grid)."""
+    g = _NUFFT_SIGMA * n_samples
+    x, w = np.polynomial.legendre.leggauss(64)
+    half = _NUFFT_W / 2
+    xs = half * x
+    s = np.arange(n_samples) - n_samples // 2
+    psi = (w[:, None] * half * _es_kernel(x)[:, None] * np.cos(2 * np.pi * xs[:, None] * s[None] / g)).sum(0)
+    return (1.0 / psi).astype(np.float32)
 
 
 def beat_signal(cfg: RadarConfig, ranges_m: np.ndarray, dirs: np.ndarray, amps: np.ndarray,
-                n_blocks: int | None = None, channel_gain: np.ndarray | None = None) -> np.ndarray:
-    """Noise-free complex IQ ``(chirp, tx, rx, sample)`` (complex64) of N point scatterers.
+                channel_gain: np.ndarray | None = None, *, phase_cycles: np.ndarray | None = None) -> np.ndarray:
+    """Noise-free complex IQ ``(chirp, tx, rx, sample)`` (complex64) of N point scatterers, exact per chirp.
 
-    ``ranges_m (chirp_loops, n_tx, N)`` at each chirp's start (physical tx index), ``dirs (N, 3)`` unit
-    directions in the radar frame, ``amps (N,)`` real or complex amplitudes (ADC counts);
-    ``channel_gain (tx, rx)`` optional fixed complex gain per virtual channel (uncalibrated imbalance).
+    ``ranges_m (chirp_loops, n_tx, N)``: half path length at each chirp's start (physical tx index);
+    ``dirs (N, 3)`` unit apparent directions in the radar frame; ``amps (N,)`` real or complex amplitudes
+    (ADC counts); ``channel_gain (tx, rx)`` optional fixed complex gain per virtual channel;
+    ``phase_cycles (chirp_loops, n_tx, N)`` optional extra slow-time phase (cycles; phase noise).
     """
     L, T, R, S = cfg.iq_shape
     N = dirs.shape[0]
     if N == 0:
         return np.zeros(cfg.iq_shape, np.complex64)
-    tau = 2.0 * np.asarray(ranges_m, np.float64) / C_MPS
+    tau = 2.0 * np.asarray(ranges_m, np.float64) / C_MPS  # (L, T, N)
     vp = cfg.antenna.virtual_positions()  # (T, R, 2) (az, el) in λ/2 units
     ant = 0.5 * (vp[..., 0, None] * dirs[None, None, :, 1] - vp[..., 1, None] * dirs[None, None, :, 2])
     wa = _cis(ant) * np.asarray(amps).astype(np.complex64)[None, None, :]  # (T, R, N)
     if channel_gain is not None:
         wa *= np.asarray(channel_gain, np.complex64)[:, :, None]
-    nb = n_blocks or auto_blocks(cfg, ranges_m)
-    lb = L // nb
-    # The exact phase is 2π(f0·τ_c + S·τ_c·t_s). Within a block the fast-time factor uses the block-mean
-    # delay τ̄; the per-chirp remainder S·(τ_c − τ̄)·t_s is carried on the slow-time factor at the centre of
-    # the ADC window, S·(τ_c − τ̄)·t_mid, so the chirp-to-chirp phase advances at the carrier of the window
-    # centre (f0 + S·t_mid, as RadarConfig.wavelength_m assumes) with no jump between blocks. What is left,
-    # S·(τ_c − τ̄)·(t_s − t_mid), is range migration within a block (≤ ¼ bin by auto_blocks).
-    t_mid = cfg.adc_start_time_s + 0.5 * cfg.sampling_time_s
+    slope = cfg.frequency_slope_hz_per_s
+    tau = np.ascontiguousarray(tau.transpose(1, 2, 0))  # (T, N, L): column-major order of the spreading matrix
+    nu = slope * tau / cfg.adc_sample_rate_hz  # cycles per sample
+    # phase of sample s = s' + S/2:  f0 τ + S τ adc_start + ν S/2 + ν s'
+    cyc = cfg.start_frequency_hz * tau + slope * tau * cfg.adc_start_time_s + nu * (S // 2)
+    if phase_cycles is not None:
+        cyc = cyc + np.asarray(phase_cycles).transpose(1, 2, 0)
+    slow = _cis(cyc)  # (T, N, L)
+    G = _NUFFT_SIGMA * S
+    W = _NUFFT_W
+    Ge = G + 2 * W  # grid with W guard points on each side, folded back after spreading (periodic grid)
+    x0 = (nu - np.floor(nu)) * G  # grid position in [0, G)
+    g0 = np.floor(x0 - W / 2)  # first grid point of the kernel support − 1
+    tab = _kernel_table()
+    ti = ((g0 + 1 - x0 + W / 2) * (tab.shape[0] - 1) + 0.5).astype(np.int32)  # offset ∈ (0, 1] → table row
+    kern = tab[ti]  # (T, N, L, W) float32 kernel samples
+    rows = (g0.astype(np.int32) + (W + 1) + np.arange(T * L, dtype=np.int32).reshape(T, 1, L) * Ge)[..., None] \
+        + np.arange(W, dtype=np.int32)
+    # one real spreading matrix, block-diagonal over (TX, loop): rows (tx, loop, grid), columns (tx, scatterer,
+    # loop); the complex slow-time phase and the per-channel weights form its right-hand side
+    rhs = (slow[..., None] * wa.transpose(0, 2, 1)[:, :, None, :]).reshape(T * N * L, R)  # (T, N, L, R)
+    indptr = np.arange(T * N * L + 1, dtype=np.int32) * W
+    mat = sparse.csc_matrix((kern.reshape(-1).astype(np.complex64), rows.reshape(-1), indptr),
+                            shape=(T * L * Ge, T * N * L))
+    ext = (mat @ rhs).reshape(T, L, Ge, R)
+    grid = ext[:, :, W:W + G].copy()
+    grid[:, :, :W] += ext[:, :, W + G:]
+    grid[:, :, G - W:] += ext[:, :, :W]
+    full = sfft.ifft(grid, axis=2, overwrite_x=True, workers=1)  # Σ_g u_g e^{+j2π g s'/G} / G
+    half = S // 2
+    deap = (_deapodisation(S) * np.float32(G))[:, None]
     out = np.empty((L, T, R, S), np.complex64)
-    for b in range(nb):
-        sl = slice(b * lb, (b + 1) * lb)
-        tau_bar = tau[sl].mean(axis=(0, 1))  # (N,)
-        ws = _cis(cfg.start_frequency_hz * tau[sl]
-                  + cfg.frequency_slope_hz_per_s * (tau[sl] - tau_bar) * t_mid)  # (lb, T, N) slow time
-        W = ws[:, :, None, :] * wa[None]  # (lb, T, R, N)
-        F = _fast_time(cfg, tau_bar)
-        out[sl] = (W.reshape(-1, N) @ F).reshape(lb, T, R, S)
+    out[..., :half] = (full[:, :, G - half:] * deap[:half]).transpose(1, 0, 3, 2)
+    out[..., half:] = (full[:, :, : S - half] * deap[half:]).transpose(1, 0, 3, 2)
     return out
 
 
@@ -195,27 +320,93 @@ def radar_pose(traj: Trajectory, T_body_radar: np.ndarray, t: np.ndarray) -> Rad
     return RadarPose(p=p, R=R_wb @ R_br, v=v, a=a, w=w_b @ R_br)
 
 
-class RadarSimulator:
-    """Per-frame radar synthesis for one trace (owns the fixed coupling term; stateless otherwise)."""
+@dataclass
+class MirrorPlanes:
+    """Specular mirrors of a scene: a point ``c (M,3)`` and unit normal ``n (M,3)`` per plane, in-plane unit axes
+    ``e1, e2 (M,3)`` with half extents ``h1, h2 (M,)`` (inf = unbounded), power reflection coefficient
+    ``reflection_power (M,)`` and rms roughness ``roughness_m (M,)``."""
 
-    def __init__(self, cfg: RadarConfig, sim: RadarSimConfig, scene: Scene, traj: Trajectory,
-                 T_body_radar: np.ndarray, seed: int):
+    c: np.ndarray
+    n: np.ndarray
+    e1: np.ndarray
+    e2: np.ndarray
+    h1: np.ndarray
+    h2: np.ndarray
+    reflection_power: np.ndarray
+    roughness_m: np.ndarray
+
+    @property
+    def size(self) -> int:
+        return int(self.c.shape[0])
+
+
+def mirror_planes(scene: Scene, min_area_m2: float = 1.0) -> MirrorPlanes:
+    """The large flat faces of the scene's static primitives that act as mirrors: vertical faces of boxes
+    tagged in :data:`MIRROR_TAGS` with area ≥ ``min_area_m2`` (both sides of a wall), and the horizontal planes."""
+    rows = []
+    pr = scene.prims
+    for c, h, yaw, tag in zip(pr.box_c, pr.box_h, pr.box_yaw, pr.box_tag, strict=True):
+        if tag not in MIRROR_TAGS:
+            continue
+        for o, e1, e2, n in box_faces(c, np.asarray(h, float), yaw):
+            l1, l2 = np.linalg.norm(e1), np.linalg.norm(e2)
+            if abs(n[2]) > 0.5 or l1 * l2 < min_area_m2 or min(l1, l2) < 0.5:
+                continue
+            rows.append((o + 0.5 * (e1 + e2), n, e1 / l1, e2 / l2, l1 / 2, l2 / 2, *MATERIAL_RF[tag][:2]))
+    for z, tag in zip(pr.plane_z, pr.plane_tag, strict=True):
+        if tag not in MIRROR_TAGS:
+            continue
+        n = np.array([0.0, 0.0, 1.0]) if tag in ("floor", "ground") else np.array([0.0, 0.0, -1.0])
+        rows.append((np.array([0.0, 0.0, z]), n, np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), np.inf, np.inf,
+                     *MATERIAL_RF[tag][:2]))
+    if not rows:
+        z3 = np.zeros((0, 3))
+        return MirrorPlanes(z3, z3, z3, z3, np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0))
+    cols = list(zip(*rows, strict=True))
+    return MirrorPlanes(*(np.asarray(c, float) for c in cols))
+
+
+class RadarSimulator:
+    """Per-frame radar synthesis for one trace (owns the fixed receiver errors and the noise bank).
+
+    ``traj`` may be None when frames are made from given poses (:meth:`frame_at_pose`). ``physics``: the
+    trace's physical parameters (default ``nominal_physics(sim)``)."""
+
+    def __init__(self, cfg: RadarConfig, sim: RadarSimConfig, scene: Scene, traj: Trajectory | None,
+                 T_body_radar: np.ndarray, seed: int, *, physics: SimPhysics | None = None):
         self.cfg, self.sim, self.scene, self.traj = cfg, sim, scene, traj
+        self.physics = ph = physics or nominal_physics(sim)
         self.T_body_radar = np.asarray(T_body_radar, float)
         self.seed = int(seed)
         crng = np.random.default_rng([self.seed & 0xFFFFFFFF, 77])
         self.coupling = coupling_signal(cfg, sim, crng)
         T, R = cfg.n_tx, cfg.n_rx
-        self.channel_gain = (10 ** (crng.normal(0, sim.channel_gain_error_db, (T, R)) / 20)
-                             * np.exp(1j * np.deg2rad(crng.normal(0, sim.channel_phase_error_deg, (T, R)))))
-        # thermal-noise bank: 4 frames of complex Gaussian noise; each frame reads it at a random offset with
-        # a random unit phase (cheap, and statistically fresh noise for any downstream use)
+        self.channel_gain = (10 ** (crng.normal(0, ph.channel_gain_error_db, (T, R)) / 20)
+                             * np.exp(1j * np.deg2rad(crng.normal(0, ph.channel_phase_error_deg, (T, R)))))
+        # I/Q imbalance per channel: x → μ x + ν x*, μ = (1 + g e^{−jφ})/2, ν = (1 − g e^{jφ})/2
+        g = 10 ** (crng.normal(0, ph.iq_gain_imbalance_db, (T, R)) / 20)
+        phi = np.deg2rad(crng.normal(0, ph.iq_phase_imbalance_deg, (T, R)))
+        self.iq_mu = ((1 + g * np.exp(-1j * phi)) / 2).astype(np.complex64)[..., None]
+        self.iq_nu = ((1 - g * np.exp(1j * phi)) / 2).astype(np.complex64)[..., None]
+        # clutter density: a fixed random subset of the static scatterers; RCS offset
+        sc = scene.scatterers
+        self._keep = crng.random(sc.n) < ph.clutter_density
+        self._rcs = sc.rcs_m2 * 10 ** (ph.rcs_offset_db / 10)
+        # RF properties per box (transmission) and the mirror planes
+        tr = np.array([MATERIAL_RF.get(t, (0, 0, 0))[2] for t in scene.prims.box_tag]) * ph.transmission_scale
+        self._box_transmission = np.clip(tr, 0.0, 1.0) if sim.transmission else np.zeros(len(tr))
+        self.mirrors = mirror_planes(scene)
+        # thermal-noise bank: 4 frames of complex Gaussian noise, coloured along fast time (floor rising by
+        # noise_floor_slope_db from the first to the last range bin); each frame reads it at a random
+        # chirp-aligned offset with a random unit phase
+        L, _, _, S = cfg.iq_shape
         n = int(np.prod(cfg.iq_shape))
         bank = np.random.default_rng([self.seed & 0xFFFFFFFF, 78]).standard_normal((4 * n, 2), dtype=np.float32)
-        self._noise = np.concatenate([bank, bank[:n]]).view(np.complex64)[:, 0] * np.float32(sim.noise_std_counts)
-        pl = [z for z, tag in zip(scene.prims.plane_z, scene.prims.plane_tag, strict=True)
-              if tag in ("floor", "ground")]
-        self.floor_z = float(min(pl)) if pl else None
+        bank = bank.view(np.complex64)[:, 0].reshape(-1, S)
+        shape_db = ph.noise_floor_slope_db * np.arange(S) / (S - 1)
+        bank = sfft.ifft(sfft.fft(bank, axis=-1) * (10 ** (shape_db / 20)).astype(np.float32), axis=-1)
+        bank = bank.reshape(-1).astype(np.complex64)
+        self._noise = np.concatenate([bank, bank[:n]]) * np.float32(ph.noise_std_counts)
 
     @property
     def active_time_s(self) -> float:
@@ -225,110 +416,228 @@ class RadarSimulator:
         return t_mid - 0.5 * self.active_time_s
 
     def select(self, t_mid: float) -> dict[str, np.ndarray]:
-        """Visible scatterers at the frame centre: world positions over chirps, radar-frame directions,
-        amplitudes and flags (``dynamic``, ``ghost``). The cull: range window, antenna lobe, facing surfaces,
-        strongest ``preselect_factor × max_scatterers`` ray-cast for occlusion, strongest ``max_scatterers`` kept."""
-        cfg, sim, scene = self.cfg, self.sim, self.scene
-        tc = chirp_times(cfg, self.frame_start(t_mid))  # (L, T)
+        """Paths of the frame centred at ``t_mid`` along the trajectory (see :meth:`select_at`)."""
+        if self.traj is None:
+            raise ValueError("RadarSimulator.select: no trajectory (use select_at / frame_at_pose)")
+        tc = chirp_times(self.cfg, self.frame_start(t_mid))
         p_c = radar_positions(self.traj, self.T_body_radar, tc.ravel())
         pose_m = radar_pose(self.traj, self.T_body_radar, np.array([t_mid]))
-        p_m, R_m = pose_m.p[0], pose_m.R[0]
+        return self.select_at(t_mid, pose_m.p[0], pose_m.R[0], p_c)
+
+    def select_at(self, t_mid: float, p_m: np.ndarray, R_m: np.ndarray, p_c: np.ndarray) -> dict[str, np.ndarray]:
+        """Visible paths of one frame: radar at ``p_m`` / ``R_world_radar = R_m`` at the frame centre and at
+        ``p_c (chirps·tx, 3)`` at each chirp start. Returns per-chirp half path lengths ``ranges (L, T, n)``,
+        apparent radar-frame directions, amplitudes and flags (``dynamic``, ``ghost`` = multipath,
+        ``through_wall``). The cull: range window, antenna lobe, facing surfaces, strongest
+        ``preselect_factor × max_scatterers`` ray-cast for occlusion / wall transmission, strongest
+        ``max_scatterers`` kept; then multipath images of the strongest ``n_ghosts`` static ones."""
+        cfg, sim, ph, scene = self.cfg, self.sim, self.physics, self.scene
+        L, T = cfg.chirp_loops, cfg.n_tx
+        tc = chirp_times(cfg, self.frame_start(t_mid))  # (L, T)
         r_max = sim.max_range_fraction * cfg.max_range_m
 
         sc = scene.scatterers
         dyn_pos_all, dyn_nrm, dyn_rcs, dyn_corner = scene.dynamic_scatterers(np.concatenate([[t_mid], tc.ravel()]))
         pos_mid = np.concatenate([sc.pos, dyn_pos_all[0]])
         nrm = np.concatenate([sc.normal, dyn_nrm])
-        rcs = np.concatenate([sc.rcs_m2, dyn_rcs])
+        rcs = np.concatenate([self._rcs, dyn_rcs])
         corner = np.concatenate([sc.corner, dyn_corner])
         n_static = sc.n
         d = pos_mid - p_m
         r = np.linalg.norm(d, axis=1)
         keep = (r > sim.min_range_m) & (r < r_max)
+        keep[:n_static] &= self._keep
         idx = np.nonzero(keep)[0]
         u_w = d[idx] / r[idx, None]
         u_r = u_w @ R_m
-        g = antenna_gain(u_r, sim)
+        g = antenna_gain(u_r, ph)
         n_i = nrm[idx]
         iso = ~np.any(n_i != 0, axis=1)
         cos_inc = -np.einsum("ij,ij->i", u_w, n_i)
         rho = np.where(iso, 1.0, reflectivity(cos_inc, corner[idx]))
         amp = sim.amplitude_scale * np.sqrt(rcs[idx] * rho) * g / r[idx] ** 2
         ok = (g > sim.min_gain) & (amp > 0)
-        idx, u_w, u_r, amp = idx[ok], u_w[ok], u_r[ok], amp[ok]
+        idx, u_w, u_r, amp, g = idx[ok], u_w[ok], u_r[ok], amp[ok], g[ok]
         n_pre = int(sim.preselect_factor * sim.max_scatterers)
         if idx.size > n_pre:
             top = np.argpartition(-amp, n_pre)[:n_pre]
-            idx, u_w, u_r, amp = idx[top], u_w[top], u_r[top], amp[top]
+            idx, u_w, u_r, amp, g = idx[top], u_w[top], u_r[top], amp[top], g[top]
         is_dyn = idx >= n_static
+        through = np.zeros(idx.size, bool)
         if sim.occlusion and idx.size:
             # static scatterers: anything nearer along the ray occludes (people in front of walls included);
-            # dynamic ones sit inside their own body primitive, so only static geometry occludes them
+            # walls pass part of the power. Dynamic ones sit inside their own body primitive, so only static
+            # geometry occludes them.
             tol = np.where(corner[idx], 0.08, 0.03)
-            prims, _, _ = scene.primitives_at(t_mid)
-            vis = np.ones(idx.size, bool)
+            vis = np.ones(idx.size)
             st = ~is_dyn
             if st.any():
-                t_hit, _ = prims.raycast(p_m, u_w[st], max_t=r_max)
-                vis[st] = ~(t_hit < r[idx[st]] - tol[st])
+                prims, _, _ = scene.primitives_at(t_mid)
+                box_amp = np.concatenate([self._box_transmission, np.zeros(len(prims.box_tag) - len(self._box_transmission))])
+                vis[st] = prims.path_transmission(p_m, u_w[st], r[idx[st]], box_amp, tol[st])
             if is_dyn.any():
                 t_hit, _ = scene.prims.raycast(p_m, u_w[is_dyn], max_t=r_max)
                 vis[is_dyn] = ~(t_hit < r[idx[is_dyn]] - tol[is_dyn])
-            idx, u_w, u_r, amp, is_dyn = idx[vis], u_w[vis], u_r[vis], amp[vis], is_dyn[vis]
+            through = (vis > 0) & (vis < 1)
+            amp = amp * vis
+            m = vis > 0
+            idx, u_w, u_r, amp, g, is_dyn, through = idx[m], u_w[m], u_r[m], amp[m], g[m], is_dyn[m], through[m]
         if idx.size > sim.max_scatterers:
             top = np.argpartition(-amp, sim.max_scatterers)[:sim.max_scatterers]
-            idx, u_w, u_r, amp, is_dyn = idx[top], u_w[top], u_r[top], amp[top], is_dyn[top]
-        # frame-centre positions; dynamic scatterers also get their positions at every chirp time
-        L, T = tc.shape
+            idx, u_w, u_r, amp, g, is_dyn, through = (idx[top], u_w[top], u_r[top], amp[top], g[top], is_dyn[top],
+                                                     through[top])
         q_mid = pos_mid[idx]
-        ghost = np.zeros(idx.size, bool)
-        if sim.multipath and self.floor_z is not None and idx.size:
-            # floor-bounce (double-reflection) ghost: the image of a static scatterer mirrored in the floor
-            cand = np.nonzero(~is_dyn & (q_mid[:, 2] > self.floor_z + 0.1))[0]
-            cand = cand[np.argsort(-amp[cand])][: sim.n_ghosts]
-            if cand.size:
-                gp = q_mid[cand].copy()
-                gp[:, 2] = 2 * self.floor_z - gp[:, 2]
-                dg = gp - p_m
-                rg = np.linalg.norm(dg, axis=1)
-                ug_r = (dg / rg[:, None]) @ R_m
-                gg = antenna_gain(ug_r, sim)
-                g0 = antenna_gain(u_r[cand], sim)
-                r0 = np.linalg.norm(q_mid[cand] - p_m, axis=1)
-                a_g = amp[cand] * sim.multipath_gain * gg / np.maximum(g0, 1e-9) * (r0 / rg) ** 2
-                m = (rg < r_max) & (a_g > 0)
-                ng = int(m.sum())
-                q_mid = np.concatenate([q_mid, gp[m]])
-                u_r = np.concatenate([u_r, ug_r[m]])
-                amp = np.concatenate([amp, a_g[m]])
-                is_dyn = np.concatenate([is_dyn, np.zeros(ng, bool)])
-                ghost = np.concatenate([ghost, np.ones(ng, bool)])
-                idx = np.concatenate([idx, idx[cand][m]])
-        # |q − p(t)|² expanded around the frame-centre radar position: exact in float64 and, for static
-        # scatterers, one small GEMM instead of a (chirps·tx, N, 3) norm
-        pc = p_c - p_m  # (L·T, 3), centimetres
-        q0 = q_mid - p_m
-        r2 = (q0**2).sum(-1)[None] - 2 * pc @ q0.T + (pc**2).sum(-1)[:, None]
+        n_direct = idx.size
+        # per-chirp distances of the direct paths (and of the mirror images below), relative to the frame
+        # centre: |q − p(t)|² expanded — exact in float64 and one small GEMM for static points
+        pc = p_c - p_m  # (L·T, 3)
+        extra_pts = np.zeros((0, 3))
+        ghost_rows: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+        if sim.multipath and ph.multipath_gain > 0 and self.mirrors.size and n_direct and sim.n_ghosts:
+            extra_pts, ghost_rows = self._multipath(p_m, R_m, q_mid, u_w, amp, g, ~is_dyn & ~through, r_max)
+        pts = np.concatenate([q_mid, extra_pts]) - p_m
+        r2 = (pts**2).sum(-1)[None] - 2 * pc @ pts.T + (pc**2).sum(-1)[:, None]
         if is_dyn.any():
             qd = dyn_pos_all[1:][:, idx[is_dyn] - n_static] - p_m  # (L·T, n_dyn, 3)
-            r2[:, is_dyn] = ((qd - pc[:, None, :]) ** 2).sum(-1)
-        ranges = np.sqrt(np.maximum(r2, 0.0)).reshape(L, T, -1)
-        return {"ranges": ranges, "dirs": u_r, "amps": amp, "dynamic": is_dyn, "ghost": ghost, "index": idx,
-                "pos": q_mid}
+            r2[:, np.nonzero(is_dyn)[0]] = ((qd - pc[:, None, :]) ** 2).sum(-1)
+        dist = np.sqrt(np.maximum(r2, 0.0))  # (L·T, n_direct + n_images)
+        ranges = [dist[:, :n_direct]]
+        dirs, amps = [u_r], [amp]
+        n_g = 0
+        for src, img, kind, u_g, a_g in ghost_rows:
+            rr = dist[:, n_direct + img]
+            ranges.append(0.5 * (dist[:, src] + rr) if kind == "single" else rr)
+            dirs.append(u_g)
+            amps.append(a_g)
+            n_g += a_g.size
+        ranges_all = np.concatenate(ranges, axis=1).reshape(L, T, -1)
+        ghost = np.concatenate([np.zeros(n_direct, bool), np.ones(n_g, bool)])
+        return {"ranges": ranges_all, "dirs": np.concatenate(dirs), "amps": np.concatenate(amps),
+                "dynamic": np.concatenate([is_dyn, np.zeros(n_g, bool)]), "ghost": ghost,
+                "through_wall": np.concatenate([through, np.zeros(n_g, bool)]),
+                "index": np.concatenate([idx] + [idx[row[0]] for row in ghost_rows]), "pos": q_mid}
+
+    def _multipath(self, p: np.ndarray, R_m: np.ndarray, q_all: np.ndarray, u_w_all: np.ndarray,
+                   amp_all: np.ndarray, g_all: np.ndarray, eligible: np.ndarray, r_max: float):
+        """First-order specular paths of the strongest eligible direct returns (see the module doc). Returns
+        the mirror images ``q'`` (to be ranged per chirp) and rows ``(source index, image index, kind,
+        apparent radar-frame directions, amplitudes)`` with kind 'single' (half-path (|q−p| + |q'−p|)/2) or
+        'double' (|q'−p|)."""
+        sim, ph, mir = self.sim, self.physics, self.mirrors
+        cand = np.nonzero(eligible)[0]
+        cand = cand[np.argsort(-amp_all[cand])][: sim.n_ghosts]
+        if cand.size == 0:
+            return np.zeros((0, 3)), []
+        # nearest mirrors in front of the radar (finite faces: distance to the face rectangle)
+        rel = p - mir.c
+        s_p = np.einsum("mj,mj->m", rel, mir.n)
+        a1 = np.clip(np.einsum("mj,mj->m", rel, mir.e1), -mir.h1, mir.h1)
+        a2 = np.clip(np.einsum("mj,mj->m", rel, mir.e2), -mir.h2, mir.h2)
+        a1 = np.where(np.isfinite(a1), a1, 0.0)
+        a2 = np.where(np.isfinite(a2), a2, 0.0)
+        near = mir.c + a1[:, None] * mir.e1 + a2[:, None] * mir.e2
+        d_face = np.where(np.isinf(mir.h1), s_p, np.linalg.norm(p - near, axis=1))
+        ok_m = (s_p > 0.05) & (d_face < r_max)
+        mi = np.nonzero(ok_m)[0]
+        mi = mi[np.argsort(d_face[mi])][: sim.max_mirrors]
+        if mi.size == 0:
+            return np.zeros((0, 3)), []
+        q = q_all[cand]  # (K, 3)
+        nm, cm = mir.n[mi], mir.c[mi]  # (M, 3)
+        sp = s_p[mi]  # (M,)
+        sq = np.einsum("kmj,mj->km", q[:, None, :] - cm[None], nm)  # (K, M)
+        img = q[:, None, :] - 2 * sq[..., None] * nm[None]  # (K, M, 3) mirror image q'
+        f = sp[None] / np.maximum(sp[None] + sq, 1e-9)
+        p_img = p - 2 * sp[:, None] * nm  # (M, 3)
+        x = p_img[None] + f[..., None] * (q[:, None, :] - p_img[None])  # specular point
+        dx = x - cm[None]
+        inside = (np.abs(np.einsum("kmj,mj->km", dx, mir.e1[mi])) <= mir.h1[mi][None]) & \
+                 (np.abs(np.einsum("kmj,mj->km", dx, mir.e2[mi])) <= mir.h2[mi][None])
+        valid = (sq > 0.02) & inside
+        kk, mm = np.nonzero(valid)
+        if kk.size == 0:
+            return np.zeros((0, 3)), []
+        xs, qi = x[kk, mm], img[kk, mm]
+        d_x = xs - p
+        r_x = np.linalg.norm(d_x, axis=1)
+        u_xw = d_x / r_x[:, None]
+        r_img = np.linalg.norm(qi - p, axis=1)
+        # the radar must see the specular point (nothing nearer on that ray), and the image must be in range
+        t_hit, _ = self.scene.prims.raycast(p, u_xw, max_t=r_max + 1.0)
+        seen = (t_hit >= r_x - 0.05) & (0.5 * (r_img + np.linalg.norm(q[kk] - p, axis=1)) < r_max)
+        kk, mm, u_xw, r_x, r_img, qi = kk[seen], mm[seen], u_xw[seen], r_x[seen], r_img[seen], qi[seen]
+        if kk.size == 0:
+            return np.zeros((0, 3)), []
+        cos_i = sp[mm] / r_x
+        gam = specular_amplitude(mir.reflection_power[mi][mm] * ph.reflection_scale,
+                                 mir.roughness_m[mi][mm] * ph.roughness_scale, cos_i, self.cfg.wavelength_m)
+        u_xr = u_xw @ R_m
+        g_x = antenna_gain(u_xr, ph)
+        src = cand[kk]
+        r_q = np.linalg.norm(q[kk] - p, axis=1)
+        g_q = np.maximum(g_all[src], 1e-9)
+        a0 = amp_all[src] * ph.multipath_gain
+        a_single = a0 * gam * np.sqrt(g_x / g_q) * r_q / r_img
+        a_double = a0 * gam**2 * (g_x / g_q) * (r_q / r_img) ** 2
+        floor_amp = 0.003 * ph.noise_std_counts  # < 3 dB SNR after full coherent integration: not worth it
+        n_img = np.arange(kk.size)
+        rows = []
+        for kind, u_g, a_g in (("single", u_w_all[src] @ R_m, a_single), ("single", u_xr, a_single),
+                               ("double", u_xr, a_double)):
+            m = (a_g > floor_amp) & (g_x > self.sim.min_gain)
+            if m.any():
+                rows.append((src[m], n_img[m], kind, u_g[m], a_g[m]))
+        return qi, rows
 
     def frame(self, t_mid: float, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
-        """One frame centred at ``t_mid``: int16 IIQQ ``[chirp, tx, rx, 2·sample]`` and a small info dict."""
-        sel = self.select(t_mid)
-        x = beat_signal(self.cfg, sel["ranges"], sel["dirs"], sel["amps"], self.sim.range_blocks, self.channel_gain)
+        """One frame centred at ``t_mid`` along the trajectory: int16 IIQQ ``[chirp, tx, rx, 2·sample]`` and a
+        small info dict."""
+        return self._synthesise(self.select(t_mid), rng)
+
+    def frame_at_pose(self, t_mid: float, p_world_radar: np.ndarray, R_world_radar: np.ndarray,
+                      v_world_radar: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
+        """One frame for a given radar pose and world velocity at the frame centre (constant velocity over
+        the frame's chirps; dynamic objects at their own motion at ``t_mid``). Same outputs as :meth:`frame`."""
+        tc = chirp_times(self.cfg, self.frame_start(t_mid)).ravel()
+        p = np.asarray(p_world_radar, float)
+        p_c = p[None] + (tc - t_mid)[:, None] * np.asarray(v_world_radar, float)[None]
+        return self._synthesise(self.select_at(t_mid, p, np.asarray(R_world_radar, float), p_c), rng)
+
+    def _synthesise(self, sel: dict[str, np.ndarray], rng: np.random.Generator) -> tuple[np.ndarray, dict]:
+        cfg, ph = self.cfg, self.physics
+        L, T = cfg.chirp_loops, cfg.n_tx
+        phase = None
+        if ph.phase_noise_deg > 0 and sel["amps"].size:
+            # LO phase jitter per chirp (low-pass AR(1)), seen ∝ range (range-correlation effect)
+            a = 0.9
+            jit = lfilter([np.sqrt(1 - a * a)], [1.0, -a], rng.standard_normal(L * T))
+            r_mid = sel["ranges"][L // 2, 0]
+            phase = (np.deg2rad(ph.phase_noise_deg) / (2 * np.pi)) * jit.reshape(L, T)[..., None] * (r_mid / 10.0)
+        x = beat_signal(cfg, sel["ranges"], sel["dirs"], sel["amps"], self.channel_gain, phase_cycles=phase)
         x += self.coupling[None]
-        if self.sim.noise_std_counts > 0:
+        if ph.noise_std_counts > 0:
             n = x.size
-            off = int(rng.integers(0, 4 * n))
+            S = cfg.samples_per_chirp
+            off = S * int(rng.integers(0, 4 * n // S))
             rot = np.complex64(np.exp(1j * rng.uniform(0, 2 * np.pi)))
             x += (self._noise[off:off + n] * rot).reshape(x.shape)
+        x = self.iq_mu * x + self.iq_nu * np.conj(x)
         flat = x.view(np.float32)
         peak = float(max(flat.max(), -flat.min()))
         clipped = float(np.mean(np.abs(flat) > 32767)) if peak > 32767 else 0.0
         info = {"n_scatterers": int(sel["amps"].size), "n_dynamic": int(sel["dynamic"].sum()),
-                "n_ghosts": int(sel["ghost"].sum()), "clipped_fraction": clipped, "peak_counts": peak}
+                "n_ghosts": int(sel["ghost"].sum()), "n_through_wall": int(sel["through_wall"].sum()),
+                "clipped_fraction": clipped, "peak_counts": peak}
         return encode_iiqq(x), info
+
+
+def simulate_frame(cfg: RadarConfig, scene: Scene, *, p_world_radar: np.ndarray, R_world_radar: np.ndarray,
+                   v_world_radar: np.ndarray, t_s: float = 0.0, physics: SimPhysics | None = None,
+                   sim: RadarSimConfig | None = None, seed: int = 0,
+                   rng: np.random.Generator | None = None) -> tuple[np.ndarray, dict]:
+    """One int16 IIQQ frame of ``scene`` seen from a given radar pose and world velocity (a convenience over
+    :meth:`RadarSimulator.frame_at_pose`; build one :class:`RadarSimulator` per scene when making many frames)."""
+    sim = sim or RadarSimConfig()
+    rs = RadarSimulator(cfg, sim, scene, None, np.eye(4), seed, physics=physics)
+    return rs.frame_at_pose(t_s, p_world_radar, R_world_radar, v_world_radar,
+                            rng if rng is not None else np.random.default_rng(seed))

@@ -10,8 +10,15 @@
 from unrio.sim.world.actors import MovingCar, Pedestrian
 from unrio.sim.world.geometry import Primitives
 from unrio.sim.world.layouts import INDOOR_LAYOUTS, SCENE_KINDS, make_scene, scene_from_primitives
-from unrio.sim.world.scatterers import MATERIALS, Scatterers, corner_scatterers, reflectivity
+from unrio.sim.world.scatterers import (
+    MATERIAL_RF,
+    MATERIALS,
+    Scatterers,
+    corner_scatterers,
+    reflectivity,
+    specular_amplitude,
+)
 from unrio.sim.world.scene import Scene
 
-__all__ = ["INDOOR_LAYOUTS", "MATERIALS", "SCENE_KINDS", "MovingCar", "Pedestrian", "Primitives", "Scatterers",
+__all__ = ["INDOOR_LAYOUTS", "MATERIALS", "MATERIAL_RF", "specular_amplitude", "SCENE_KINDS", "MovingCar", "Pedestrian", "Primitives", "Scatterers",
            "Scene", "corner_scatterers", "make_scene", "reflectivity", "scene_from_primitives"]

@@ -93,6 +93,62 @@ class Primitives:
                 return t, np.where(i >= 0, idx[np.clip(i, 0, None)], -1)
         return self._raycast(origin, dirs, max_t)
 
+    def _box_slabs(self, o: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Slab entry / exit distances ``(B, R)`` of rays ``o (R,3) + t·dirs (R,3)`` for every box."""
+        c, s = np.cos(self.box_yaw), np.sin(self.box_yaw)
+        rel = o[None, :, :] - self.box_c[:, None, :]  # (B,R,3)
+        ox = c[:, None] * rel[..., 0] + s[:, None] * rel[..., 1]
+        oy = -s[:, None] * rel[..., 0] + c[:, None] * rel[..., 1]
+        dx = c[:, None] * dirs[None, :, 0] + s[:, None] * dirs[None, :, 1]
+        dy = -s[:, None] * dirs[None, :, 0] + c[:, None] * dirs[None, :, 1]
+        dz = np.broadcast_to(dirs[None, :, 2], dx.shape)
+        oz = rel[..., 2]
+        tmin = np.full(dx.shape, -np.inf)
+        tmax = np.full(dx.shape, np.inf)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for oo, dd, hh in ((ox, dx, self.box_h[:, 0:1]), (oy, dy, self.box_h[:, 1:2]),
+                               (oz, dz, self.box_h[:, 2:3])):
+                inv = 1.0 / dd
+                t1 = (-hh - oo) * inv
+                t2 = (hh - oo) * inv
+                par = np.abs(dd) < 1e-12
+                lo = np.where(par, np.where(np.abs(oo) <= hh, -np.inf, np.inf), np.minimum(t1, t2))
+                hi = np.where(par, np.where(np.abs(oo) <= hh, np.inf, -np.inf), np.maximum(t1, t2))
+                tmin = np.maximum(tmin, lo)
+                tmax = np.minimum(tmax, hi)
+        return tmin, tmax
+
+    def path_transmission(self, origin: np.ndarray, dirs: np.ndarray, lengths: np.ndarray,
+                          box_amplitude: np.ndarray, tol: np.ndarray | float = 0.03) -> np.ndarray:
+        """Two-way amplitude factor ``(R,)`` of the segments ``origin (3,) → origin + lengths·dirs`` (unit dirs).
+
+        Every box the segment enters before ``lengths − tol`` multiplies it by ``box_amplitude[b]`` (one
+        entry per box; 0 = opaque, e.g. the one-way power transmission of a wall, which is the two-way
+        amplitude); a cylinder or plane hit before ``lengths − tol`` blocks it (0).
+        """
+        dirs = np.asarray(dirs, float)
+        lengths = np.asarray(lengths, float)
+        lim = lengths - tol
+        out = np.ones(dirs.shape[0])
+        prims, idx = self, np.arange(self.n)
+        if np.ndim(origin) == 1 and self.n > 16:
+            prims, idx = self.near(origin, float(lengths.max(initial=0.0)))
+        nb = len(prims.box_tag)
+        o = np.broadcast_to(np.asarray(origin, float), dirs.shape)
+        if nb:
+            amp = np.asarray(box_amplitude, float)[idx[:nb]]
+            tmin, tmax = prims._box_slabs(o, dirs)
+            crossed = (tmax >= tmin) & (tmax > 1e-3) & (tmin < lim[None])
+            with np.errstate(divide="ignore"):
+                logf = np.where(crossed, np.log(amp)[:, None], 0.0).sum(axis=0)
+            out = np.exp(logf)
+        if len(prims.cyl_tag) or len(prims.plane_tag):
+            rest = Primitives(cyl_xy=prims.cyl_xy, cyl_r=prims.cyl_r, cyl_z=prims.cyl_z, cyl_tag=prims.cyl_tag,
+                              plane_z=prims.plane_z, plane_tag=prims.plane_tag)
+            t_hit, _ = rest._raycast(origin, dirs, float(lengths.max(initial=0.0)))
+            out = np.where(t_hit < lim, 0.0, out)
+        return out
+
     def _raycast(self, origin: np.ndarray, dirs: np.ndarray, max_t: float) -> tuple[np.ndarray, np.ndarray]:
         o = np.broadcast_to(np.asarray(origin, float), dirs.shape)
         n_r = dirs.shape[0]
@@ -101,27 +157,7 @@ class Primitives:
         eps = 1e-3
         nb = len(self.box_tag)
         if nb:
-            c, s = np.cos(self.box_yaw), np.sin(self.box_yaw)
-            rel = o[None, :, :] - self.box_c[:, None, :]  # (B,R,3)
-            ox = c[:, None] * rel[..., 0] + s[:, None] * rel[..., 1]
-            oy = -s[:, None] * rel[..., 0] + c[:, None] * rel[..., 1]
-            dx = c[:, None] * dirs[None, :, 0] + s[:, None] * dirs[None, :, 1]
-            dy = -s[:, None] * dirs[None, :, 0] + c[:, None] * dirs[None, :, 1]
-            dz = np.broadcast_to(dirs[None, :, 2], dx.shape)
-            oz = rel[..., 2]
-            tmin = np.full(dx.shape, -np.inf)
-            tmax = np.full(dx.shape, np.inf)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                for oo, dd, hh in ((ox, dx, self.box_h[:, 0:1]), (oy, dy, self.box_h[:, 1:2]),
-                                   (oz, dz, self.box_h[:, 2:3])):
-                    inv = 1.0 / dd
-                    t1 = (-hh - oo) * inv
-                    t2 = (hh - oo) * inv
-                    par = np.abs(dd) < 1e-12
-                    lo = np.where(par, np.where(np.abs(oo) <= hh, -np.inf, np.inf), np.minimum(t1, t2))
-                    hi = np.where(par, np.where(np.abs(oo) <= hh, np.inf, -np.inf), np.maximum(t1, t2))
-                    tmin = np.maximum(tmin, lo)
-                    tmax = np.minimum(tmax, hi)
+            tmin, tmax = self._box_slabs(o, dirs)
             th = np.where(tmin > eps, tmin, tmax)
             hit = (tmax >= tmin) & (th > eps) & (th <= max_t)
             th = np.where(hit, th, np.inf)

@@ -12,10 +12,10 @@ from unrio.sim.world.geometry import Primitives
 from unrio.sim.world.scatterers import (
     MATERIALS,
     Scatterers,
-    _box_faces,
     _rcs,
     _surface,
     _tag_id,
+    box_faces,
     box_scatterers,
     corner_scatterers,
     cylinder_scatterers,
@@ -299,7 +299,7 @@ def scene_from_primitives(prims: Primitives, *, seed: int = 0, walkable=None, de
     if scatterers is None:
         parts = []
         for c, h, y, tag in zip(prims.box_c, prims.box_h, prims.box_yaw, prims.box_tag, strict=True):
-            for o, e1, e2, n in _box_faces(c, h, y):
+            for o, e1, e2, n in box_faces(c, h, y):
                 parts.append(_surface(rng, tag, o, e1, e2, n, density=MATERIALS[tag][0] * density_scale))
         for xy, r, z, tag in zip(prims.cyl_xy, prims.cyl_r, prims.cyl_z, prims.cyl_tag, strict=True):
             parts.append(cylinder_scatterers(rng, xy, r, z[0], z[1], tag))

@@ -17,6 +17,27 @@ MATERIALS: dict[str, tuple[float, float, float]] = {
 }
 
 
+#: RF material properties: (power reflection coefficient |Γ|² at normal incidence, rms surface roughness in
+#: metres, one-way power transmission through the primitive). Smooth building materials reflect 2–11 % of
+#: the power at 60–77 GHz (plaster 0.059, concrete 0.11, wood 0.046, metal 1.0; Acconeer radar handbook);
+#: surfaces smoother than λ/(8 cos θ) ≈ 0.5 mm are mirrors (Rayleigh criterion); drywall and plaster walls
+#: pass a good part of the power (the rooms behind them return), furniture and people are treated as opaque.
+MATERIAL_RF: dict[str, tuple[float, float, float]] = {
+    "wall": (0.08, 0.3e-3, 0.35), "floor": (0.10, 1.0e-3, 0.0), "ceiling": (0.06, 1.5e-3, 0.0),
+    "furniture": (0.05, 0.5e-3, 0.0), "shelf": (0.5, 0.2e-3, 0.0), "pillar": (0.11, 0.5e-3, 0.0),
+    "door": (0.046, 0.2e-3, 0.5), "facade": (0.11, 1.0e-3, 0.0), "ground": (0.08, 3.0e-3, 0.0),
+    "car": (1.0, 0.05e-3, 0.0), "pole": (1.0, 0.1e-3, 0.0), "trunk": (0.1, 5.0e-3, 0.0),
+    "canopy": (0.0, 5.0e-3, 0.0), "person": (0.0, 5.0e-3, 0.0),
+}
+
+
+def specular_amplitude(reflection_power: np.ndarray, roughness_m: np.ndarray, cos_inc: np.ndarray,
+                       wavelength_m: float) -> np.ndarray:
+    """Coherent (specular) amplitude reflection factor ``|Γ| · exp(−8 (π h cos θ / λ)²)`` (Ament's rough-surface
+    factor: the specular share of the power is ``exp(−16 (π h cos θ / λ)²)``; the rest is diffuse)."""
+    g = np.sqrt(np.clip(reflection_power, 0.0, 1.0))
+    return g * np.exp(-8.0 * (np.pi * roughness_m * np.clip(cos_inc, 0.0, 1.0) / wavelength_m) ** 2)
+
 @dataclass
 class Scatterers:
     """Point scatterers: ``pos (N,3)`` m, ``normal (N,3)`` unit surface normal (zeros = isotropic),
@@ -73,7 +94,7 @@ def _surface(rng: np.random.Generator, tag: str, origin, e1, e2, normal, density
     return Scatterers(pos, nrm, _rcs(rng, tag, n), np.zeros(n, bool), np.full(n, _tag_id(tag), np.int16))
 
 
-def _box_faces(c, h, yaw) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+def box_faces(c, h, yaw) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
     """The 6 faces of an oriented box as (origin, e1, e2, outward normal), world frame."""
     cz, sz = np.cos(yaw), np.sin(yaw)
     ax = np.array([[cz, sz, 0.0], [-sz, cz, 0.0], [0.0, 0.0, 1.0]])  # rows: box axes in world
@@ -91,7 +112,7 @@ def _box_faces(c, h, yaw) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.n
 def box_scatterers(rng: np.random.Generator, c, h, yaw: float, tag: str, skip_bottom: bool = True,
                    n_corners: int = 0) -> Scatterers:
     parts = []
-    for o, e1, e2, n in _box_faces(c, np.asarray(h, float), yaw):
+    for o, e1, e2, n in box_faces(c, np.asarray(h, float), yaw):
         if skip_bottom and n[2] < -0.5:
             continue
         parts.append(_surface(rng, tag, o, e1, e2, n))
