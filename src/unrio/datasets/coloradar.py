@@ -30,6 +30,7 @@ that unrio's default spectrum (DC removal over chirps) removes any static coupli
 from __future__ import annotations
 
 import re
+import warnings
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -61,7 +62,9 @@ def read_timestamps(path: str | Path) -> np.ndarray:
     """One float (s) per line → ``(N,)`` float64."""
     path = _need_file(Path(path), "timestamps file (one float in seconds per line)")
     try:
-        return np.atleast_1d(np.loadtxt(path, dtype=np.float64, ndmin=1))
+        with warnings.catch_warnings():  # an empty file is reported by the reader / validate(), not numpy
+            warnings.simplefilter("ignore", UserWarning)
+            return np.atleast_1d(np.loadtxt(path, dtype=np.float64, ndmin=1))
     except ValueError as exc:
         raise DatasetError(f"{path}: expected one float per line, found invalid content ({exc})") from exc
 
@@ -69,7 +72,9 @@ def read_timestamps(path: str | Path) -> np.ndarray:
 def read_table(path: str | Path, n_cols: int, what: str) -> np.ndarray:
     path = _need_file(Path(path), what)
     try:
-        a = np.loadtxt(path, dtype=np.float64, ndmin=2)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            a = np.loadtxt(path, dtype=np.float64, ndmin=2)
     except ValueError as exc:
         raise DatasetError(f"{path}: expected {n_cols} numbers per line ({what}), found invalid content "
                            f"({exc})") from exc
@@ -170,6 +175,8 @@ class ColoradarTrace(Trace):
     def __init__(self, seq_dir: str | Path, calib_dir: str | Path | None = None, *,
                  frame_period_s: float | None = None, subtract_coupling: bool = True, coupling_first_bin: int = 0):
         self.path = Path(seq_dir)
+        self.imu_source = str(self.path / "imu")
+        self.gt_source = str(self.path / "groundtruth")
         if not self.path.is_dir():
             raise DatasetError(f"{self.path}: ColoRadar sequence folder not found (expected "
                                f"single_chip/adc_samples/{{timestamps.txt, data/frame_<i>.bin}}, imu/, groundtruth/)")
@@ -186,6 +193,8 @@ class ColoradarTrace(Trace):
             _need_file(sc / "antenna_cfg.txt", "ColoRadar antenna config (calib/single_chip/antenna_cfg.txt)"))
 
         ts = read_timestamps(adc / "timestamps.txt")
+        if ts.size == 0:
+            raise DatasetError(f"{adc / 'timestamps.txt'}: no radar timestamps (file is empty)")
         files = _indexed_files(adc / "data", "frame_")
         if not files:
             raise DatasetError(f"{adc / 'data'}: no frame_<i>.bin files found")
@@ -210,6 +219,13 @@ class ColoradarTrace(Trace):
             raise DatasetError(f"{wf}: radar config invalid with frame period {frame_period_s:.4f} s from "
                                f"{adc / 'timestamps.txt'} ({exc}); pass frame_period_s=") from exc
 
+        # a frame file of the wrong size (cut short) is flagged invalid and counted, the others stay usable
+        c, t_, r, s_ = self.radar.iq_shape
+        self.frame_bytes = 2 * c * t_ * r * s_ * 2
+        sizes = np.array([self._files[int(k)].stat().st_size for k in self.file_index], dtype=np.int64)
+        self._valid = sizes == self.frame_bytes
+        self._count_skipped("radar_frame_wrong_size", int((~self._valid).sum()), adc / "data")
+
         cpath = sc / "coupling_calib.txt"
         self.coupling = read_coupling(cpath) if cpath.is_file() else None
         self._coupling_td = None
@@ -229,6 +245,7 @@ class ColoradarTrace(Trace):
                               if self.T_base_lidar is not None else None)
         self.meta = TraceMeta(kind="coloradar", name=self.path.name, extra={
             "format": "coloradar", "first_frame_index": first, "F_design_hz": self.f_design_hz,
+            "n_invalid_frames": int((~self._valid).sum()),
             "coupling": "subtracted (time-domain equivalent)" if self._coupling_td is not None
             else ("present, not subtracted" if self.coupling is not None else "absent")})
         self._imu: ImuSamples | None = None
@@ -238,6 +255,11 @@ class ColoradarTrace(Trace):
     @property
     def radar_t_s(self) -> np.ndarray:
         return self._t
+
+    @property
+    def valid(self) -> np.ndarray:
+        """False for frames whose file has the wrong size (truncated); :meth:`raw_iq` raises on them."""
+        return self._valid
 
     def frame_path(self, i: int) -> Path:
         if not 0 <= i < self.n_frames:
