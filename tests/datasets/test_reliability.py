@@ -308,3 +308,31 @@ def test_radar_config_start_frequency_disagreeing_with_data(sim_trace, iq1m_trac
     wrong = wrong.model_copy(update={"start_frequency_hz": 60.0e9})
     errors = by_severity(RoverdTrace(iq1m_trace, radar=wrong).validate(), "error")
     assert [f.field for f in errors] == ["radar/radar.json"], errors
+
+
+# ---- opening ------------------------------------------------------------------------------------------
+def test_options_that_do_not_apply_are_a_clear_error(iq1m_trace):
+    from unrio.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"\['calib_yaml'\] do not apply to a roverd trace"):
+        open_trace(iq1m_trace, calib_yaml="calib.yaml")
+
+
+def test_ros1_bag_without_suffix_is_recognised(tmp_path):
+    from unrio.datasets.registry import guess_kind
+
+    p = tmp_path / "recording"
+    p.write_bytes(b"#ROSBAG V2.0\n")
+    assert guess_kind(p) == "rosbag"
+
+
+def test_interpolation_tolerates_duplicate_pose_times():
+    from scipy.spatial.transform import Rotation
+
+    from unrio.datasets.sync import interpolate_poses
+
+    t = np.array([0.0, 1.0, 1.0, 2.0])
+    R = Rotation.from_euler("z", [[0.0], [0.1], [0.1], [0.2]]).as_matrix()
+    vals, inside = interpolate_poses(t, np.zeros((4, 3)), R, np.array([0.5, 1.5]))
+    assert inside.all()
+    np.testing.assert_allclose(Rotation.from_matrix(vals["R_world_radar"]).as_euler("xyz")[:, 2], [0.05, 0.15])

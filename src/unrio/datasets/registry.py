@@ -7,6 +7,7 @@ holding ``metadata.yaml``).
 
 from __future__ import annotations
 
+import inspect
 from pathlib import Path
 from typing import Any
 
@@ -14,7 +15,7 @@ from unrio.datasets.coloradar import ColoradarTrace
 from unrio.datasets.rosbag import RosbagTrace
 from unrio.datasets.roverd.trace import RoverdTrace
 from unrio.datasets.trace import Trace
-from unrio.errors import DatasetError
+from unrio.errors import ConfigError, DatasetError
 
 KINDS = ("roverd", "coloradar", "rosbag")
 _ALIASES = {"iq1m": "roverd", "sim": "roverd", "roverd": "roverd", "coloradar": "coloradar", "rosbag": "rosbag",
@@ -29,7 +30,13 @@ def guess_kind(path: str | Path) -> str | None:
     """The dataset kind a path looks like, or None."""
     p = Path(path)
     if p.is_file():
-        return "rosbag" if p.suffix in (".bag", ".db3", ".mcap") else None
+        if p.suffix in (".bag", ".db3", ".mcap"):
+            return "rosbag"
+        try:
+            with open(p, "rb") as f:
+                return "rosbag" if f.read(13) == b"#ROSBAG V2.0\n" else None  # a ROS1 bag without its suffix
+        except OSError:
+            return None
     if not p.is_dir():
         return None
     if (p / "radar" / "meta.json").is_file():
@@ -59,8 +66,11 @@ def open_trace(path: str | Path, kind: str | None = None, **kwargs: Any) -> Trac
     k = _ALIASES.get(kind.lower())
     if k is None:
         raise DatasetError(f"open_trace: field 'kind': expected one of {sorted(_ALIASES)}, found {kind!r}")
-    if k == "roverd":
-        return RoverdTrace(p, **kwargs)
-    if k == "coloradar":
-        return ColoradarTrace(p, **kwargs)
-    return RosbagTrace(p, **kwargs)
+    reader = {"roverd": RoverdTrace, "coloradar": ColoradarTrace, "rosbag": RosbagTrace}[k]
+    params = inspect.signature(reader.__init__).parameters
+    unknown = sorted(set(kwargs) - set(params) - {"self"})
+    if unknown:
+        allowed = [n for n in params if n not in ("self", list(params)[1])]
+        raise ConfigError(f"{p}: option(s) {unknown} do not apply to a {k} trace; {reader.__name__} takes "
+                          f"{allowed}")
+    return reader(p, **kwargs)

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from unrio.datasets.trace import Trace, log
+from unrio.datasets.trace import Trace, increasing_keep, log
 from unrio.types import GroundTruth, ImuSamples
 
 
@@ -73,6 +73,10 @@ def interpolate_poses(t_src: np.ndarray, p: np.ndarray, R: np.ndarray, t_query: 
     SLERP. Returns ``(values, inside)``; ``inside (M,)`` marks queries within ``[t_src[0], t_src[-1]]`` —
     values outside are NaN (never extrapolated)."""
     t_src = np.asarray(t_src, dtype=np.float64)
+    keep = increasing_keep(t_src)  # SLERP needs strictly increasing times: duplicates / NaN rows are left out
+    if keep.size < t_src.size:
+        t_src, p, R = t_src[keep], np.asarray(p)[keep], np.asarray(R)[keep]
+        linear = {k: np.asarray(v)[keep] for k, v in linear.items()}
     tq = np.atleast_1d(np.asarray(t_query, dtype=np.float64))
     m = tq.shape[0]
     inside = (tq >= t_src[0]) & (tq <= t_src[-1]) if t_src.size else np.zeros(m, bool)
