@@ -3,7 +3,7 @@
 For each angle padding (E, A) and batch size it times, in the same run:
 
 * ``numpy``  — the readable reference :func:`unrio.radar.spectrum.spectrum_cube`;
-* ``torch``  — :class:`unrio.radar.spectrum.TorchSpectrum` (``angle_method="auto"``, the DFT-matmul path);
+* ``torch``  — :class:`unrio.radar.spectrum_torch.TorchSpectrum` (``angle_method="auto"``, the DFT-matmul path);
 * ``torch-fft`` — the same module with the zero-padded FFT angle path (for comparison);
 * ``floor``  — a bare ``torch.fft.fftn`` over (D, E, A, R) of a preallocated complex64 tensor of the padded
   output size (B, 64, E, A, 256): the cost of one FFT the size of the cube.
@@ -25,6 +25,7 @@ import numpy as np
 import torch
 
 from unrio.radar import spectrum as sp
+from unrio.radar import spectrum_torch as tsp
 from unrio.radar.config import preset
 
 PADDINGS = ((2, 8), (4, 16), (16, 64), (64, 64))
@@ -58,13 +59,13 @@ def bench_case(cfg, spec, b: int, rng, fft_path: bool) -> tuple[float, float, fl
           + 1j * rng.standard_normal((b,) + cfg.iq_shape)).astype(np.complex64)
     iq_t = torch.from_numpy(iq)
     with torch.inference_mode():
-        mod = sp.TorchSpectrum(cfg, spec)
+        mod = tsp.TorchSpectrum(cfg, spec)
         shape = (b, cfg.chirp_loops, spec.elevation_size, spec.azimuth_size, cfg.samples_per_chirp)
         full = torch.zeros(shape, dtype=torch.complex64)
         fns = {"numpy": lambda: sp.spectrum_cube(iq, cfg, spec), "torch": lambda: mod(iq_t),
                "floor": lambda: torch.fft.fftn(full, dim=(1, 2, 3, 4))}
         if fft_path:
-            mod_fft = sp.TorchSpectrum(cfg, spec, angle_method="fft")
+            mod_fft = tsp.TorchSpectrum(cfg, spec, angle_method="fft")
             fns["torch-fft"] = lambda: mod_fft(iq_t)
         t = time_ms(fns)
     t_np, t_torch, t_floor = t["numpy"] / b, t["torch"] / b, t["floor"] / b
@@ -93,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"iq1m-indoor {cfg.iq_shape}, torch {torch.__version__} ({args.threads} threads), numpy "
           f"{np.__version__}, {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs")
     with torch.inference_mode():  # start the thread pool and allocator before the first timed case
-        sp.TorchSpectrum(cfg, sp.SpectrumConfig(elevation_size=2, azimuth_size=8))(
+        tsp.TorchSpectrum(cfg, sp.SpectrumConfig(elevation_size=2, azimuth_size=8))(
             torch.zeros(cfg.iq_shape, dtype=torch.complex64))
     print(("{:>7} {:>3} " + "{:>10} " * 4 + "{:>12} {:>12}").format(*header))
     paddings = [tuple(int(v) for v in p.split("x")) for p in args.paddings.split(",")]

@@ -65,21 +65,29 @@ def _manifest(a):
 
 
 def _run_one(args):
-    trace, specs, runs, cfg_json = args
-    import torch
+    trace, runs, cfg_json = args
+    from unrio.eval.runs import run_and_evaluate
+    from unrio.runner.config import RunConfig
 
-    from unrio.pipeline import PipelineConfig, run_methods
-
-    torch.set_num_threads(1)
-    cfg = PipelineConfig.model_validate_json(cfg_json)
+    cfg = RunConfig.model_validate_json(cfg_json)
     t0 = time.perf_counter()
-    res = run_methods(trace, specs, runs, mode=cfg.mode, progress=False, config=cfg)
-    bad = {m: r.error for m, r in res.items() if not r.ok}
+    ev = run_and_evaluate(trace, cfg, runs, progress=False)
+    bad = {m: ev.error(m) for m in ev.metrics if ev.status(m) != "ok"}
     return trace, time.perf_counter() - t0, bad
 
 
-def _run_all(traces, specs, runs, cfg, workers):
-    _run_jobs([(t, specs, runs, cfg.model_dump_json()) for t in traces], workers, f"run {len(specs)} methods")
+def _with_methods(cfg, methods):
+    """``cfg`` running ``methods`` (table names or :class:`~unrio.runner.methods.Method` s)."""
+    from unrio.runner.config import MethodOverride, RunConfig
+
+    ms = [m if isinstance(m, str) else MethodOverride.of(m) for m in methods]
+    return RunConfig.model_validate({**cfg.model_dump(mode="json"), "methods": [
+        m if isinstance(m, str) else m.model_dump(mode="json") for m in ms]})
+
+
+def _run_all(traces, methods, runs, cfg, workers):
+    c = _with_methods(cfg, methods).model_dump_json()
+    _run_jobs([(t, runs, c) for t in traces], workers, f"run {len(methods)} methods")
 
 
 def _run_jobs(jobs, workers, desc="run"):
@@ -100,41 +108,35 @@ def _run_jobs(jobs, workers, desc="run"):
 
 def _fit_one(args):
     traces, cfg_json, max_frames = args
-    import torch
-
     from unrio.eval.ablation import fit_constants
-    from unrio.pipeline import PipelineConfig
+    from unrio.runner.config import RunConfig
 
-    torch.set_num_threads(1)
     try:
-        return fit_constants(traces, PipelineConfig.model_validate_json(cfg_json), max_frames=max_frames,
+        return fit_constants(traces, RunConfig.model_validate_json(cfg_json), max_frames=max_frames,
                              progress=False), None
     except Exception as exc:  # noqa: BLE001 - e.g. no weights for this radar: reported, arms skipped
         return None, f"{type(exc).__name__}: {exc}"
 
 
 def _cfg(a, mode="2d"):
-    from unrio.cli.run import parse_weights
-    from unrio.pipeline import PipelineConfig
+    from unrio.cli.run import cli_overrides
+    from unrio.runner.config import load_run_config
 
-    return PipelineConfig(mode=mode, weights=parse_weights(a.weights), seed=0, max_frames=a.max_frames)
+    return load_run_config(None, cli_overrides(mode=mode, weights=a.weights, seed=0,
+                                               max_frames=a.max_frames, threads=1))
 
 
 def phase_classical(a):
-    from unrio.pipeline import resolve_methods
-
     m = _manifest(a)
     t0 = time.perf_counter()
-    specs = resolve_methods(list(CLASSICAL))
-    _run_all(m["test"], specs, a.out / "runs", _cfg(a), a.workers)
-    _run_all(m["colo_test"], specs, a.out / "runs-coloradar", _cfg(a, COLO_MODE), a.workers)
+    _run_all(m["test"], list(CLASSICAL), a.out / "runs", _cfg(a), a.workers)
+    _run_all(m["colo_test"], list(CLASSICAL), a.out / "runs-coloradar", _cfg(a, COLO_MODE), a.workers)
     print(f"classical methods in {time.perf_counter() - t0:.0f} s")
 
 
 def phase_network(a):
-    from unrio.eval.ablation import ablation_specs
-    from unrio.eval.tables import json_clean
-    from unrio.pipeline import resolve_methods
+    from unrio.eval.ablation import ablation_methods
+    from unrio.runner.rundir import json_clean
 
     m = _manifest(a)
     cfg, ccfg = _cfg(a), _cfg(a, COLO_MODE)
@@ -150,14 +152,14 @@ def phase_network(a):
     print(f"fitted ablation constants in {time.perf_counter() - t0:.0f} s")
     jobs = []
     for (const, err), (_, traces, c, runs, fname) in zip(consts, sets, strict=True):
-        specs = resolve_methods(list(NETWORK))
+        methods = list(NETWORK)
         if const is not None:
             (a.out / fname).write_text(json.dumps(json_clean(const.to_dict()), indent=2))
-            names = {s.name for s in specs}
-            specs += [s for s in ablation_specs(const, include_base=False) if s.name not in names]
+            methods += [m for m in ablation_methods(const, include_base=False) if m.name not in NETWORK]
         else:
             print(f"{fname}: constants not fitted ({err}); ablation arms skipped")
-        jobs += [(t, specs, a.out / runs, c.model_dump_json()) for t in traces]
+        cj = _with_methods(c, methods).model_dump_json()
+        jobs += [(t, a.out / runs, cj) for t in traces]
     _run_jobs(jobs, a.workers, "network methods + ablation arms")
     print(f"network methods + ablation arms in {time.perf_counter() - t0:.0f} s")
 
@@ -207,7 +209,7 @@ def phase_report(a):
         return [r for r in records if r.method in main_methods], [r for r in records if "@" in r.method or
                                                                     r.method in ("unrio-velocity", "unrio-doppler")]
 
-    from unrio.pipeline import discover_runs
+    from unrio.runner.rundir import discover_runs
 
     recs = discover_runs([a.out / "runs"])
     main, arms = split(recs)
@@ -218,7 +220,7 @@ def phase_report(a):
         trajectory_figure,
         velocity_figure,
     )
-    from unrio.eval.tables import json_clean
+    from unrio.runner.rundir import json_clean
 
     table = build_table(main, mode="2d", title="Simulated IQ1M-preset test suite (2-D)")
     table3 = build_table(main, mode="3d", title="same, 3-D evaluation")

@@ -35,7 +35,7 @@ def radar_velocity(traj, t, T_br):
 def run(kind="forward", mode="3d", duration_s=40.0, seed=3, corrupt=None, sigma_v=SIGMA_V):
     traj = make_trajectory(kind, duration_s=duration_s, seed=seed, planar=(mode == "2d"))
     imu, truth = simulate_imu(traj, rate_hz=100.0, noise=imu_preset("mti3"), seed=seed)
-    ekf = EkfRio(imu_params("mti3"), T_BR, mode=mode)
+    ekf = EkfRio(EkfRioConfig(mode=mode), T_BR, imu_params("mti3"))
     rng = np.random.default_rng(seed)
     ts = np.arange(0.05, duration_s, 0.05)
     states, t_prev = [], -1.0
@@ -156,7 +156,7 @@ def test_static_init_before_motion():
 def test_extrinsic_states_run():
     traj = make_trajectory("mixed", duration_s=10.0, seed=11, planar=False)
     imu, _ = simulate_imu(traj, rate_hz=100.0, noise=imu_preset("mti3"), seed=11)
-    ekf = EkfRio(imu_params("mti3"), T_BR, mode="3d", config=EkfRioConfig(estimate_extrinsics=True))
+    ekf = EkfRio(EkfRioConfig(mode="3d", estimate_extrinsics=True), T_BR, imu_params("mti3"))
     rng = np.random.default_rng(0)
     t_prev = -1.0
     for t in np.arange(0.05, 10.0, 0.05):

@@ -34,7 +34,7 @@ def result():
     T = tr.T_body_radar  # the reader applies the RIO calibration's radar-frame rotation
     imu = tr.imu()
     front = CfarVelocityEstimator(None, ransac_cfg=RansacConfig(sigma_offset_mps=(0.1, 0.1, 0.1)))
-    ekf = EkfRio(ekf_rio_imu_params(), T, mode="3d", config=EkfRioConfig(init_duration_s=5.0))
+    ekf = EkfRio(EkfRioConfig(mode="3d", init_duration_s=5.0), T, ekf_rio_imu_params())
     states, meas, zero_v, t_prev = [], [], [], -np.inf
     for i in range(tr.n_frames):
         t = float(tr.radar_t_s[i])

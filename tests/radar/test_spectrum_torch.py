@@ -9,6 +9,7 @@ torch = pytest.importorskip("torch")
 
 from unrio.errors import FormatError  # noqa: E402
 from unrio.radar import spectrum as sp  # noqa: E402
+from unrio.radar import spectrum_torch as tsp  # noqa: E402
 from unrio.radar.config import preset  # noqa: E402
 from unrio.radar.synth import example_targets, point_targets_iq  # noqa: E402
 
@@ -46,7 +47,7 @@ def test_torch_matches_numpy_batched(spec, method):
     cfg = preset("iq1m-indoor")
     iq = _batch(cfg, 3)
     ref = sp.spectrum_cube(iq, cfg, spec)
-    mod = sp.TorchSpectrum(cfg, spec, angle_method=method)
+    mod = tsp.TorchSpectrum(cfg, spec, angle_method=method)
     with torch.inference_mode():
         out = mod(torch.from_numpy(iq))
     assert tuple(out.shape) == ref.shape and out.dtype == torch.complex64 and out.is_contiguous()
@@ -60,7 +61,7 @@ def test_torch_matches_numpy_presets_and_single_frame(name):
     iq = _batch(cfg, 1)[0]
     spec = sp.SpectrumConfig(elevation_size=4, azimuth_size=16)
     ref = sp.spectrum_cube(iq, cfg, spec)
-    out = sp.TorchSpectrum(cfg, spec)(iq)                      # numpy in, single frame → no batch axis
+    out = tsp.TorchSpectrum(cfg, spec)(iq)                      # numpy in, single frame → no batch axis
     assert tuple(out.shape) == ref.shape
     assert _rel_mag_err(out.numpy(), ref) < 1e-4
 
@@ -70,7 +71,7 @@ def test_torch_encoders_match_numpy():
     spec = sp.SpectrumConfig(elevation_size=2, azimuth_size=8, range_crop=16)
     cube = sp.spectrum_cube(_batch(cfg, 2), cfg, spec)
     t = torch.from_numpy(cube)
-    lp, g = sp.encode_log_phase_torch(t), sp.encode_grt_torch(t, scale=1e-3)
+    lp, g = tsp.encode_log_phase_torch(t), tsp.encode_grt_torch(t, scale=1e-3)
     assert lp.shape == cube.shape + (3,) and g.shape == cube.shape + (2,) and lp.dtype == torch.float32
     np.testing.assert_allclose(lp.numpy(), sp.encode_log_phase(cube), atol=2e-5)
     ref_g = sp.encode_grt(cube, scale=1e-3)
@@ -81,18 +82,18 @@ def test_torch_encoders_match_numpy():
 
 def test_torch_bad_input_raises_format_error():
     cfg = preset("iq1m-indoor")
-    mod = sp.TorchSpectrum(cfg, sp.SpectrumConfig(elevation_size=2, azimuth_size=8))
+    mod = tsp.TorchSpectrum(cfg, sp.SpectrumConfig(elevation_size=2, azimuth_size=8))
     with pytest.raises(FormatError, match=r"\(B, 64, 3, 4, 256\)"):
         mod(torch.zeros((2, 64, 3, 4, 128), dtype=torch.complex64))
     with pytest.raises(FormatError, match=r"\(B, 64, 3, 4, 256\)"):
         mod(np.zeros(cfg.iq_shape, np.float32))
     with pytest.raises(FormatError, match="padding"):
-        sp.TorchSpectrum(cfg, sp.SpectrumConfig(elevation_size=1, azimuth_size=8))
+        tsp.TorchSpectrum(cfg, sp.SpectrumConfig(elevation_size=1, azimuth_size=8))
 
 
 def test_spectrum_cube_torch_helper():
     cfg = preset("iq1m-indoor")
     spec = sp.SpectrumConfig(elevation_size=2, azimuth_size=8, range_crop=8)
     iq = _batch(cfg, 1)[0]
-    out = sp.spectrum_cube_torch(iq, cfg, spec, device="cpu")
+    out = tsp.spectrum_cube_torch(iq, cfg, spec, device="cpu")
     assert _rel_mag_err(out.numpy(), sp.spectrum_cube(iq, cfg, spec)) < 1e-4

@@ -24,15 +24,18 @@ def register(app: typer.Typer) -> None:
         n_test: int = typer.Option(2, "--n-test", help="Simulated test traces per suite."),
         duration: float = typer.Option(30.0, "--duration", help="Seconds per simulated trace."),
         out: Path = typer.Option(Path("unrio-ablation"), "--out", "-o"),
+        config: str = typer.Option(None, "--config", "-c", help="Run config preset or YAML (its methods are "
+                                                                "replaced by the ablation arms)."),
         weights: list[str] = typer.Option(None, "--weights", help="Network weights (default: shipped)."),
-        mode: str = typer.Option("2d", "--mode"),
+        mode: str = typer.Option(None, "--mode", help="2d or 3d (default: the config's, 2d)."),
+        max_frames: int = typer.Option(None, "--max-frames", help="Stop after N frames per trace (fit and runs)."),
         progress: bool = typer.Option(True, "--progress/--no-progress"),
     ) -> None:
         """Per-frame Σ vs constant Σ̄_net / Σ̄_emp (velocity and Doppler branches), learned vs uniform WLS."""
-        from unrio.cli.run import parse_weights
+        from unrio.cli.run import cli_overrides
         from unrio.eval.ablation import constants_markdown, run_ablation
         from unrio.eval.demo import simulate_traces
-        from unrio.pipeline import PipelineConfig
+        from unrio.runner.config import load_run_config
 
         if not train:
             train = simulate_traces([(s, 0) for s in suite], out / "traces", duration_s=duration, split="train",
@@ -40,8 +43,8 @@ def register(app: typer.Typer) -> None:
         if not test:
             test = simulate_traces([(s, i) for s in suite for i in range(n_test)], out / "traces",
                                    duration_s=duration, split="test", progress=progress)
-        cfg = PipelineConfig(mode=mode, weights=parse_weights(weights))
-        ab = run_ablation(test, train, out, config=cfg, progress=progress)
+        cfg = load_run_config(config, cli_overrides(mode=mode, weights=weights, max_frames=max_frames))
+        ab = run_ablation(test, train, out, config=cfg, progress=progress, max_fit_frames=max_frames)
         typer.echo(ab.markdown())
         typer.echo("")
         typer.echo(constants_markdown(ab.constants))

@@ -15,19 +15,23 @@ def register(app: typer.Typer) -> None:
     def demo_cmd(
         out: Path = typer.Option(Path("unrio-demo"), "--out", "-o", help="Output folder (traces, runs, report)."),
         duration: float = typer.Option(20.0, "--duration", help="Seconds per simulated trace."),
-        method: list[str] = typer.Option(["all"], "--method", "-m", help="Methods (repeatable) or 'all'."),
+        config: str = typer.Option(None, "--config", "-c", help="Run config preset or YAML (default: all methods, 2-D)."),
+        method: list[str] = typer.Option(None, "--method", "-m", help="Methods (repeatable) or 'all'."),
         weights: list[str] = typer.Option(None, "--weights", help="Network weights (default: shipped)."),
         workers: int = typer.Option(2, "--workers", help="Parallel simulator processes (1 = frame-level progress)."),
         progress: bool = typer.Option(True, "--progress/--no-progress"),
         random_model: str = typer.Option("cpu", "--random-model", hidden=True,
                                          help="Model preset behind --weights random (timing checks)."),
+        max_frames: int = typer.Option(None, "--max-frames", help="Stop after N frames per trace (quick checks)."),
     ) -> None:
         """Simulate forward, lateral, fast (aliased) and dynamic traces; run every method; report."""
-        from unrio.cli.run import parse_weights
+        from unrio.cli.run import cli_overrides
         from unrio.eval.demo import run_demo
+        from unrio.runner.config import load_run_config
 
-        res = run_demo(out, duration_s=duration, methods=method, weights=parse_weights(weights), workers=workers,
-                       progress=progress, random_model=random_model, echo=typer.echo)
+        cfg = load_run_config(config, cli_overrides(methods=method, weights=weights, max_frames=max_frames,
+                                                    random_model=random_model))
+        res = run_demo(out, config=cfg, duration_s=duration, workers=workers, progress=progress, echo=typer.echo)
         typer.echo("")
         typer.echo(res.evaluation.table.to_markdown())
         typer.echo("")

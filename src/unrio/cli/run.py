@@ -1,6 +1,8 @@
 """``unrio run``: run odometry methods on traces (one pass per trace for all methods), write run directories.
 
-Library API: :func:`unrio.pipeline.run_methods`; this command parses, calls it per trace and prints.
+Library API: :func:`unrio.eval.runs.run_and_evaluate` over :func:`unrio.runner.loop.run_trace`; this command
+loads the :class:`~unrio.runner.config.RunConfig` (``--config`` preset or YAML, then the options given on the
+command line on top), calls it per trace and prints.
 """
 
 from __future__ import annotations
@@ -9,9 +11,17 @@ from pathlib import Path
 
 import typer
 
+#: options shared by run / config / demo / ablate: name → (help)
+_METHOD_HELP = ("Method (repeatable) or 'all': pc, ekf-rio, grt, unrio-doppler, unrio-doppler-unc, "
+                "unrio-velocity, gt-velocity. Default: the config's (all).")
+_WEIGHTS_HELP = ("Network weights: a checkpoint, BRANCH=PATH (repeatable), or 'random' (untrained; plumbing "
+                 "checks). Default: the config's (shipped weights).")
 
-def parse_weights(values: list[str] | None):
-    """``--weights`` values → PipelineConfig.weights: None, ``'random'``, one path, or ``{branch: path}``."""
+
+def parse_weights(values: list[str] | None) -> str | dict[str, str] | None:
+    """``--weights`` values → ``frontends.network.weights``: None, ``'random'``, one path, or ``{branch: path}``."""
+    from unrio.errors import ConfigError
+
     if not values:
         return None
     if len(values) == 1 and "=" not in values[0]:
@@ -19,28 +29,51 @@ def parse_weights(values: list[str] | None):
     out = {}
     for v in values:
         if "=" not in v:
-            from unrio.errors import ConfigError
-
             raise ConfigError(f"--weights: expected BRANCH=PATH when given several times, found {v!r}")
         k, p = v.split("=", 1)
         out[k.strip()] = p.strip()
     return out
 
 
+def cli_overrides(*, methods: list[str] | None = None, mode: str | None = None, weights: list[str] | None = None,
+                  max_frames: int | None = None, seed: int | None = None, threads: int | None = None,
+                  random_model: str | None = None) -> dict:
+    """The options given on the command line as a nested override of the run config (unset ones omitted)."""
+    over: dict = {}
+    net: dict = {}
+    if methods:
+        over["methods"] = list(methods)
+    if mode is not None:
+        over["mode"] = mode
+    w = parse_weights(weights)
+    if w is not None:
+        net["weights"] = w
+    if threads is not None:
+        net["num_threads"] = threads
+    if random_model is not None:
+        net["random_model"] = random_model
+    if seed is not None:
+        over["frontends"] = {"gt": {"seed": seed}}
+        net["random_seed"] = seed
+    if net:
+        over.setdefault("frontends", {})["network"] = net
+    if max_frames is not None:
+        over["runner"] = {"max_frames": max_frames}
+    return over
+
+
 def register(app: typer.Typer) -> None:
     @app.command("run")
     def run_cmd(
         traces: list[Path] = typer.Argument(..., help="Trace folders/files (IQ1M/simulated, ColoRadar, ROS bag)."),
-        method: list[str] = typer.Option(["all"], "--method", "-m",
-                                         help="Method (repeatable) or 'all': unrio-velocity, unrio-doppler, "
-                                              "unrio-doppler-unc, grt, pc, ekf-rio, gt-velocity."),
+        config: str = typer.Option(None, "--config", "-c", help="Run config: a preset name (configs/run/) or a "
+                                                                "YAML file; the options below override it."),
+        method: list[str] = typer.Option(None, "--method", "-m", help=_METHOD_HELP),
         out: Path = typer.Option(Path("runs"), "--out", "-o", help="Output root: OUT/<trace>/<method>/<stamp>/."),
-        mode: str = typer.Option("2d", "--mode", help="Back end and evaluation: 2d (planar, as the paper) or 3d."),
-        weights: list[str] = typer.Option(None, "--weights",
-                                          help="Network weights: a checkpoint, BRANCH=PATH (repeatable), or "
-                                               "'random' (untrained; plumbing checks). Default: shipped weights."),
+        mode: str = typer.Option(None, "--mode", help="Back end and evaluation: 2d (planar, as the paper) or 3d."),
+        weights: list[str] = typer.Option(None, "--weights", help=_WEIGHTS_HELP),
         max_frames: int = typer.Option(None, "--max-frames", help="Stop after N frames per trace."),
-        seed: int = typer.Option(0, "--seed", help="Seed of the gt-velocity noise."),
+        seed: int = typer.Option(None, "--seed", help="Seed of the gt-velocity noise and of random weights."),
         threads: int = typer.Option(None, "--threads", help="torch CPU threads."),
         progress: bool = typer.Option(True, "--progress/--no-progress"),
         kind: str = typer.Option(None, "--kind", help="Dataset kind (roverd | coloradar | rosbag); guessed if not given."),
@@ -49,30 +82,28 @@ def register(app: typer.Typer) -> None:
                                         "extrinsic), or the ColoRadar calib/ folder."),
     ) -> None:
         """Run odometry METHODs on TRACEs; print APE/RPE per method and where the run directories are."""
-        from unrio.errors import ConfigError
-        from unrio.eval.methods import label
-        from unrio.pipeline import PipelineConfig, resolve_methods, run_methods
-
-        if mode not in ("2d", "3d"):
-            raise ConfigError(f"--mode: expected 2d or 3d, found {mode!r}")
-        specs = resolve_methods(method)
-        cfg = PipelineConfig(mode=mode, weights=parse_weights(weights), max_frames=max_frames, seed=seed,
-                             num_threads=threads)
         from unrio.datasets.registry import guess_kind, open_trace
+        from unrio.eval.runs import run_and_evaluate
+        from unrio.runner.config import load_run_config
+        from unrio.runner.methods import label
 
+        cfg = load_run_config(config, cli_overrides(methods=method, mode=mode, weights=weights,
+                                                    max_frames=max_frames, seed=seed, threads=threads))
+        estimators: dict = {}
         for path in traces:
             kw = {}
             if calib is not None:
                 k = (kind or guess_kind(path) or "").lower()
                 kw = {"calib_dir": calib} if k == "coloradar" else {"calib_yaml": calib}
-            tr = open_trace(path, kind=kind, **kw) if (kind or kw) else path
-            res = run_methods(tr, specs, out, mode=mode, progress=progress, config=cfg)
-            for name, r in res.items():
-                m = r.metrics.get(mode) or {}
-                if r.ok and m:
+            tr = open_trace(path, kind=kind, **kw)
+            ev = run_and_evaluate(tr, cfg, out, progress=progress, estimators=estimators)
+            for name in ev.metrics:
+                m = ev.metrics[name].get(cfg.mode) or {}
+                where = ev.run_dirs.get(name)
+                if ev.status(name) == "ok" and m:
                     typer.echo(f"  {label(name):<18} APE {m['ape_rmse_m']:.3f} m  RPE {m['rpe_rmse_m']:.3f} m  "
-                               f"({m['n_matched']} poses, {m['n_rpe_pairs']} RPE pairs)  → {r.run_dir}")
+                               f"({m['n_matched']} poses, {m['n_rpe_pairs']} RPE pairs)  → {where}")
                 else:
-                    typer.secho(f"  {label(name):<18} {r.status}: {r.error}  → {r.run_dir}",
-                                fg=typer.colors.YELLOW if r.ok else typer.colors.RED)
+                    typer.secho(f"  {label(name):<18} {ev.status(name)}: {ev.error(name)}  → {where}",
+                                fg=typer.colors.YELLOW if ev.status(name) == "ok" else typer.colors.RED)
         typer.echo(f"run directories under {out}/ ; compare with: unrio evaluate {out}")

@@ -12,5 +12,6 @@ Public API (the CLI uses exactly these):
 * :mod:`unrio.eval.ablation` — ``run_ablation`` (paper Table III), :mod:`unrio.eval.runtime` —
   ``bench_runtime`` (paper runtime table), :mod:`unrio.eval.demo` — ``run_demo``.
 
-The runner that produces run directories is :func:`unrio.pipeline.run_methods`.
+The runner that produces run directories is :func:`unrio.runner.loop.run_trace`; :mod:`unrio.eval.runs`
+scores what it returns (``run_and_evaluate``: run → score → write).
 """

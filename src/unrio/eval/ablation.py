@@ -8,21 +8,29 @@ Arms (each a pose-graph run differing only in the velocity measurement it is fed
 * Doppler least-squares weighting — depth-log-variance weights vs uniform weights, both with Σ̄_emp
   (only v̂_d differs), and per-frame Σ vs uniform weights with Σ = (DᵀD)⁻¹ (no learned uncertainty at all).
 
-Both constants are fitted on the TRAINING split, one trace per scene (``fit_constants``), by running the
-network front ends only (no back end). On the test traces every arm runs in the same single pass
-(:func:`unrio.pipeline.run_methods` with :func:`ablation_specs`), so the network runs once per branch.
+Both constants are fitted on the TRAINING split, one trace per scene (:func:`fit_constants`), by running the
+network front ends only (:func:`unrio.runner.loop.run_frontends`). On the test traces every arm runs in the
+same single pass (:func:`unrio.eval.runs.run_and_evaluate` with :func:`ablation_methods` in the config), so
+the network runs once per branch.
 """
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
+from unrio.errors import ModelError
+from unrio.eval.runs import run_and_evaluate
 from unrio.eval.tables import markdown_table
-from unrio.pipeline import METHODS, FrameContext, MethodSpec, PipelineConfig, build_frontends
-from unrio.velocity.measurement import VelocityMeasurement
+from unrio.runner.config import MethodOverride, RunConfig
+from unrio.runner.frontends import EstimatorCache
+from unrio.runner.loop import run_frontends
+from unrio.runner.methods import METHODS, Method
+from unrio.runner.rundir import json_clean
 
 #: (group, method with learned uncertainty, its description, ablated method, its description)
 ARMS: tuple[tuple[str, str, str, str, str], ...] = (
@@ -35,6 +43,14 @@ ARMS: tuple[tuple[str, str, str, str, str], ...] = (
     ("Least-squares weighting, Doppler branch", "unrio-doppler", "depth w, per-frame Σ",
      "unrio-doppler@uniform", "uniform w, (DᵀD)⁻¹"),
 )
+
+#: the front ends the constants are fitted on: constant name → method
+FIT_METHODS: dict[str, Method] = {
+    "velocity": METHODS["unrio-velocity"],
+    "doppler": METHODS["unrio-doppler"],
+    "doppler-uniform": METHODS["unrio-doppler"].with_readout("unrio-doppler@uniform", "uniform",
+                                                             "Doppler, uniform WLS weights, Σ = (DᵀD)⁻¹"),
+}
 
 
 @dataclass
@@ -51,75 +67,26 @@ class Constants:
         return {"net": self.net, "emp": self.emp, "n": self.n, "traces": self.traces}
 
 
-def collect_frontend(trace, keys: list[str], cfg: PipelineConfig, frontends: dict | None = None,
-                     progress: bool = True, max_frames: int | None = None) -> tuple[dict, np.ndarray]:
-    """Run front ends only over a trace. Returns ``({key: {variant: (v (N,3), cov (N,3,3))}}, v_gt (N,3))``
-    with NaN rows where a frame had no measurement."""
-    from tqdm.auto import tqdm
-
-    from unrio.datasets.sync import Synchronizer
-    from unrio.pipeline import trace_name
-
-    specs = [MethodSpec(k, k) for k in keys]
-    fes = dict(frontends or {})
-    built, errs = build_frontends([s for s in specs if s.frontend not in fes], trace, cfg)
-    if errs:
-        from unrio.errors import ModelError
-
-        raise ModelError(f"ablation: front end(s) unavailable: {errs}")
-    fes.update(built)
-    sync = Synchronizer(trace, skip_invalid=True)
-    n = len(sync) if max_frames is None else min(len(sync), max_frames)
-    out: dict[str, dict[str, list]] = {k: {} for k in keys}
-    gt = []
-    for i, b in enumerate(tqdm(sync, total=n, desc=f"fit {trace_name(trace)}", disable=not progress,
-                               unit="frame")):
-        if i >= n:
-            break
-        ctx = FrameContext(trace, b)
-        gt.append(np.asarray(b.gt["v_radar"], float) if b.gt is not None else np.full(3, np.nan))
-        for k in keys:
-            try:
-                res = fes[k](ctx)
-            except Exception:  # noqa: BLE001 - a bad frame is a missing row
-                res = {}
-            for var, m in res.items():
-                rows = out[k].setdefault(var, [])
-                rows.extend([None] * (i - len(rows)))
-                rows.append(m if isinstance(m, VelocityMeasurement) and m.is_valid() else None)
-    arrays = {}
-    for k, per in out.items():
-        arrays[k] = {}
-        for var, rows in per.items():
-            rows = rows + [None] * (len(gt) - len(rows))
-            v = np.array([m.v_radar if m is not None else np.full(3, np.nan) for m in rows], float).reshape(-1, 3)
-            c = np.array([m.cov if m is not None else np.full((3, 3), np.nan) for m in rows], float).reshape(-1, 3, 3)
-            arrays[k][var] = (v, c)
-    return arrays, np.asarray(gt, float).reshape(-1, 3)
-
-
-def fit_constants(train_traces, cfg: PipelineConfig, *, frontends: dict | None = None, progress: bool = True,
-                  max_frames: int | None = None) -> Constants:
+def fit_constants(train_traces, cfg: RunConfig, *, estimators: EstimatorCache | None = None,
+                  progress: bool = True, max_frames: int | None = None) -> Constants:
     """Σ̄_net and Σ̄_emp per branch (``velocity``, ``doppler``, ``doppler-uniform``) on the training traces."""
-    from unrio.pipeline import trace_name
-
+    fit_cfg = cfg.model_copy(update={
+        "methods": [MethodOverride.of(m) for m in FIT_METHODS.values()],
+        "runner": cfg.runner.model_copy(update={"max_frames": max_frames, "skip_invalid": True})})
     pools: dict[str, tuple[list, list]] = {}
     names = []
     for tr in train_traces:
-        if not hasattr(tr, "radar_t_s"):
-            from unrio.datasets.registry import open_trace
-
-            tr = open_trace(tr)
-        names.append(trace_name(tr))
-        arr, gt = collect_frontend(tr, ["net:velocity", "net:doppler"], cfg, frontends, progress, max_frames)
-        for key, var, branch in (("net:velocity", "default", "velocity"), ("net:doppler", "default", "doppler"),
-                                 ("net:doppler", "uniform", "doppler-uniform")):
-            if var not in arr.get(key, {}):
+        fr = run_frontends(tr, fit_cfg, progress=progress, estimators=estimators)
+        if fr.errors:
+            raise ModelError(f"ablation: front end(s) unavailable: {fr.errors}")
+        names.append(fr.name)
+        for branch, m in FIT_METHODS.items():
+            lg = fr.logs.get(m.name)
+            if lg is None:
                 continue
-            v, c = arr[key][var]
             es, cs = pools.setdefault(branch, ([], []))
-            es.append(v - gt)
-            cs.append(c)
+            es.append(lg.v_radar - fr.v_gt)
+            cs.append(lg.cov)
     k = Constants(traces=names)
     for branch, (es, cs) in pools.items():
         e, c = np.concatenate(es), np.concatenate(cs)
@@ -132,22 +99,20 @@ def fit_constants(train_traces, cfg: PipelineConfig, *, frontends: dict | None =
     return k
 
 
-def ablation_specs(const: Constants, *, include_base: bool = True) -> list[MethodSpec]:
-    """Every arm as a :class:`MethodSpec` (the constants replace the front end's covariance)."""
-    specs = [METHODS["unrio-velocity"], METHODS["unrio-doppler"]] if include_base else []
+def ablation_methods(const: Constants, *, include_base: bool = True) -> list[Method]:
+    """Every arm as a :class:`~unrio.runner.methods.Method` (the constants replace the front end's covariance)."""
     v, d = METHODS["unrio-velocity"], METHODS["unrio-doppler"]
+    out = [v, d] if include_base else []
     if "velocity" in const.net:
-        specs += [v.with_cov("unrio-velocity@sigma-net", const.net["velocity"], "velocity, constant Σ̄_net"),
-                  v.with_cov("unrio-velocity@sigma-emp", const.emp["velocity"], "velocity, constant Σ̄_emp")]
+        out += [v.with_cov("unrio-velocity@sigma-net", const.net["velocity"], "velocity, constant Σ̄_net"),
+                v.with_cov("unrio-velocity@sigma-emp", const.emp["velocity"], "velocity, constant Σ̄_emp")]
     if "doppler" in const.net:
-        specs += [d.with_cov("unrio-doppler@sigma-net", const.net["doppler"], "Doppler, constant Σ̄_net"),
-                  d.with_cov("unrio-doppler@sigma-emp", const.emp["doppler"], "Doppler, constant Σ̄_emp")]
-        uni = MethodSpec("unrio-doppler@uniform", d.frontend, "pgo", "uniform",
-                         description="Doppler, uniform WLS weights, Σ = (DᵀD)⁻¹")
-        specs += [uni, MethodSpec("unrio-doppler@uniform-emp", d.frontend, "pgo", "uniform",
-                                  tuple(map(tuple, const.emp["doppler"])),
+        out += [d.with_cov("unrio-doppler@sigma-net", const.net["doppler"], "Doppler, constant Σ̄_net"),
+                d.with_cov("unrio-doppler@sigma-emp", const.emp["doppler"], "Doppler, constant Σ̄_emp")]
+        uni = FIT_METHODS["doppler-uniform"]
+        out += [uni, uni.with_cov("unrio-doppler@uniform-emp", const.emp["doppler"],
                                   "Doppler, uniform WLS weights, constant Σ̄_emp (the depth-w arm's)")]
-    return specs
+    return out
 
 
 def wins(rpe: dict[str, dict[str, float | None]], a: str, b: str) -> tuple[int, int, int]:
@@ -169,17 +134,17 @@ def wins(rpe: dict[str, dict[str, float | None]], a: str, b: str) -> tuple[int, 
 
 
 def rpe_by_trace(results) -> dict[str, dict[str, float | None]]:
-    """``{trace: {method: RPE or None}}`` from run records (``unrio.pipeline.discover_runs``) or from
-    ``{trace: {method: RunResult}}``."""
-    out: dict[str, dict[str, float | None]] = {}
+    """``{trace: {method: RPE or None}}`` from run records (:func:`unrio.runner.rundir.discover_runs`) or from
+    ``{trace: EvaluatedRun}``."""
     items = []
     if isinstance(results, dict):
-        for tr, per in results.items():
-            for m, r in per.items():
-                items.append((tr, m, r.metrics, r.status))
+        for tr, ev in results.items():
+            for m, met in ev.metrics.items():
+                items.append((tr, m, met, ev.status(m)))
     else:
         for r in results:
             items.append((r.trace, r.method, r.metrics, r.metrics.get("status")))
+    out: dict[str, dict[str, float | None]] = {}
     for tr, m, met, status in items:
         mode = met.get("eval_mode", "2d")
         v = (met.get(mode) or {}).get("rpe_rmse_m") if status == "ok" else None
@@ -252,28 +217,25 @@ class AblationResult:
         return ablation_markdown({column: self.rows})
 
 
-def run_ablation(test_traces, train_traces, out_dir, *, config: PipelineConfig | None = None,
+def run_ablation(test_traces, train_traces, out_dir, *, config: RunConfig | None = None,
                  progress: bool = True, extra_methods=(), max_fit_frames: int | None = None) -> AblationResult:
-    """Fit the constants on ``train_traces``, run every arm (and ``extra_methods``) on ``test_traces`` in one
-    pass per trace, and count sequences won on RPE (10 m)."""
-    import json
-    from pathlib import Path
-
-    from unrio.eval.tables import json_clean
-    from unrio.pipeline import resolve_methods, run_methods
-
-    cfg = config or PipelineConfig()
-    const = fit_constants(train_traces, cfg, progress=progress, max_frames=max_fit_frames)
-    specs = ablation_specs(const)
-    names = {s.name for s in specs}
-    specs += [s for s in resolve_methods(list(extra_methods)) if s.name not in names] if extra_methods else []
+    """Fit the constants on ``train_traces``, run every arm (and ``extra_methods``, table names) on
+    ``test_traces`` in one pass per trace, and count sequences won on RPE (10 m)."""
+    cfg = config or RunConfig()
+    estimators: EstimatorCache = {}
+    const = fit_constants(train_traces, cfg, estimators=estimators, progress=progress, max_frames=max_fit_frames)
+    arms = ablation_methods(const)
+    names = {m.name for m in arms}
+    run_cfg = cfg.model_copy(update={"methods": [MethodOverride.of(m) for m in arms]
+                                     + [m for m in extra_methods if m not in names]})
+    run_cfg = RunConfig.model_validate(run_cfg.model_dump())
     out = Path(out_dir) if out_dir is not None else None
     results = {}
     for tr in test_traces:
-        res = run_methods(tr, specs, None if out is None else out / "runs", mode=cfg.mode, progress=progress,
-                          config=cfg)
-        if res:
-            results[next(iter(res.values())).trace] = res
+        ev = run_and_evaluate(tr, run_cfg, None if out is None else out / "runs", progress=progress,
+                              estimators=estimators)
+        if ev.metrics:
+            results[ev.run.name] = ev
     rpe = rpe_by_trace(results)
     rows = ablation_rows(rpe)
     ab = AblationResult(const, rows, rpe, out)

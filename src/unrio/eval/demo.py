@@ -8,8 +8,18 @@ with moving people. Sized to finish in under 10 minutes on 2 CPU cores.
 from __future__ import annotations
 
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from tqdm.auto import tqdm
+
+from unrio.eval.report import Evaluation, evaluate_runs, write_report
+from unrio.eval.runs import run_and_evaluate
+from unrio.radar.config import preset
+from unrio.runner.config import RunConfig
+from unrio.runner.frontends import EstimatorCache
+from unrio.sim.suites import load_suite, simulate_trace, trace_name
 
 #: (suite, test-split index) of the demo traces
 DEMO_TRACES: tuple[tuple[str, int], ...] = (
@@ -24,7 +34,7 @@ DEMO_TRACES: tuple[tuple[str, int], ...] = (
 class DemoResult:
     out_dir: Path
     report: Path
-    evaluation: object
+    evaluation: Evaluation
     traces: list[Path] = field(default_factory=list)
     wall_s: dict[str, float] = field(default_factory=dict)
 
@@ -33,12 +43,6 @@ def simulate_traces(jobs, out_dir: Path, *, duration_s: float, seed: int = 0, wo
                     progress: bool = True, split: str = "test") -> list[Path]:
     """Simulate ``jobs`` = [(suite, index)] into ``out_dir``; reuses traces already there (same arguments give
     identical traces). One progress bar over all frames (sequential) or traces (``workers > 1``)."""
-    from concurrent.futures import ProcessPoolExecutor
-
-    from tqdm.auto import tqdm
-
-    from unrio.sim.suites import load_suite, simulate_trace, trace_name
-
     paths, todo = {}, []
     for suite, idx in jobs:
         p = out_dir / suite / split / trace_name(suite, split, idx)
@@ -58,8 +62,7 @@ def simulate_traces(jobs, out_dir: Path, *, duration_s: float, seed: int = 0, wo
         frames = {}
         for s, _ in todo:
             cfg = load_suite(s)
-            frames[s] = int(duration_s / __import__("unrio.radar.config", fromlist=["preset"]).preset(
-                cfg.radar_preset).frame_period_s)
+            frames[s] = int(duration_s / preset(cfg.radar_preset).frame_period_s)
         with tqdm(total=sum(frames[s] for s, _ in todo), desc="simulate", unit="frame",
                   disable=not progress) as bar:
             for s, i in todo:
@@ -76,13 +79,11 @@ def simulate_traces(jobs, out_dir: Path, *, duration_s: float, seed: int = 0, wo
     return [paths[j] for j in jobs]
 
 
-def run_demo(out_dir: str | Path = "unrio-demo", *, duration_s: float = 20.0, methods="all", weights=None,
-             workers: int = 2, progress: bool = True, seed: int = 0, jobs=DEMO_TRACES,
-             random_model: str = "cpu", echo=print) -> DemoResult:
-    """Simulate, run every method (one pass per trace), evaluate, plot, and write ``report.md``."""
-    from unrio.eval.report import evaluate_runs, write_report
-    from unrio.pipeline import PipelineConfig, resolve_methods, run_methods
-
+def run_demo(out_dir: str | Path = "unrio-demo", *, config: RunConfig | None = None, duration_s: float = 20.0,
+             workers: int = 2, progress: bool = True, seed: int = 0, jobs=DEMO_TRACES, echo=print) -> DemoResult:
+    """Simulate, run ``config`` (default: every method, 2-D) in one pass per trace, evaluate, plot, and write
+    ``report.md``."""
+    cfg = config or RunConfig()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     wall = {}
@@ -91,18 +92,19 @@ def run_demo(out_dir: str | Path = "unrio-demo", *, duration_s: float = 20.0, me
     traces = simulate_traces(list(jobs), out / "traces", duration_s=duration_s, seed=seed, workers=workers,
                              progress=progress)
     wall["simulate_s"] = time.perf_counter() - t0
-    specs = resolve_methods(methods)
-    cfg = PipelineConfig(mode="2d", weights=weights, seed=seed, random_model=random_model)
-    echo(f"[2/3] running {len(specs)} methods ({', '.join(s.name for s in specs)}) on each trace")
+    methods = cfg.resolved_methods()
+    echo(f"[2/3] running {len(methods)} methods ({', '.join(m.name for m in methods)}) on each trace")
     t1 = time.perf_counter()
+    estimators: EstimatorCache = {}
     for tr in traces:
-        run_methods(tr, specs, out / "runs", mode="2d", progress=progress, config=cfg)
+        run_and_evaluate(tr, cfg, out / "runs", progress=progress, estimators=estimators)
     wall["run_s"] = time.perf_counter() - t1
-    echo("[3/3] evaluating (evo APE / RPE at 10 m, 2-D) and plotting")
+    echo(f"[3/3] evaluating (evo APE / RPE at 10 m, {cfg.mode.upper()}) and plotting")
     t2 = time.perf_counter()
-    ev = evaluate_runs([out / "runs"], out, mode="2d", title="unrio demo — simulated held-out traces")
+    ev = evaluate_runs([out / "runs"], out, mode=cfg.mode, title="unrio demo — simulated held-out traces")
     wall["evaluate_s"] = time.perf_counter() - t2
     wall["total_s"] = time.perf_counter() - t0
+    weights = cfg.frontends.network.weights
     cmd = f"unrio demo --out {out}" + (f" --duration {duration_s:g}" if duration_s != 20.0 else "")
     if weights is not None:
         w = [weights] if isinstance(weights, str) else [f"{k}={v}" for k, v in weights.items()]

@@ -1,6 +1,6 @@
 """Figures (matplotlib, Agg backend): trajectories vs ground truth, velocity error with ±σ bands, calibration.
 
-Method colours come from :data:`unrio.eval.methods.METHOD_COLORS` so a method looks the same in every
+Method colours come from :data:`unrio.runner.methods.METHODS` so a method looks the same in every
 figure. Functions take plain arrays / :class:`EstimatedTrajectory` and a PNG path, and return the path.
 """
 
@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from unrio.eval.methods import color, label, sort_methods
 from unrio.odometry.state import EstimatedTrajectory
+from unrio.runner.methods import color, label, sort_methods
 
 AXES = ("x", "y", "z")
 

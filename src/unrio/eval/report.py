@@ -1,7 +1,7 @@
 """From run directories to the paper-style results: tables (Markdown/CSV/JSON), figures, a one-page report.
 
 ``evaluate_runs(paths, out_dir)`` is what ``unrio evaluate`` calls: it reads every run directory under
-``paths`` (:func:`unrio.pipeline.discover_runs`), builds the per-trace APE/RPE table from each run's
+``paths`` (:func:`unrio.runner.rundir.discover_runs`), builds the per-trace APE/RPE table from each run's
 ``metrics.json`` (recomputing it from the TUM files when asked), the velocity-level table pooled over
 traces (from ``measurements.npz``), the trajectory / velocity-error / calibration figures, and writes them.
 """
@@ -15,8 +15,24 @@ from pathlib import Path
 
 import numpy as np
 
-from unrio.eval.methods import label, sort_methods
-from unrio.eval.tables import Cell, ResultTable, json_clean, markdown_table
+from unrio.errors import DatasetError, EstimationError
+from unrio.eval.metrics import (
+    TrajectoryMetrics,
+    aligned_trajectory,
+    evaluate_trajectory,
+    evaluate_velocity,
+    reliability_curve,
+)
+from unrio.eval.plots import (
+    TrajectoryPanel,
+    VelocitySeries,
+    plot_calibration,
+    plot_trajectories,
+    plot_velocity_errors,
+)
+from unrio.eval.tables import Cell, ResultTable, markdown_table
+from unrio.runner.methods import label, sort_methods
+from unrio.runner.rundir import discover_runs, json_clean
 
 
 def _group(rec) -> str:
@@ -43,9 +59,6 @@ def build_table(records, *, mode: str = "2d", title: str = "", recompute: bool =
     for r in records:
         cell = _cell(r, mode)
         if recompute and r.ok:
-            from unrio.errors import EstimationError
-            from unrio.eval.metrics import evaluate_trajectory
-
             try:
                 cell = Cell.from_metrics(evaluate_trajectory(r.trajectory(), r.groundtruth(), mode=mode))
             except EstimationError as exc:
@@ -71,7 +84,6 @@ class VelocityRow:
 
 def pooled_velocity(records) -> dict[str, dict]:
     """Velocity metrics per method pooled over all its runs' frames (``measurements.npz``)."""
-    from unrio.eval.metrics import evaluate_velocity
 
     pools: dict[str, list] = {}
     for r in records:
@@ -111,8 +123,6 @@ def velocity_markdown(vel: dict[str, dict]) -> str:
 
 def trajectory_figure(records, path, *, mode: str = "2d", traces: list[str] | None = None, cols=None):
     """One panel per trace: ground truth dashed, each method aligned with its own stored alignment."""
-    from unrio.eval.metrics import TrajectoryMetrics, aligned_trajectory
-    from unrio.eval.plots import TrajectoryPanel, plot_trajectories
 
     by: dict[str, list] = {}
     for r in records:
@@ -137,7 +147,6 @@ def trajectory_figure(records, path, *, mode: str = "2d", traces: list[str] | No
 
 
 def velocity_figure(records, trace: str, path):
-    from unrio.eval.plots import VelocitySeries, plot_velocity_errors
 
     series = {}
     for r in records:
@@ -156,8 +165,6 @@ def velocity_figure(records, trace: str, path):
 
 
 def calibration_figure(records, path):
-    from unrio.eval.metrics import reliability_curve
-    from unrio.eval.plots import plot_calibration
 
     pools: dict[str, tuple[list, list]] = {}
     for r in records:
@@ -223,12 +230,9 @@ def evaluate_runs(paths, out_dir: str | Path | None = None, *, mode: str = "2d",
                   recompute: bool = False, figures: bool = True, with_3d: bool = False,
                   max_velocity_figures: int = 4) -> Evaluation:
     """Read run directories, build tables and figures, write them under ``out_dir`` (if given)."""
-    from unrio.pipeline import discover_runs
 
     records = discover_runs(paths)
     if not records:
-        from unrio.errors import DatasetError
-
         raise DatasetError(f"{', '.join(map(str, paths))}: no run directories found (expected folders holding "
                            f"config.json and metrics.json, as written by `unrio run`)")
     table = build_table(records, mode=mode, title=title, recompute=recompute)

@@ -1,7 +1,7 @@
 """Per-frame runtime of the UNRIO pipeline stages (paper Table IV): FFT front end, network, pose graph.
 
 Batch 1, one radar frame at a time, as the online system runs. The FFT front end is the estimator's torch
-spectrum (:class:`unrio.radar.spectrum.TorchSpectrum`, fp32); "network" is the transformer forward pass plus
+spectrum (:class:`unrio.radar.spectrum_torch.TorchSpectrum`, fp32); "network" is the transformer forward pass plus
 the branch's read-out (velocity head, or Doppler image → WLS), in fp32 and under bf16 autocast; the pose
 graph is one :meth:`unrio.odometry.smoother.Odometry.step` with a full 3 s window (2-D mode, velocity factor
 every frame). Medians over ``n`` timed repetitions after ``warmup`` untimed ones. The frame content does
@@ -10,14 +10,29 @@ not change the cost, so a synthetic point-target frame (:mod:`unrio.radar.synth`
 
 from __future__ import annotations
 
+import platform
 import statistics
 import time
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
+from tqdm.auto import tqdm
 
+from unrio.constants import GRAVITY_MPS2
+from unrio.errors import ModelError
 from unrio.eval.tables import markdown_table
+from unrio.odometry.smoother import Odometry, PoseGraphConfig
+from unrio.radar.config import RadarConfig, preset
+from unrio.radar.synth import example_targets, point_targets_iq
 from unrio.timing import time_calls_ms
+from unrio.types import ImuSamples
+from unrio.velocity.measurement import VelocityMeasurement
+from unrio.velocity.network import (
+    NetworkVelocityEstimator,
+    random_checkpoint,
+    set_torch_threads,
+    torch_threads,
+)
 
 
 @dataclass
@@ -55,13 +70,8 @@ def _median_ms(fn, n: int, warmup: int) -> float:
     return float(np.median(time_calls_ms(fn, n, warmup)))
 
 
-def bench_backend(radar_cfg, *, n: int = 60, mode: str = "2d", window_s: float = 3.0) -> float:
+def bench_backend(radar_cfg: RadarConfig, *, n: int = 60, mode: str = "2d", window_s: float = 3.0) -> float:
     """Median ms of one pose-graph step with a full window (stationary IMU, zero-velocity measurement)."""
-    from unrio.constants import GRAVITY_MPS2
-    from unrio.odometry.smoother import Odometry, PoseGraphConfig
-    from unrio.types import ImuSamples
-    from unrio.velocity.measurement import VelocityMeasurement
-
     dt = radar_cfg.frame_period_s
     odo = Odometry(PoseGraphConfig(mode=mode, window_s=window_s), np.eye(4))
     rng = np.random.default_rng(0)
@@ -84,20 +94,12 @@ def bench_backend(radar_cfg, *, n: int = 60, mode: str = "2d", window_s: float =
 def bench_network(radar_cfg, branch: str, dtype: str, weights=None, *, n: int = 30, warmup: int = 5,
                   device: str = "cpu", random_model: str = "cpu") -> tuple[float, float, str]:
     """``(fft_ms, network_ms, weights)`` for one branch and dtype, batch 1."""
-    import torch
-
-    from unrio.radar.synth import example_targets, point_targets_iq
-    from unrio.velocity.network import NetworkVelocityEstimator
-
     if weights == "random":
-        from unrio.pipeline import random_checkpoint
-
         weights = random_checkpoint(branch, radar_cfg, model=random_model)
     est = NetworkVelocityEstimator(branch=branch, weights=weights, radar_cfg=radar_cfg, device=device, dtype=dtype)
     iq = point_targets_iq(radar_cfg, example_targets(radar_cfg), noise_std=0.05)[None]
-    iq_t = torch.as_tensor(iq, device=est.device)
-    fft_ms = _median_ms(lambda: est.spectrum(iq_t), n, warmup)
-    total_ms = _median_ms(lambda: est.predict(iq_t), n, warmup)
+    fft_ms = _median_ms(lambda: est.spectrum(iq), n, warmup)
+    total_ms = _median_ms(lambda: est.predict(iq), n, warmup)
     return fft_ms, max(total_ms - fft_ms, 0.0), str(est.weights)
 
 
@@ -106,17 +108,9 @@ def bench_runtime(radar_names=("iq1m-indoor",), branches=("doppler", "velocity")
                   progress: bool = True, random_model: str = "cpu") -> RuntimeReport:
     """Time every (radar, branch, dtype); ``weights``: None (shipped), 'random' (untrained cpu preset — same
     cost), a path, or ``{branch: path}``."""
-    import platform
-
-    import torch
-    from tqdm.auto import tqdm
-
-    from unrio.errors import ModelError
-    from unrio.radar.config import preset
-
     if threads:
-        torch.set_num_threads(int(threads))
-    rep = RuntimeReport(threads=torch.get_num_threads(), device=device, cpu=platform.processor() or platform.machine())
+        set_torch_threads(threads)
+    rep = RuntimeReport(threads=torch_threads(), device=device, cpu=platform.processor() or platform.machine())
     jobs = [(r, b, d) for r in radar_names for b in branches for d in dtypes]
     be_cache: dict[str, float] = {}
     for r, b, d in tqdm(jobs, desc="bench", unit="config", disable=not progress):

@@ -4,7 +4,7 @@ method, best and second best marked; a wins summary and the median over traces.
 A method that failed on a trace (an exception, a diverged filter, no matched poses) is a :class:`Cell` with
 ``failed=True``: it prints as ``fail``, is never ranked and never counted as best. A metric that is
 undefined (RPE on a path shorter than one segment) prints as ``—`` and is not ranked either.
-Reference methods (:data:`unrio.eval.methods.REFERENCE_METHODS`, the ground-truth-velocity upper bound) are
+Reference methods (``reference=True`` in :data:`unrio.runner.methods.METHODS`, the ground-truth-velocity upper bound) are
 shown but not ranked.
 """
 
@@ -16,7 +16,8 @@ import json
 import math
 from dataclasses import asdict, dataclass, field
 
-from unrio.eval.methods import REFERENCE_METHODS, label, sort_methods
+from unrio.runner.methods import is_reference, label, sort_methods
+from unrio.runner.rundir import json_clean
 
 METRICS = ("ape", "rpe")
 METRIC_TITLES = {"ape": "APE", "rpe": "RPE"}
@@ -71,7 +72,7 @@ class ResultTable:
 
     @property
     def ranked_methods(self) -> list[str]:
-        return [m for m in self.methods if m.partition("@")[0] not in REFERENCE_METHODS]
+        return [m for m in self.methods if not is_reference(m)]
 
     def marks(self, row: Row, metric: str) -> dict[str, str]:
         """``{method: 'best'|'second'}`` among the ranked methods with a finite value (ties share a mark)."""
@@ -206,19 +207,6 @@ class ResultTable:
         for r in d["rows"]:
             t.add(r["trace"], r["distance_m"], {m: Cell(**c) for m, c in r["cells"].items()}, r.get("group", ""))
         return t
-
-
-def json_clean(o):
-    """``o`` with NaN/inf floats replaced by None and numpy scalars/arrays by Python values (strict JSON)."""
-    if isinstance(o, dict):
-        return {str(k): json_clean(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [json_clean(v) for v in o]
-    if hasattr(o, "tolist"):
-        return json_clean(o.tolist())
-    if isinstance(o, float):
-        return o if math.isfinite(o) else None
-    return o
 
 
 def markdown_table(header: list[str], rows: list[list], align: str | None = None) -> str:

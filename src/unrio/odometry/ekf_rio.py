@@ -41,8 +41,9 @@ from scipy.stats import chi2
 from unrio.constants import GRAVITY_MPS2
 from unrio.errors import ConfigError, EstimationError
 from unrio.geometry import skew, so3_exp
-from unrio.odometry.imu import ImuParams, imu_params, static_init
-from unrio.odometry.state import State
+from unrio.odometry.imu import ImuParams, static_init
+from unrio.odometry.imu import imu_params as _imu_preset
+from unrio.odometry.state import BackendCounters, State
 from unrio.types import ImuSamples
 from unrio.velocity.measurement import Rejection, VelocityMeasurement
 
@@ -56,14 +57,16 @@ def ekf_rio_imu_params() -> ImuParams:
     """The IMU noise EKF-RIO ships for its real handheld data (rio-algorithms.md §1.5): acc 0.03 m/s²/√Hz,
     gyro 0.2 °/s/√Hz — an order of magnitude above datasheet densities, absorbing vibration, timing and
     scale errors. Bias random walks 1e-3 m/s³/√Hz and 1e-4 °/s²/√Hz (between the cfg and yaml values)."""
-    return imu_params("rio-handheld")
+    return _imu_preset("rio-handheld")
 
 
 class EkfRioConfig(BaseModel):
     """Filter settings beyond the IMU noise model (defaults: EKF-RIO values, rio-algorithms.md §1.5)."""
 
-    model_config = ConfigDict(frozen=True)
+    model_config = ConfigDict(frozen=True, extra="forbid")
 
+    mode: Literal["2d", "3d"] = "3d"  #: 2d holds z, v_z, roll and pitch (planar evaluation, paper §V)
+    imu_preset: str = "mti3"  #: IMU noise preset when no ImuParams are passed
     init_duration_s: float = Field(1.0, gt=0)  #: static window for roll/pitch/gyro-bias initialisation
     gate_probability: float = Field(0.99, gt=0, lt=1)  #: χ²(3) gate quantile (EKF-RIO yaml: 0.95)
     use_gate: bool = True
@@ -94,15 +97,15 @@ class EkfRio:
     measurement, ``nis_accepted`` of the accepted ones; ``rejections`` counts reasons.
     """
 
-    def __init__(self, params: ImuParams, T_body_radar: np.ndarray, mode: Literal["2d", "3d"] = "3d",
-                 config: EkfRioConfig | None = None) -> None:
-        if mode not in ("2d", "3d"):
-            raise ConfigError(f"EkfRio mode: expected '2d' or '3d', found {mode!r}")
-        T = np.asarray(T_body_radar, dtype=float)
+    def __init__(self, config: EkfRioConfig | None = None, T_body_radar: np.ndarray | None = None,
+                 imu_params: ImuParams | None = None) -> None:
+        self.cfg = config or EkfRioConfig()
+        mode = self.cfg.mode
+        params = imu_params or _imu_preset(self.cfg.imu_preset)
+        T = np.eye(4) if T_body_radar is None else np.asarray(T_body_radar, dtype=float)
         if T.shape != (4, 4) or not np.isfinite(T).all():
             raise ConfigError(f"EkfRio T_body_radar: expected a finite 4×4 transform, found shape {T.shape}")
         self.params = params
-        self.cfg = config or EkfRioConfig()
         self.mode = mode
         self.n = 21 if self.cfg.estimate_extrinsics else 15
         self.p_br = T[:3, 3].copy()
@@ -121,6 +124,8 @@ class EkfRio:
         self._last_gyro: np.ndarray | None = None
         self._held_z = 0.0
         self._held_rp = (0.0, 0.0)
+        self.n_steps = 0
+        self.n_init_frames = 0
         self.n_rejected = 0
         self.n_gated = 0
         self._consecutive_gated = 0
@@ -141,6 +146,13 @@ class EkfRio:
                                        np.full(3, ip.gyro_noise_density**2), np.full(3, ip.acc_bias_random_walk**2),
                                        np.full(3, ip.gyro_bias_random_walk**2)])
         self._R_tilt = np.eye(3)
+
+    @property
+    def counters(self) -> BackendCounters:
+        """Snapshot of the step / update / rejection / gate counters."""
+        return BackendCounters(n_steps=self.n_steps, n_measurements=self.n_updates, n_rejected=self.n_rejected,
+                               n_gated=self.n_gated, n_init_frames=self.n_init_frames,
+                               rejections=dict(self.rejections))
 
     # ---- initialisation ------------------------------------------------------------------------------
     def initialize(self, t_s: float, R_world_body: np.ndarray | None = None, v_world: np.ndarray | None = None,
@@ -203,7 +215,9 @@ class EkfRio:
     # ---- public step --------------------------------------------------------------------------------
     def step(self, imu: ImuSamples, measurement: VelocityMeasurement | Rejection | None, t_s: float) -> State:
         """Propagate through ``imu`` (samples since the previous frame) to ``t_s``, update, return the state."""
+        self.n_steps += 1
         if not self.initialized:
+            self.n_init_frames += 1
             if not self._try_static_init(imu, t_s):
                 return self.state(t_s)
         else:

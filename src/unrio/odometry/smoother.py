@@ -45,7 +45,7 @@ from unrio.errors import EstimationError
 from unrio.odometry.factors import radar_velocity_factor, world_velocity_prior
 from unrio.odometry.imu import ImuParams, preintegration_params, static_bias_sigmas, static_init
 from unrio.odometry.imu import imu_params as _imu_preset
-from unrio.odometry.state import State
+from unrio.odometry.state import BackendCounters, State
 from unrio.types import ImuSamples
 from unrio.velocity.measurement import Rejection, VelocityMeasurement
 
@@ -158,6 +158,17 @@ class Odometry:
         self._i = 0
 
     # ---- public ------------------------------------------------------------------------------------
+    @property
+    def counters(self) -> BackendCounters:
+        """Snapshot of the step / measurement / rejection / recovery counters."""
+        reasons: dict[str, int] = {}
+        for r in self.rejections:
+            k = str(r.reason)[:60]
+            reasons[k] = reasons.get(k, 0) + 1
+        return BackendCounters(n_steps=self.n_steps, n_measurements=self.n_measurements,
+                               n_rejected=self.n_rejected, n_recovered=self.n_recovered,
+                               n_init_frames=self.n_init_frames, rejections=reasons)
+
     @property
     def initialized(self) -> bool:
         return self._last is not None

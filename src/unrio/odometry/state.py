@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +23,25 @@ class State:
     acc_bias: np.ndarray
     gyro_bias: np.ndarray
     cov: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class BackendCounters:
+    """What every back end counts (a snapshot; :attr:`Backend.counters`): ``n_steps`` calls of ``step``,
+    ``n_measurements`` velocity updates applied, ``n_rejected`` measurements refused (invalid, guard or gate),
+    ``n_gated`` of those by a χ² gate, ``n_recovered`` recoveries from a numerical failure, ``n_init_frames``
+    steps spent initialising; ``rejections`` counts refusals by reason."""
+
+    n_steps: int = 0
+    n_measurements: int = 0
+    n_rejected: int = 0
+    n_gated: int = 0
+    n_recovered: int = 0
+    n_init_frames: int = 0
+    rejections: dict[str, int] = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
 
 
 @dataclass

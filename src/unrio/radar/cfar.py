@@ -46,7 +46,7 @@ from unrio.types import RadarPoints
 class CfarConfig(BaseModel):
     """CFAR + AoA settings. Cell counts are one-sided, per axis ``(range, doppler)``."""
 
-    model_config = ConfigDict(frozen=True)
+    model_config = ConfigDict(frozen=True, extra="forbid")
 
     mode: Literal["ca", "caso"] = "caso"
     training_cells: tuple[int, int] = (8, 4)  #: one-sided training cells (range, doppler)

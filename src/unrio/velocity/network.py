@@ -1,57 +1,109 @@
 """Learned ego-velocity front ends: UNRIO velocity / Doppler (+ dedicated Doppler uncertainty) and GRT.
 
-``NetworkVelocityEstimator(branch, weights, radar_cfg)`` turns one complex IQ frame into a
-:class:`~unrio.velocity.measurement.VelocityMeasurement`:
+:class:`NetworkVelocityEstimator` (``branch``, weights, radar) runs the network on IQ frames
+(:meth:`~NetworkVelocityEstimator.infer`) and turns its outputs into a velocity and covariance with one of
+three read-outs (:meth:`~NetworkVelocityEstimator.readout`):
 
 =============== ================== =================================================================
-branch          ``name``           velocity and covariance
+branch          source name        ``default`` read-out
 =============== ================== =================================================================
 ``velocity``    ``unrio-velocity`` velocity head; ``cov = diag(exp(ℓ_v))`` (per-axis log-variance head)
 ``doppler``     ``unrio-doppler``  WLS over the Doppler image, weights ``exp(−ℓ_r)`` (depth log-variance,
-                                   paper §III-D); ``cov = s·(DᵀWD)⁻¹``
+                                   paper §III-D); ``cov = s_r·(DᵀWD)⁻¹``
 ``doppler-unc`` ``unrio-doppler-   same WLS with weights ``exp(−ℓ_d)`` from the dedicated Doppler
-                unc``              log-variance output
+                unc``              log-variance output; ``cov = s_d·(DᵀWD)⁻¹``
 ``grt``         ``grt``            velocity head of the GRT baseline; fixed ``cov = 0.01·I`` (m²/s²)
 =============== ================== =================================================================
 
-``s`` is the global covariance scale fitted on training data after stage 3 (stored in the checkpoint;
-1 if absent). Front end: :class:`unrio.radar.spectrum.TorchSpectrum` with the model preset's angle padding
-and range crop. Default weights: the shipped file for the radar preset in :func:`unrio.resources.weights_dir`.
+Doppler branches also offer ``uniform`` (OLS on the Doppler image, ``cov = (DᵀD)⁻¹`` over the visible bins:
+paper Table III, "no learned uncertainty anywhere") and ``unc`` (the ``doppler-unc`` read-out of a
+``doppler`` checkpoint). ``s`` is the covariance scale fitted after stage 3 (stored in the checkpoint; 1 if
+absent). :class:`NetworkFrontEnd` is the :class:`~unrio.velocity.measurement.FrontEnd`: one read-out of one
+estimator; several front ends over the same estimator share one network pass per frame.
+Front end of the network: :class:`unrio.radar.spectrum_torch.TorchSpectrum` with the model preset's angle
+padding and range crop. Default weights: the shipped file for the radar preset in
+:func:`unrio.resources.weights_dir`.
 """
 
 from __future__ import annotations
 
+import logging
+import tempfile
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import torch
 
 from unrio.errors import ConfigError, EstimationError, ModelError
-from unrio.geometry import wls_velocity
-from unrio.radar.config import RadarConfig
-from unrio.velocity.measurement import Rejection, VelocityEstimator, VelocityMeasurement
+from unrio.geometry import uniform_covariance, wls_velocity
+from unrio.model.checkpoint import load_checkpoint, read_metadata, save_checkpoint
+from unrio.model.config import load_model_config
+from unrio.model.losses import directions
+from unrio.model.network import UnrioNet
+from unrio.radar.config import RadarConfig, preset
+from unrio.radar.spectrum_torch import TorchSpectrum
+from unrio.resources import weights_dir
+from unrio.velocity.measurement import Frame, Measurement, Rejection, VelocityMeasurement
 
-BRANCHES = ("velocity", "doppler", "doppler-unc", "grt")
-NAMES = {"velocity": "unrio-velocity", "doppler": "unrio-doppler", "doppler-unc": "unrio-doppler-unc",
-         "grt": "grt"}
-#: checkpoint file stem per branch (doppler-unc shares the Doppler-branch model)
-_WEIGHT_STEM = {"velocity": "unrio-velocity", "doppler": "unrio-doppler", "doppler-unc": "unrio-doppler",
-                "grt": "grt"}
+log = logging.getLogger(__name__)
+
+Readout = Literal["default", "uniform", "unc"]
+
+
+@dataclass(frozen=True)
+class Branch:
+    """One network branch: its measurement ``source`` name, the model branch its checkpoint is trained for
+    (``trained``), the shipped checkpoint stem, the heads it runs and the log-variance that weights its
+    Doppler WLS (``weighting``: ``depth`` | ``doppler``; None for velocity-head branches)."""
+
+    name: str
+    source: str
+    trained: Literal["velocity", "doppler", "grt"]
+    weight_stem: str
+    heads: tuple[str, ...]
+    weighting: Literal["depth", "doppler"] | None = None
+
+
+#: the one table of network branches
+BRANCHES: dict[str, Branch] = {b.name: b for b in (
+    Branch("velocity", "unrio-velocity", "velocity", "unrio-velocity", ("velocity", "velocity_unc")),
+    Branch("doppler", "unrio-doppler", "doppler", "unrio-doppler", ("dense", "dense_unc"), "depth"),
+    Branch("doppler-unc", "unrio-doppler-unc", "doppler", "unrio-doppler", ("dense", "dense_unc"), "doppler"),
+    Branch("grt", "grt", "grt", "grt", ("velocity",)),
+)}
 #: radar preset → shipped weight family
 _FAMILY = {"iq1m-indoor": "iq1m", "iq1m-outdoor": "iq1m", "coloradar": "coloradar"}
 GRT_COV_MPS2 = 0.01
 
 
+def set_torch_threads(n: int) -> None:
+    """torch's intra-op CPU thread count (per-frame inference uses one unless told otherwise)."""
+    torch.set_num_threads(int(n))
+
+
+def torch_threads() -> int:
+    """torch's current intra-op CPU thread count."""
+    return int(torch.get_num_threads())
+
+
+def branch_spec(branch: str) -> Branch:
+    """The :data:`BRANCHES` entry ``branch``; :class:`ConfigError` naming the field otherwise."""
+    try:
+        return BRANCHES[branch]
+    except KeyError:
+        raise ConfigError(f"network: field 'branch': expected one of {tuple(BRANCHES)}, found {branch!r}") from None
+
+
 def weight_file_name(branch: str, radar_name: str) -> str | None:
     """File name of the shipped checkpoint for ``branch`` on ``radar_name`` (None: no family for that radar)."""
     fam = _FAMILY.get(radar_name)
-    return f"{_WEIGHT_STEM[branch]}-{fam}.safetensors" if fam else None
+    return f"{branch_spec(branch).weight_stem}-{fam}.safetensors" if fam else None
 
 
 def default_weights(branch: str, radar_name: str) -> Path:
     """The shipped checkpoint for ``branch`` on radar preset ``radar_name``; :class:`ModelError` if none."""
-    from unrio.resources import weights_dir
-
     name = weight_file_name(branch, radar_name)
     path = weights_dir() / name if name else None
     if path is None or not path.is_file():
@@ -61,21 +113,32 @@ def default_weights(branch: str, radar_name: str) -> Path:
     return path
 
 
-class NetworkVelocityEstimator(VelocityEstimator):
+def random_checkpoint(branch: str, radar: RadarConfig, *, model: str = "tiny", seed: int = 0,
+                      directory: str | Path | None = None) -> Path:
+    """A randomly initialised checkpoint for ``branch`` on ``radar`` (cached per process in a temp folder)."""
+    directory = Path(directory or tempfile.gettempdir()) / "unrio-random-weights"
+    path = directory / f"{branch}-{radar.name}-{model}-{seed}.safetensors"
+    if path.is_file():
+        return path
+    over = {"encoding": "grt", "uncertainty": False, "doppler_uncertainty": False} if branch == "grt" else {}
+    cfg = load_model_config(model, **over)
+    torch.manual_seed(seed)
+    net = UnrioNet(cfg)
+    meta = {"branch": branch_spec(branch).trained, "stage": 3, "random_init": True,
+            "radar_presets": {radar.name: {"radar": radar.model_dump(mode="json")}}}
+    return save_checkpoint(net, path, meta)
+
+
+class NetworkVelocityEstimator:
     """Per-frame learned ego-velocity (radar frame, m/s) with covariance. Stateless across frames."""
 
     def __init__(self, branch: str = "velocity", weights: str | Path | None = None,
                  radar_cfg: RadarConfig | None = None, device: str = "cpu", dtype: str = "fp32",
                  wls_ridge: float = 1e-6):
-        from unrio.model.checkpoint import load_checkpoint, read_metadata
-        from unrio.radar.config import preset
-
-        if branch not in BRANCHES:
-            raise ConfigError(f"NetworkVelocityEstimator: field 'branch': expected one of {BRANCHES}, found "
-                              f"{branch!r}")
+        self.spec = branch_spec(branch)
         if dtype not in ("fp32", "bf16"):
             raise ConfigError(f"NetworkVelocityEstimator: field 'dtype': expected 'fp32' or 'bf16', found {dtype!r}")
-        self.branch, self.name, self.dtype, self.wls_ridge = branch, NAMES[branch], dtype, wls_ridge
+        self.branch, self.name, self.dtype, self.wls_ridge = branch, self.spec.source, dtype, wls_ridge
         self.device = torch.device(device)
         if weights is None:
             radar_name = radar_cfg.name if radar_cfg is not None else "iq1m-indoor"
@@ -92,15 +155,13 @@ class NetworkVelocityEstimator(VelocityEstimator):
         self.model, self.meta = load_checkpoint(self.weights, self.device)
         self._check(meta, presets)
         self.geometry = self.model.cfg.geometry(radar_cfg)
-        from unrio.radar.spectrum import TorchSpectrum
-
         self.frontend = TorchSpectrum(radar_cfg, self.model.cfg.spectrum_config(radar_cfg)).to(self.device)
-        from unrio.model.losses import directions
-
         self.dirs, self.visible = directions(self.model.cfg.output_grid)
         cal = self.meta.get("calibration") or {}
-        key = "doppler" if branch == "doppler-unc" else "depth"
-        self.cov_scale = float((cal.get("wls_scale") or {}).get(key, 1.0))
+        scales = cal.get("wls_scale") or {}
+        self.cov_scale = float(scales.get(self.spec.weighting or "depth", 1.0))
+        self.unc_scale = float(scales.get("doppler", 1.0))
+        self._uniform_cov: np.ndarray | None = None
 
     def _check(self, meta: dict, presets: dict) -> None:
         cfg = self.model.cfg
@@ -110,7 +171,7 @@ class NetworkVelocityEstimator(VelocityEstimator):
                              f"checkpoint for branch '{self.branch}', found encoding={cfg.encoding}, "
                              f"uncertainty={cfg.uncertainty}")
         trained = meta.get("branch")
-        need = {"velocity": "velocity", "grt": "grt", "doppler": "doppler", "doppler-unc": "doppler"}[self.branch]
+        need = self.spec.trained
         if trained is not None and trained != need:
             raise ModelError(f"{self.weights}: field 'branch': expected a checkpoint trained for '{need}', found "
                              f"'{trained}'")
@@ -118,9 +179,7 @@ class NetworkVelocityEstimator(VelocityEstimator):
             raise ModelError(f"{self.weights}: field 'model.doppler_uncertainty': expected True for branch "
                              f"'doppler-unc', found False")
         if self.branch != "grt" and meta.get("stage", 3) < 3:
-            import logging
-
-            logging.getLogger("unrio.velocity").warning("%s: stage-%s checkpoint: its uncertainty is untrained",
+            log.warning("%s: stage-%s checkpoint: its uncertainty is untrained",
                                                         self.weights, meta.get("stage"))
         if presets and self.radar.name not in presets:
             raise ModelError(f"{self.weights}: field 'radar_presets': expected the trace's radar "
@@ -142,47 +201,109 @@ class NetworkVelocityEstimator(VelocityEstimator):
             cube = self.frontend(iq_batch)
             return torch.view_as_real(cube)
 
-    def predict(self, iq_batch) -> dict[str, np.ndarray]:
-        """Batched inference. Returns numpy arrays: ``v_radar (B, 3)`` m/s, ``cov (B, 3, 3)`` m²/s², and in SI
-        units what the branch uses: ``depth_m``, ``doppler_mps``, ``depth_logvar``/``doppler_logvar`` (ln SI²)
-        ``(B, O_E, O_A)``, ``velocity_logvar (B, 3)``."""
+    def infer(self, iq_batch) -> dict[str, np.ndarray]:
+        """The network pass, no read-out. Returns numpy arrays in SI units: velocity branches
+        ``velocity_mps (B, 3)`` (and ``velocity_logvar (B, 3)`` ln m²/s²); Doppler branches ``depth_m``,
+        ``doppler_mps``, ``depth_logvar`` and, if the model has it, ``doppler_logvar`` ``(B, O_E, O_A)``."""
         g = self.geometry
         x = self.spectrum(iq_batch)
-        heads = {"velocity": ("velocity", "velocity_unc"), "grt": ("velocity",),
-                 "doppler": ("dense", "dense_unc"), "doppler-unc": ("dense", "dense_unc")}[self.branch]
         with torch.no_grad(), torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.dtype == "bf16"):
-            o = self.model({"spectrum": x}, heads=heads)
+            o = self.model({"spectrum": x}, heads=self.spec.heads)
         o = {k: v.float().cpu() for k, v in o.items()}
         res: dict[str, np.ndarray] = {}
-        if self.branch in ("velocity", "grt"):
-            v = (o["velocity"] * g.v_max_mps).double()
-            res["v_radar"] = v.numpy()
-            if self.branch == "grt":
-                cov = torch.eye(3, dtype=torch.float64).expand(v.shape[0], 3, 3) * GRT_COV_MPS2
-            else:
-                lv = (o["velocity_logvar"] + g.log_velocity_scale).double()
-                res["velocity_logvar"] = lv.numpy()
-                cov = torch.diag_embed(torch.exp(lv))
-            res["cov"] = cov.numpy().copy()
+        if self.spec.weighting is None:
+            res["velocity_mps"] = (o["velocity"] * g.v_max_mps).double().numpy()
+            if "velocity_logvar" in o and self.branch != "grt":
+                res["velocity_logvar"] = (o["velocity_logvar"] + g.log_velocity_scale).double().numpy()
             return res
-        dop = (o["doppler"] * g.v_max_mps).double()
-        lv_r = (o["depth_logvar"] + g.log_depth_scale).double()
-        res.update(depth_m=(o["depth"] * g.depth_max_m).numpy(), doppler_mps=dop.numpy(), depth_logvar=lv_r.numpy())
+        res["depth_m"] = (o["depth"] * g.depth_max_m).numpy()
+        res["doppler_mps"] = (o["doppler"] * g.v_max_mps).double().numpy()
+        res["depth_logvar"] = (o["depth_logvar"] + g.log_depth_scale).double().numpy()
         if "doppler_logvar" in o:
             res["doppler_logvar"] = (o["doppler_logvar"] + g.log_velocity_scale).double().numpy()
-        lv = res["doppler_logvar"] if self.branch == "doppler-unc" else res["depth_logvar"]
-        v, cov = wls_velocity(dop.numpy(), lv, self.dirs.double().numpy(), self.visible.numpy(),
-                              scale=self.cov_scale, ridge=self.wls_ridge)
-        res["v_radar"], res["cov"] = v, 0.5 * (cov + np.swapaxes(cov, -1, -2))
         return res
 
-    def __call__(self, t_s: float, iq: np.ndarray) -> VelocityMeasurement | Rejection:
+    def readouts(self) -> tuple[Readout, ...]:
+        """The read-outs this estimator offers (``default`` always; ``uniform``/``unc`` on Doppler branches)."""
+        if self.spec.weighting is None:
+            return ("default",)
+        return ("default", "uniform", "unc") if self.model.cfg.doppler_uncertainty else ("default", "uniform")
+
+    def readout(self, out: dict[str, np.ndarray], kind: Readout = "default") -> tuple[np.ndarray, np.ndarray]:
+        """Velocity ``(B, 3)`` m/s and covariance ``(B, 3, 3)`` (m/s)² from :meth:`infer` outputs.
+
+        Raises :class:`EstimationError` when the WLS is ill-posed and :class:`ConfigError` for a read-out
+        this branch does not offer.
+        """
+        if kind not in self.readouts():
+            raise ConfigError(f"{self.weights}: field 'readout': expected one of {self.readouts()} for branch "
+                              f"'{self.branch}', found {kind!r}")
+        if self.spec.weighting is None:
+            v = out["velocity_mps"]
+            if self.branch == "grt":
+                return v, np.broadcast_to(np.eye(3) * GRT_COV_MPS2, v.shape[:-1] + (3, 3)).copy()
+            return v, np.exp(out["velocity_logvar"])[..., None] * np.eye(3)
+        dop, dirs, vis = out["doppler_mps"], self.dirs.double().numpy(), self.visible.numpy()
+        if kind == "uniform":
+            v, _ = wls_velocity(dop, np.zeros_like(dop), dirs, vis)
+            if self._uniform_cov is None:
+                self._uniform_cov = uniform_covariance(dirs, vis)
+            return v, np.broadcast_to(self._uniform_cov, v.shape[:-1] + (3, 3)).copy()
+        if kind == "unc":
+            lv, scale = out["doppler_logvar"], self.unc_scale
+        else:
+            lv, scale = out[f"{self.spec.weighting}_logvar"], self.cov_scale
+        v, cov = wls_velocity(dop, lv, dirs, vis, scale=scale, ridge=self.wls_ridge)
+        return v, 0.5 * (cov + np.swapaxes(cov, -1, -2))
+
+    def predict(self, iq_batch) -> dict[str, np.ndarray]:
+        """:meth:`infer` plus the ``default`` read-out as ``v_radar (B, 3)`` m/s and ``cov (B, 3, 3)`` m²/s²."""
+        res = self.infer(iq_batch)
+        res["v_radar"], res["cov"] = self.readout(res, "default")
+        return res
+
+    def measurement(self, t_s: float, out: dict[str, np.ndarray], index: int = 0,
+                    kind: Readout = "default") -> Measurement:
+        """Row ``index`` of :meth:`infer` outputs as a measurement (or the reason there is none)."""
+        source = self.name if kind == "default" else (f"{self.name}:uniform" if kind == "uniform"
+                                                      else "unrio-doppler-unc")
         try:
-            r = self.predict(np.asarray(iq)[None])
+            v, cov = self.readout({k: a[index:index + 1] for k, a in out.items()}, kind)
         except EstimationError as exc:
-            return Rejection(float(t_s), f"wls: {exc}", self.name)
-        m = VelocityMeasurement(float(t_s), r["v_radar"][0], r["cov"][0], self.name,
-                                {"weights": str(self.weights)})
+            return Rejection(float(t_s), f"{'uniform_wls' if kind == 'uniform' else 'wls'}: {exc}", source)
+        m = VelocityMeasurement(float(t_s), v[0], cov[0], source, {"weights": str(self.weights)})
         if not m.is_valid():
-            return Rejection(float(t_s), "non-finite or non-PD network output", self.name)
+            return Rejection(float(t_s), "non-finite or non-PD network output", source)
         return m
+
+    def __call__(self, t_s: float, iq: np.ndarray) -> Measurement:
+        """One IQ frame ``(chirp, tx, rx, sample)`` → the ``default`` read-out."""
+        return self.measurement(t_s, self.infer(np.asarray(iq)[None]))
+
+
+class NetworkFrontEnd:
+    """The :class:`~unrio.velocity.measurement.FrontEnd` of one read-out of a :class:`NetworkVelocityEstimator`.
+
+    Front ends built over the same estimator share its network pass: the first one to see a frame runs
+    :meth:`NetworkVelocityEstimator.infer` (cached on the frame), the others only solve their read-out.
+    """
+
+    def __init__(self, estimator: NetworkVelocityEstimator, readout: Readout = "default") -> None:
+        if readout not in estimator.readouts():
+            raise ConfigError(f"{estimator.weights}: field 'readout': expected one of {estimator.readouts()} for "
+                              f"branch '{estimator.branch}', found {readout!r}")
+        self.estimator = estimator
+        self.readout: Readout = readout
+        self.name = f"net:{estimator.branch}" + ("" if readout == "default" else f":{readout}")
+
+    def __call__(self, frame: Frame) -> Measurement:
+        est = self.estimator
+        out = frame.memo(("network", id(est)), lambda: est.infer(np.asarray(frame.iq())[None]))
+        return est.measurement(frame.t_s, out, 0, self.readout)
+
+    def describe(self) -> dict:
+        est = self.estimator
+        return {"name": self.name, "branch": est.branch, "readout": self.readout, "weights": str(est.weights),
+                "dtype": est.dtype, "cov_scale": est.cov_scale,
+                "model": est.model.cfg.model_dump(mode="json"),
+                "checkpoint": {k: est.meta.get(k) for k in ("branch", "stage", "git_revision", "calibration")}}

@@ -32,14 +32,14 @@ from unrio.errors import ConfigError
 from unrio.radar.cfar import CfarConfig, PointCloudExtractor
 from unrio.radar.config import RadarConfig
 from unrio.types import RadarPoints
-from unrio.velocity.measurement import Rejection, VelocityEstimator, VelocityMeasurement
+from unrio.velocity.measurement import Frame, Measurement, Rejection, VelocityMeasurement
 
 
 class RansacConfig(BaseModel):
     """Settings of :class:`PointCloudVelocityEstimator` (defaults: REVE/EKF-RIO values, rio-algorithms.md §1.5,
     retuned on simulated IQ where noted)."""
 
-    model_config = ConfigDict(frozen=True)
+    model_config = ConfigDict(frozen=True, extra="forbid")
 
     min_range_m: float = 0.25
     max_range_m: float = 100.0
@@ -188,7 +188,7 @@ def _lsq(H: np.ndarray, d: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
     return v, HtH
 
 
-class CfarVelocityEstimator(VelocityEstimator):
+class CfarVelocityEstimator:
     """Classical front end: IQ → CFAR point cloud (:class:`PointCloudExtractor`) → RANSAC/LSQ velocity.
 
     ``rejections`` counts the reasons of frames without a measurement; ``last_points`` keeps the last cloud.
@@ -236,3 +236,25 @@ class CfarVelocityEstimator(VelocityEstimator):
         self.last_points = points
         pts = points if points.t_s == t_s else RadarPoints(t_s, points.xyz, points.doppler, points.snr)
         return self.velocity.estimate(pts)
+
+
+class CfarFrontEnd:
+    """The ``pc`` front end (:class:`FrontEnd`): IQ frames through :class:`CfarVelocityEstimator`, point-cloud
+    traces (no IQ) straight to its RANSAC/LSQ stage (:meth:`CfarVelocityEstimator.from_points`)."""
+
+    name = "cfar"
+
+    def __init__(self, radar_cfg: RadarConfig | None, cfar_cfg: CfarConfig | None = None,
+                 ransac_cfg: RansacConfig | None = None) -> None:
+        self.estimator = CfarVelocityEstimator(radar_cfg, cfar_cfg, ransac_cfg)
+
+    def __call__(self, frame: Frame) -> Measurement:
+        if self.estimator.extractor is not None:
+            return self.estimator(frame.t_s, frame.iq())
+        return self.estimator.velocity.estimate(frame.points())
+
+    def describe(self) -> dict:
+        d: dict = {"name": self.name, "velocity": self.estimator.velocity.config.model_dump(mode="json")}
+        if self.estimator.extractor is not None:
+            d["extractor"] = self.estimator.extractor.config.model_dump(mode="json")
+        return d

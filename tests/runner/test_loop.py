@@ -1,77 +1,53 @@
-"""End to end on a tiny simulated trace (4 s): every method runs in one pass and writes a valid, self-describing run directory;
-a method that throws is recorded as failed; ``unrio evaluate`` turns the run directories into tables."""
+"""End to end on a tiny simulated trace (4 s): every method runs in one pass and writes a valid, self-describing
+run directory; a method that throws is recorded as failed; ``unrio evaluate`` turns the run directories into
+tables; the ablation arms share one pass."""
 
 from __future__ import annotations
 
 import json
-import os
 
 import numpy as np
 import pytest
 
-os.environ.setdefault("OMP_NUM_THREADS", "1")
+from unrio.eval.runs import run_and_evaluate
+from unrio.odometry.backend import BACKENDS
+from unrio.odometry.ekf_rio import EkfRio
+from unrio.odometry.state import EstimatedTrajectory
+from unrio.runner.config import MethodOverride, RunConfig, RunnerSettings
+from unrio.runner.frontends import FRONTENDS
+from unrio.runner.methods import METHODS, Method
+from unrio.velocity.groundtruth import GroundTruthFrontEnd
 
-DURATION_S = 4.0
-
-
-def _have(mod: str) -> bool:
-    import importlib.util
-
-    return importlib.util.find_spec(mod) is not None
-
-
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    """A 4 s simulated indoor trace (2 s static start, then forward motion), opened as a Trace."""
-    from unrio.datasets.registry import open_trace
-    from unrio.sim.suites import simulate_trace
-
-    p = simulate_trace(tmp_path_factory.mktemp("sim"), "indoor-forward", split="test", index=0,
-                       duration_s=DURATION_S)
-    return open_trace(p)
-
-
-CLASSICAL = ["gt-velocity", "pc", "ekf-rio"]
-
-
-def _methods():
-    ms = list(CLASSICAL)
-    if _have("unrio.velocity.network"):
-        ms += ["unrio-velocity", "unrio-doppler", "unrio-doppler-unc", "grt"]
-    return ms
+ALL = list(METHODS)
 
 
 @pytest.fixture(scope="module")
 def runs(tiny, tmp_path_factory):
-    from unrio.pipeline import PipelineConfig, run_methods
-
     out = tmp_path_factory.mktemp("runs")
-    cfg = PipelineConfig(weights="random", num_threads=1)
-    res = run_methods(tiny, _methods(), out, mode="2d", progress=False, config=cfg)
-    return out, res
+    cfg = RunConfig.model_validate({"methods": ["all"], "frontends": {"network": {"weights": "random",
+                                                                                   "num_threads": 1}}})
+    return out, run_and_evaluate(tiny, cfg, out, progress=False)
 
 
 def test_every_method_writes_a_valid_run_directory(runs, tiny):
-    from unrio.odometry.state import EstimatedTrajectory
-
-    out, res = runs
-    assert set(res) == set(_methods())
-    for name, r in res.items():
-        d = r.run_dir
-        assert d is not None and d.is_dir(), name
+    out, ev = runs
+    assert list(ev.metrics) == ALL
+    for name in ALL:
+        d = ev.run_dirs[name]
+        assert d.is_dir(), name
         assert (d.parent / "latest").resolve() == d.resolve()
         for f in ("config.json", "metrics.json", "timings.json", "measurements.npz"):
             assert (d / f).is_file(), (name, f)
         cfg = json.loads((d / "config.json").read_text())
-        assert cfg["method"]["name"] == name and cfg["pipeline"]["mode"] == "2d"
+        assert cfg["method"]["name"] == name and cfg["run"]["mode"] == "2d"
         assert cfg["trace"]["T_body_radar"] == tiny.T_body_radar.tolist()
         met = json.loads((d / "metrics.json").read_text())
-        assert met["status"] == r.status
+        assert met["status"] == ev.status(name)
         z = np.load(d / "measurements.npz")
         assert z["v_radar"].shape == (len(tiny.radar_t_s), 3) and z["cov"].shape[1:] == (3, 3)
         tim = json.loads((d / "timings.json").read_text())
         assert tim["n_frames"] == len(tiny.radar_t_s)
-        if r.ok:
+        if ev.status(name) == "ok":
             est = EstimatedTrajectory.from_tum(d / "trajectory.tum")
             gt = EstimatedTrajectory.from_tum(d / "groundtruth.tum")
             assert len(est.t_s) > 0.8 * len(tiny.radar_t_s) and len(gt.t_s) == len(tiny.radar_t_s)
@@ -79,51 +55,47 @@ def test_every_method_writes_a_valid_run_directory(runs, tiny):
             assert np.isfinite(met["2d"]["ape_rmse_m"])
             assert tim["backend"]["n"] > 0
     # the upper bound really is good: ground-truth velocity + 5 cm/s noise
-    g = res["gt-velocity"]
-    assert g.ok, g.error
-    assert g.metrics["2d"]["ape_rmse_m"] < 0.3
-    assert g.metrics["velocity"]["rmse_norm"] == pytest.approx(0.05 * np.sqrt(3), rel=0.3)
+    g = ev.metrics["gt-velocity"]
+    assert ev.status("gt-velocity") == "ok", ev.error("gt-velocity")
+    assert g["2d"]["ape_rmse_m"] < 0.3
+    assert g["velocity"]["rmse_norm"] == pytest.approx(0.05 * np.sqrt(3), rel=0.3)
     # pc and ekf-rio share one CFAR pass
-    assert res["pc"].timings["frontend_shared_with"] == ["ekf-rio"]
-    assert res["pc"].timings["frontend"]["n"] == len(tiny.radar_t_s)
+    pc = ev.run.methods["pc"]
+    assert pc.timings["frontend_shared_with"] == ["ekf-rio"]
+    assert pc.timings["frontend"]["n"] == len(tiny.radar_t_s)
+    # read-outs of one network branch share its pass: both report it, and it ran once per frame
+    d, dunc = ev.run.methods["unrio-doppler"], ev.run.methods["unrio-doppler-unc"]
+    assert d.timings["frontend"]["median_ms"] > 0.5 * dunc.timings["frontend"]["median_ms"] > 0
 
 
-def test_failing_method_is_recorded_not_raised(tiny, tmp_path):
-    from unrio.pipeline import GroundTruthFrontEnd, MethodSpec, make_backend, run_methods
-
+def test_failing_method_is_recorded_not_raised(tiny, tmp_path, monkeypatch):
     class Raises(GroundTruthFrontEnd):
-        def __call__(self, ctx):
+        def __call__(self, frame):
             raise RuntimeError("front end exploded")
 
-    class Diverges:
-        def __init__(self, inner):
-            self.inner, self.k = inner, 0
-
+    class Diverges(EkfRio):
         def step(self, imu, m, t_s):
-            self.k += 1
-            if self.k > 30:
+            if self.n_steps >= 30:
                 raise FloatingPointError("EKF diverged")
-            return self.inner.step(imu, m, t_s)
+            return super().step(imu, m, t_s)
 
-    def diverging(trace, cfg):
-        be, c = make_backend("ekf", trace, cfg)
-        return Diverges(be), c
-
-    specs = ["gt-velocity", MethodSpec("ekf-rio@bad", "gt", "diverging"), MethodSpec("gt-velocity@bad", "boom")]
-    res = run_methods(tiny, specs, tmp_path, progress=False, frontends={"boom": Raises()},
-                      backends={"diverging": diverging})
-    assert res["gt-velocity"].ok
+    monkeypatch.setitem(FRONTENDS, "boom", lambda trace, cfg: Raises())
+    monkeypatch.setitem(BACKENDS, "diverging", (Diverges, BACKENDS["ekf"][1]))
+    monkeypatch.setitem(METHODS, "ekf-rio@bad", Method("ekf-rio@bad", "bad", "#000000", "gt", "diverging"))
+    monkeypatch.setitem(METHODS, "gt-velocity@bad", Method("gt-velocity@bad", "bad", "#000000", "boom"))
+    cfg = RunConfig(methods=["gt-velocity", "ekf-rio@bad", "gt-velocity@bad"])
+    ev = run_and_evaluate(tiny, cfg, tmp_path, progress=False)
+    assert ev.status("gt-velocity") == "ok"
     for name, what in (("ekf-rio@bad", "EKF diverged"), ("gt-velocity@bad", "front end exploded")):
-        r = res[name]
-        assert r.status == "failed" and what in r.error, (name, r.error)
-        met = json.loads((r.run_dir / "metrics.json").read_text())
-        assert met["status"] == "failed" and met["error"] == r.error
+        assert ev.status(name) == "failed" and what in ev.error(name), (name, ev.error(name))
+        met = json.loads((ev.run_dirs[name] / "metrics.json").read_text())
+        assert met["status"] == "failed" and met["error"] == ev.error(name)
     from unrio.eval.report import evaluate_runs
 
-    ev = evaluate_runs([tmp_path])
-    cells = ev.table.rows[0].cells
+    table = evaluate_runs([tmp_path]).table
+    cells = table.rows[0].cells
     assert cells["ekf-rio@bad"].failed and cells["gt-velocity@bad"].failed and not cells["gt-velocity"].failed
-    assert "fail" in ev.table.to_markdown()
+    assert "fail" in table.to_markdown()
 
 
 def test_evaluate_builds_table_with_failures(runs, tiny, tmp_path):
@@ -131,11 +103,12 @@ def test_evaluate_builds_table_with_failures(runs, tiny, tmp_path):
 
     out, res = runs
     ev = evaluate_runs([out], tmp_path / "eval", mode="2d")
+    res = res.metrics
     assert [r.trace for r in ev.table.rows] == [tiny.meta.name]
     cells = ev.table.rows[0].cells
     assert set(cells) == set(res)
-    for m, r in res.items():
-        assert cells[m].failed == (not r.ok)
+    for m in res:
+        assert cells[m].failed == (runs[1].status(m) != "ok")
     md = (tmp_path / "eval" / "results.md").read_text()
     assert f"| {tiny.meta.name} |" in md and "GT velocity" in md
     assert (tmp_path / "eval" / "trajectories.png").stat().st_size > 5000
@@ -145,11 +118,9 @@ def test_evaluate_builds_table_with_failures(runs, tiny, tmp_path):
 
 def test_ablation_arms_share_one_pass(tiny, tmp_path):
     from unrio.eval.ablation import ARMS, ablation_markdown, run_ablation
-    from unrio.pipeline import PipelineConfig
 
-    if not _have("unrio.velocity.network"):
-        pytest.skip("needs unrio.velocity.network")
-    ab = run_ablation([tiny], [tiny], tmp_path, config=PipelineConfig(weights="random"), progress=False)
+    cfg = RunConfig.model_validate({"frontends": {"network": {"weights": "random", "num_threads": 1}}})
+    ab = run_ablation([tiny], [tiny], tmp_path, config=cfg, progress=False)
     for b in ("velocity", "doppler", "doppler-uniform"):
         assert np.all(np.linalg.eigvalsh(np.asarray(ab.constants.emp[b])) > 0)
         assert np.all(np.linalg.eigvalsh(np.asarray(ab.constants.net[b])) > 0)
@@ -182,16 +153,22 @@ def test_cli_evaluate_prints_table_and_writes_report(runs, tiny, tmp_path):
 def test_shipped_weights_load_and_run(tiny, tmp_path, method):
     """With the shipped weights (when present) each network method runs; quality is not asserted here."""
     from unrio.errors import ModelError
-    from unrio.pipeline import METHODS, PipelineConfig, run_methods
+    from unrio.velocity.network import default_weights
 
     branch = METHODS[method].frontend.split(":", 1)[1]
     try:
-        from unrio.velocity.network import default_weights
-
         default_weights(branch, tiny.radar.name)
-    except (ImportError, ModelError) as exc:
-        pytest.skip(f"no shipped weights yet: {exc}")
-    res = run_methods(tiny, [method], tmp_path, progress=False, config=PipelineConfig(max_frames=50))
-    r = res[method]
-    assert r.ok, r.error
-    assert r.metrics["n_measurements"] > 0
+    except ModelError as exc:
+        pytest.skip(f"no shipped weights for {branch} on {tiny.radar.name}: {exc}")
+    ev = run_and_evaluate(tiny, RunConfig(methods=[method], runner=RunnerSettings(max_frames=50)), None,
+                          progress=False)
+    assert ev.status(method) == "ok", ev.error(method)
+    assert ev.run.methods[method].measurements.valid.sum() > 0
+
+
+def test_derived_methods_resolve_from_the_table():
+    cfg = RunConfig(methods=["pc", MethodOverride(name="pc@const", base="pc", cov_override=np.eye(3).tolist())])
+    pc, const = cfg.resolved_methods()
+    assert const.frontend == pc.frontend and const.backend == pc.backend
+    assert const.cov_override == ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    assert const.frontend_id != pc.frontend_id and const.label == "PC (const)"

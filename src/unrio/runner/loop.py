@@ -1,0 +1,375 @@
+"""The runner loop: one pass over a trace's frames drives every configured method.
+
+Per radar frame (from :class:`unrio.datasets.sync.Synchronizer`) the IQ is read once, each *distinct* front
+end runs once (``pc`` and ``ekf-rio`` share the CFAR/RANSAC measurement; read-outs of one network branch share
+its pass), and each method steps its own back end. A method whose back end throws or diverges is stopped
+and recorded as failed with the error; the others go on. Nothing is evaluated or written here: the result
+(:class:`TraceRun`) holds trajectories, measurements, counters and timings; :mod:`unrio.runner.rundir`
+writes it and :mod:`unrio.eval` scores it.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import traceback
+from collections import Counter
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+from tqdm.auto import tqdm
+
+from unrio.datasets.registry import open_trace
+from unrio.datasets.sync import Synchronizer
+from unrio.datasets.trace import Trace
+from unrio.odometry.backend import Backend, make_backend
+from unrio.odometry.imu import imu_params
+from unrio.odometry.state import BackendCounters, EstimatedTrajectory, State
+from unrio.runner.config import RunConfig
+from unrio.runner.frontends import EstimatorCache, build_frontends
+from unrio.runner.methods import Method
+from unrio.velocity.measurement import Frame, FrontEnd, Measurement, Rejection, VelocityMeasurement
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class MeasurementLog:
+    """What a back end was fed, per frame: ``t_s (N,)``, ``v_radar (N, 3)`` m/s radar frame, ``cov (N, 3, 3)``
+    (m/s)², ``valid (N,)``, ``reason (N,)`` (why a frame had no measurement; '' while the method was stopped)."""
+
+    t_s: np.ndarray
+    v_radar: np.ndarray
+    cov: np.ndarray
+    valid: np.ndarray
+    reason: np.ndarray
+
+    @classmethod
+    def of(cls, t_s: np.ndarray, meas: list[Measurement | None]) -> MeasurementLog:
+        n = len(t_s)
+        v, c = np.full((n, 3), np.nan), np.full((n, 3, 3), np.nan)
+        ok = np.zeros(n, bool)
+        reason = np.array([""] * n, dtype=object)
+        for i, m in enumerate(meas[:n]):
+            if isinstance(m, VelocityMeasurement):
+                v[i], c[i], ok[i] = m.v_radar, m.cov, True
+            elif isinstance(m, Rejection):
+                reason[i] = m.reason[:120]
+            else:
+                reason[i] = "none"
+        return cls(np.asarray(t_s, float), v, c, ok, reason.astype(str))
+
+
+@dataclass
+class MethodRun:
+    """One method on one trace. Trajectories are radar poses (``trajectory``; body states × ``T_body_radar``,
+    world = the estimator's gravity-aligned start frame) and body poses (``trajectory_body``)."""
+
+    method: Method
+    status: Literal["ok", "failed"]
+    error: str | None
+    trajectory: EstimatedTrajectory | None
+    trajectory_body: EstimatedTrajectory | None
+    measurements: MeasurementLog
+    counters: BackendCounters | None
+    frontend_config: dict | None
+    backend_config: dict
+    timings: dict
+    failed_at_s: float | None = None
+    traceback: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    def summary(self, trace_name: str) -> dict:
+        """Status and counts (the evaluation-free part of ``metrics.json``)."""
+        ms = self.measurements
+        out = {"status": self.status, "error": self.error, "trace": trace_name, "method": self.method.name,
+               "n_frames": int(len(ms.t_s)), "n_states": 0 if self.trajectory is None else len(self.trajectory.t_s),
+               "n_measurements": int(ms.valid.sum()),
+               "rejections": dict(Counter(str(r) for r, o in zip(ms.reason, ms.valid, strict=True) if not o))}
+        if self.failed_at_s is not None:
+            out["failed_at_s"] = self.failed_at_s
+        out["backend_counters"] = None if self.counters is None else self.counters.to_dict()
+        return out
+
+
+@dataclass
+class TraceRun:
+    """Every method on one trace: ``t_s (N,)`` frame times, ``v_gt (N, 3)`` ground-truth radar velocity (NaN
+    where unknown), ``groundtruth`` radar poses (dataset world), ``methods`` by name."""
+
+    trace: Trace
+    name: str
+    config: RunConfig
+    t_s: np.ndarray
+    v_gt: np.ndarray
+    groundtruth: EstimatedTrajectory | None
+    methods: dict[str, MethodRun]
+    wall_s: float
+    created_utc: str
+
+
+@dataclass
+class _MethodState:
+    """Run state of one method during the pass."""
+
+    method: Method
+    frontend: FrontEnd | None = None
+    backend: Backend | None = None
+    backend_cfg: dict = field(default_factory=dict)
+    failed: str | None = None
+    failed_at: float | None = None
+    traceback: str | None = None
+    states: list[State] = field(default_factory=list)
+    meas: list[Measurement | None] = field(default_factory=list)
+    backend_s: list[float] = field(default_factory=list)
+
+    def fail(self, why: str, t_s: float | None = None, tb: str | None = None) -> None:
+        self.failed, self.failed_at, self.traceback = why, t_s, tb
+
+
+@dataclass
+class _FrontEndState:
+    """Run state of one distinct front-end instance: per-frame outputs, costs and error counts."""
+
+    fe: FrontEnd
+    out: list[Measurement] = field(default_factory=list)
+    cost_s: list[float] = field(default_factory=list)
+    errors: Counter[str] = field(default_factory=Counter)
+
+
+def default_imu_preset(trace: Trace) -> str:
+    """The estimator IMU preset for a trace: the simulator's, else by dataset kind."""
+    extra = trace.meta.extra or {}
+    sim = extra.get("sim") or {}
+    for name in (sim.get("imu_preset"), extra.get("imu_preset")):
+        if name:
+            return str(name)
+    return {"coloradar": "gx5", "rosbag": "rio-handheld"}.get(trace.meta.kind, "mti3")
+
+
+def trace_name(trace: Trace) -> str:
+    return str(trace.meta.name or Path(trace.path).name)
+
+
+def _backend_for(m: Method, trace: Trace, cfg: RunConfig) -> tuple[Backend, dict]:
+    """The method's back end for this trace: the configured ``pgo``/``ekf`` settings with the trace's IMU
+    preset, or a registered back end with its own defaults."""
+    params = imu_params(cfg.backends.imu_preset or default_imu_preset(trace))
+    builtin = {"pgo": cfg.backends.pgo, "ekf": cfg.backends.ekf}
+    own = builtin[m.backend].model_copy(update={"imu_preset": params.name}) if m.backend in builtin else None
+    be = make_backend(m.backend, own, trace.T_body_radar, params)
+    return be, {"kind": m.backend, m.backend: None if own is None else own.model_dump(mode="json"),
+                "imu": params.model_dump(mode="json")}
+
+
+def _stats_ms(xs: list[float]) -> dict:
+    if not xs:
+        return {"n": 0, "mean_ms": None, "median_ms": None, "p99_ms": None, "total_s": 0.0}
+    a = np.asarray(xs) * 1e3
+    return {"n": int(a.size), "mean_ms": float(a.mean()), "median_ms": float(np.median(a)),
+            "p99_ms": float(np.percentile(a, 99)), "total_s": float(a.sum() / 1e3)}
+
+
+def run_trace(trace: Trace | str | Path, config: RunConfig, *, progress: bool = True,
+              estimators: EstimatorCache | None = None) -> TraceRun:
+    """Run ``config.methods`` on ``trace`` in one pass over its frames.
+
+    ``trace``: a :class:`~unrio.datasets.trace.Trace` or a path (opened with ``open_trace``). ``estimators``:
+    a cache of network estimators to reuse across traces of the same radar. A failing method never raises
+    here; it is returned with ``status='failed'`` and the reason.
+    """
+    if not isinstance(trace, Trace):
+        trace = open_trace(trace)
+    cfg = config
+    if cfg.frontends.network.num_threads:
+        from unrio.velocity.network import set_torch_threads  # torch boundary
+
+        set_torch_threads(cfg.frontends.network.num_threads)
+    methods = cfg.resolved_methods()
+    name = trace_name(trace)
+    fes, fe_err = build_frontends(methods, trace, cfg, estimators)
+    ms: dict[str, _MethodState] = {}
+    for m in methods:
+        st = ms[m.name] = _MethodState(m, fes.get(m.name))
+        if m.name in fe_err:
+            st.fail(f"front end {m.frontend} unavailable: {fe_err[m.name]}")
+            continue
+        try:
+            st.backend, st.backend_cfg = _backend_for(m, trace, cfg)
+        except Exception as exc:  # noqa: BLE001 - recorded, the other methods go on
+            st.fail(f"{type(exc).__name__}: {exc}", tb=traceback.format_exc())
+    distinct: dict[int, _FrontEndState] = {}
+    for st in ms.values():
+        if st.frontend is not None:
+            distinct.setdefault(id(st.frontend), _FrontEndState(st.frontend))
+
+    sync = Synchronizer(trace, skip_invalid=cfg.runner.skip_invalid)
+    n_total = len(sync) if cfg.runner.max_frames is None else min(len(sync), cfg.runner.max_frames)
+    needs_iq = bool(trace.has_iq) and any(m.frontend != "gt" for m in methods)
+    t_rows: list[float] = []
+    gt_rows: list[dict | None] = []
+    io_s: list[float] = []
+    wall0 = time.perf_counter()
+    with tqdm(total=n_total, desc=name, unit="frame", disable=not progress, leave=True, dynamic_ncols=True) as bar:
+        for k, b in enumerate(sync):
+            if k >= n_total:
+                break
+            frame = Frame(trace, b)
+            t_rows.append(b.t_s)
+            gt_rows.append(b.gt)
+            alive = [st for st in ms.values() if not st.failed]
+            if needs_iq and any(st.method.frontend != "gt" for st in alive):
+                frame.iq()  # read + decode once, timed as I/O, before any front end's clock starts
+            live_fe = {id(st.frontend) for st in alive}
+            for key, fs in distinct.items():
+                if key not in live_fe:
+                    continue
+                try:
+                    o, cost = frame.timed_call(fs.fe)
+                except Exception as exc:  # noqa: BLE001 - one bad frame is a rejection, counted
+                    o, cost = Rejection(b.t_s, f"error:{type(exc).__name__}: {exc}", fs.fe.name), 0.0
+                    fs.errors[type(exc).__name__] += 1
+                if not (isinstance(o, Rejection) or (isinstance(o, VelocityMeasurement) and o.is_valid())):
+                    o = Rejection(b.t_s, f"invalid_measurement:{type(o).__name__}", fs.fe.name)
+                fs.out.append(o)
+                fs.cost_s.append(cost)
+            io_s.append(frame.io_s)
+            for st in alive:
+                _step(st, distinct[id(st.frontend)].out[-1], b, k, cfg)
+            bar.update(1)
+            if k % 20 == 0:
+                bad = [n for n, s in ms.items() if s.failed]
+                bar.set_postfix_str(f"{len(ms) - len(bad)}/{len(ms)} methods ok"
+                                    + (f" (failed: {', '.join(bad)})" if bad else ""), refresh=False)
+    wall_s = time.perf_counter() - wall0
+    for fs in distinct.values():
+        n_err = sum(fs.errors.values())
+        if n_err and n_err >= 0.5 * max(len(fs.cost_s), 1):
+            first = next((m.reason for m in fs.out if isinstance(m, Rejection) and m.reason.startswith("error:")), "")
+            for st in ms.values():
+                if st.frontend is fs.fe and not st.failed:
+                    st.fail(f"front end {fs.fe.name} raised on {n_err} of {len(fs.cost_s)} frames; first: {first[6:]}")
+
+    t_arr = np.asarray(t_rows, float)
+    v_gt = np.array([g["v_radar"] if g is not None else np.full(3, np.nan) for g in gt_rows], float).reshape(-1, 3)
+    gt_traj = _gt_trajectory(t_arr, gt_rows)
+    runs = {}
+    for st in ms.values():
+        fs = distinct.get(id(st.frontend)) if st.frontend is not None else None
+        runs[st.method.name] = _finish(st, fs, ms, trace, t_arr, io_s, wall_s, n_total)
+    return TraceRun(trace, name, cfg, t_arr, v_gt, gt_traj, runs, wall_s, datetime.now(UTC).strftime("%Y%m%d-%H%M%S"))
+
+
+def _step(st: _MethodState, m: Measurement, b, k: int, cfg: RunConfig) -> None:
+    """Feed one frame's measurement to one method's back end and keep the state if it is new and sane."""
+    st.meas.append(m)
+    t0 = time.perf_counter()
+    try:
+        state = st.backend.step(b.imu, m if isinstance(m, VelocityMeasurement) else None, b.t_s)
+    except Exception as exc:  # noqa: BLE001 - recorded as failed, the others go on
+        st.fail(f"{type(exc).__name__}: {exc}", b.t_s, traceback.format_exc())
+        return
+    st.backend_s.append(time.perf_counter() - t0)
+    if state is None or not np.isfinite(state.t_s):
+        return  # not initialised yet
+    if st.states and state.t_s <= st.states[-1].t_s:
+        return  # the back end refused this step and returned its last state
+    p = np.asarray(state.p_world_body, float)
+    if not (np.isfinite(p).all() and np.isfinite(state.R_world_body).all()):
+        st.fail(f"diverged: non-finite state at t={b.t_s:.3f} s", b.t_s)
+        return
+    if np.linalg.norm(p) > cfg.runner.divergence_m:
+        st.fail(f"diverged: |p| = {np.linalg.norm(p):.3g} m > {cfg.runner.divergence_m:g} m at t={b.t_s:.3f} s", b.t_s)
+        return
+    st.states.append(state)
+
+
+def _gt_trajectory(t_s: np.ndarray, gt_rows: list[dict | None]) -> EstimatedTrajectory | None:
+    idx = [i for i, g in enumerate(gt_rows) if g is not None and np.isfinite(g["p_world_radar"]).all()]
+    if not idx:
+        return None
+    p = np.array([gt_rows[i]["p_world_radar"] for i in idx], float)
+    q = Rotation.from_matrix(np.array([gt_rows[i]["R_world_radar"] for i in idx], float)).as_quat()
+    return EstimatedTrajectory(t_s[idx], p, np.roll(q, 1, axis=1), "radar")
+
+
+def _finish(st: _MethodState, fs: _FrontEndState | None, ms: dict[str, _MethodState], trace: Trace,
+            t_s: np.ndarray, io_s: list[float], wall_s: float, n_total: int) -> MethodRun:
+    traj = traj_body = None
+    if st.states:
+        traj_body = EstimatedTrajectory.from_states(st.states)
+        traj = traj_body.transformed(np.asarray(trace.T_body_radar, float))
+        traj.frame = "radar"
+    status, error = ("failed", st.failed) if st.failed else ("ok", None)
+    if status == "ok" and (traj is None or len(traj.t_s) < 2):
+        status, error = "failed", "back end produced fewer than 2 states"
+    fe_t = fs.cost_s if fs is not None else []
+    shared = [o.method.name for o in ms.values() if o is not st and o.frontend is not None and o.frontend is st.frontend]
+    timings = {
+        "frontend": {"name": st.frontend.name if st.frontend is not None else st.method.frontend, **_stats_ms(fe_t)},
+        "backend": {"name": st.method.backend, **_stats_ms(st.backend_s)},
+        "io": _stats_ms(io_s),
+        "total_per_frame": _stats_ms([a + b for a, b in zip(fe_t, st.backend_s, strict=False)]),
+        "frame_period_ms": None if trace.radar is None else 1e3 * trace.radar.frame_period_s,
+        "pass_wall_s": wall_s, "n_frames": n_total, "frontend_shared_with": shared,
+        "frontend_errors": dict(fs.errors) if fs is not None else {},
+    }
+    return MethodRun(st.method, status, error, traj, traj_body, MeasurementLog.of(t_s, st.meas),
+                     None if st.backend is None else st.backend.counters,
+                     None if st.frontend is None else st.frontend.describe(), st.backend_cfg, timings,
+                     st.failed_at, st.traceback)
+
+
+@dataclass
+class FrontEndRun:
+    """Front ends only over a trace: ``t_s (N,)``, ``v_gt (N, 3)``, one :class:`MeasurementLog` per method
+    whose front end could be built (``errors``: why the others could not)."""
+
+    name: str
+    t_s: np.ndarray
+    v_gt: np.ndarray
+    logs: dict[str, MeasurementLog]
+    errors: dict[str, str]
+
+
+def run_frontends(trace: Trace | str | Path, config: RunConfig, *, progress: bool = True,
+                  estimators: EstimatorCache | None = None) -> FrontEndRun:
+    """Run only the front ends of ``config.methods`` over ``trace`` (no back ends; e.g. to fit constants).
+    A frame on which a front end raises is a ``Rejection('error:…')`` row."""
+    if not isinstance(trace, Trace):
+        trace = open_trace(trace)
+    methods = config.resolved_methods()
+    fes, errs = build_frontends(methods, trace, config, estimators)
+    sync = Synchronizer(trace, skip_invalid=config.runner.skip_invalid)
+    n = len(sync) if config.runner.max_frames is None else min(len(sync), config.runner.max_frames)
+    name = trace_name(trace)
+    rows: dict[str, list[Measurement | None]] = {m: [] for m in fes}
+    t_rows: list[float] = []
+    v_gt: list[np.ndarray] = []
+    for k, b in enumerate(tqdm(sync, total=n, desc=f"front ends {name}", unit="frame", disable=not progress)):
+        if k >= n:
+            break
+        frame = Frame(trace, b)
+        t_rows.append(b.t_s)
+        v_gt.append(np.asarray(b.gt["v_radar"], float) if b.gt is not None else np.full(3, np.nan))
+        done: dict[int, Measurement] = {}
+        for m, fe in fes.items():
+            if id(fe) not in done:
+                try:
+                    done[id(fe)] = fe(frame)
+                except Exception as exc:  # noqa: BLE001 - a bad frame is a missing row
+                    done[id(fe)] = Rejection(b.t_s, f"error:{type(exc).__name__}: {exc}", fe.name)
+                o = done[id(fe)]
+                if isinstance(o, VelocityMeasurement) and not o.is_valid():
+                    done[id(fe)] = Rejection(b.t_s, "invalid_measurement", fe.name)
+            rows[m].append(done[id(fe)])
+    t_arr = np.asarray(t_rows, float)
+    logs = {m: MeasurementLog.of(t_arr, r) for m, r in rows.items()}
+    return FrontEndRun(name, t_arr, np.asarray(v_gt, float).reshape(-1, 3), logs, errs)
