@@ -261,8 +261,9 @@ class RosbagTrace(Trace):
             if not _is_ros1_file(self.path):
                 raise DatasetError(f"{self.path}: cannot open as a ROS1/ROS2 bag ({type(exc).__name__}: {exc})") \
                     from exc
-            conns, stream = self._scan_ros1(f"its index is missing or damaged ({exc})", wanted_types,
-                                            {radar_topic, imu_topic, trigger_topic} - {None})
+            why = (f"its index is missing or damaged ({exc})" if self.path.suffix == ".bag" else
+                   f"rosbags opens ROS1 bags only by their .bag suffix ({exc})")
+            conns, stream = self._scan_ros1(why, wanted_types, {radar_topic, imu_topic, trigger_topic} - {None})
         else:
             try:
                 conns = {c.topic: c.msgtype for c in reader.connections}
@@ -422,10 +423,16 @@ class RosbagTrace(Trace):
         self._count_skipped("bag_chunk_damaged", stats["bad_chunks"], self.path)
         self._count_skipped("bag_message_undecodable", stats["bad_messages"], self.path)
         self._count_skipped("bag_record_cut_off", int(stats["tail_bytes"] > 0), self.path)
-        self._note("warn", "bag", f"{self.path}: {why}; read the bag sequentially instead: {stats['chunks']} chunk(s), "
-                   f"{stats['messages']} message(s) recovered" + (f", {'; '.join(lost)}" if lost else ""),
-                   f"repair the file with `rosbag reindex {self.path.name}` (ROS1 tools) to read it through its index"
-                   if why.startswith("its index") else "the file is damaged: copy it again from its source")
+        if why.startswith("rosbags opens") and not lost:
+            hint, severity = "name the file *.bag", "info"
+        elif why.startswith("reading through its index"):
+            hint, severity = "the file is damaged: copy it again from its source", "warn"
+        else:
+            hint, severity = (f"repair the file with `rosbag reindex {self.path.name}` (ROS1 tools) to read it "
+                              f"through its index"), "warn"
+        self._note(severity, "bag", f"{self.path}: {why}; read the bag sequentially instead: {stats['chunks']} "
+                   f"chunk(s), {stats['messages']} message(s) recovered" + (f", {'; '.join(lost)}" if lost else ""),
+                   hint)
         return conns, stream
 
     @property
