@@ -1,6 +1,13 @@
 """Per-frame inference time of the learned front ends (batch 1, fp32 and bf16), front end included.
 
     .venv/bin/python benchmarks/bench_model.py [--repeat 30] [--threads 1] [--radar iq1m-indoor]
+    .venv/bin/python benchmarks/bench_model.py --feed [--batches 12] [--workers 0 1 2] [--preset cpu]
+
+``--feed``: what feeds the optimiser faster on this machine — frames simulated on the fly by the training
+stream (:class:`unrio.sim.stream.SimStream`, DataLoader with 0/1/2 worker processes) or frames read from a
+pre-generated pool of the same stream (:func:`unrio.model.data.stream_pool`, float16 memmap + augmentation).
+It prints frames/s of each source alone, the optimiser's own rate (stage-2 velocity steps on one batch held
+in memory), and the end-to-end steps/s of a training loop fed by each (measured in the same run).
 
 Times ``NetworkVelocityEstimator(...)(t, iq)`` end to end (IQ → TorchSpectrum cube → network →
 velocity + covariance, WLS for the Doppler branches) and its parts, and the CFAR/RANSAC baseline on the
@@ -28,8 +35,18 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--radar", default="iq1m-indoor")
     ap.add_argument("--random", action="store_true", help="random cpu-preset weights instead of the shipped ones")
+    ap.add_argument("--feed", action="store_true", help="stream vs pre-generated pool feed rates (see above)")
+    ap.add_argument("--batches", type=int, default=12, help="--feed: batches per measurement")
+    ap.add_argument("--batch", type=int, default=16, help="--feed: frames per batch")
+    ap.add_argument("--workers", type=int, nargs="*", default=[0, 1, 2], help="--feed: DataLoader worker counts")
+    ap.add_argument("--preset", default="cpu", help="--feed: model preset")
     args = ap.parse_args()
     import torch
+
+    if args.feed:
+        torch.set_num_threads(args.threads)
+        feed(args)
+        return
 
     torch.set_num_threads(args.threads)
     from unrio.radar.config import preset
@@ -74,6 +91,87 @@ def main() -> None:
     print("|---|---|---|---|---|---|")
     for name, dtype, med, p90 in rows:
         print(f"| {name} | {dtype} | {med:.1f} | {p90:.1f} | {100 * med / period_ms:.0f}% | {med / base:.2f} |")
+
+
+def feed(args) -> None:
+    import tempfile
+    import time
+
+    import torch
+
+    from unrio.model.augment import Augment
+    from unrio.model.config import load_model_config
+    from unrio.model.data import SpectrumDataset, collate, stream_pool
+    from unrio.model.network import UnrioNet
+    from unrio.model.training.recipes import load_train_config, objective, set_trainable
+    from unrio.sim.stream import StreamConfig, stream_for_model
+
+    mc = load_model_config(args.preset)
+    sc = StreamConfig()
+    nb, B = args.batches, args.batch
+    aug = Augment()
+    print(f"model preset {args.preset}, batch {B}, {nb} batches per measurement, torch threads {args.threads}, "
+          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs; stream presets {dict(sc.presets)}")
+    tmp = tempfile.mkdtemp()
+    t = time.perf_counter()
+    pool = stream_pool(sc, mc, nb * B, tmp, batch=B, progress=False)
+    gen_s = time.perf_counter() - t
+    ds = SpectrumDataset(pool, aug)
+    rows = [("pool generation (one process, once)", nb * B / gen_s)]
+
+    def rate(loader) -> tuple[float, list]:
+        t0, batches = time.perf_counter(), []
+        for b in loader:
+            batches.append(b)
+            if len(batches) == nb:
+                break
+        return nb * B / (time.perf_counter() - t0), batches
+
+    src = {}
+    for w in args.workers:
+        kw = {"num_workers": w, **({"prefetch_factor": 2} if w else {})}
+        st = stream_for_model(sc, mc.spectrum_config, mc.geometry, B, start=1000, augment=aug)
+        fps, _ = rate(torch.utils.data.DataLoader(st, batch_size=None, **kw))
+        rows.append((f"stream, on the fly, {w} worker(s)", fps))
+        src[f"stream w={w}"] = lambda kw=kw: torch.utils.data.DataLoader(
+            stream_for_model(sc, mc.spectrum_config, mc.geometry, B, start=2000, augment=aug), batch_size=None, **kw)
+    fps, _ = rate(torch.utils.data.DataLoader(ds, batch_size=B, shuffle=True, collate_fn=collate))
+    rows.append(("pool (float16 memmap + augmentation), 0 workers", fps))
+    src["pool w=0"] = lambda: torch.utils.data.DataLoader(ds, batch_size=B, shuffle=True, collate_fn=collate)
+
+    cfg = load_train_config(2, "velocity", preset=args.preset, direction_weight=1.0)
+    model = UnrioNet(mc)
+    params = set_trainable(model, 2, "velocity")
+    opt = torch.optim.AdamW(params, lr=1e-4)
+    loss_fn = objective(cfg, mc)
+
+    def step(b) -> None:
+        loss, _ = loss_fn(model(b, heads=("velocity",)), b)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+
+    one = next(iter(src["pool w=0"]()))
+    t0 = time.perf_counter()
+    for _ in range(nb):
+        step(one)
+    opt_rate = nb / (time.perf_counter() - t0)
+    print("| source | frames / s | × optimiser demand |")
+    print("|---|---|---|")
+    for name, f in rows:
+        print(f"| {name} | {f:.1f} | {f / (opt_rate * B):.2f} |")
+    print(f"\noptimiser alone: {opt_rate:.2f} steps/s = {opt_rate * B:.1f} frames/s demanded")
+    print("| training loop fed by | steps / s | × optimiser alone |")
+    print("|---|---|---|")
+    for name, make in src.items():
+        t0, n = time.perf_counter(), 0
+        for b in make():
+            step(b)
+            n += 1
+            if n == nb:
+                break
+        r = n / (time.perf_counter() - t0)
+        print(f"| {name} | {r:.2f} | {r / opt_rate:.2f} |")
 
 
 if __name__ == "__main__":

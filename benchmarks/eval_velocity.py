@@ -1,13 +1,16 @@
-"""Velocity accuracy and calibration of the learned front ends vs the CFAR/RANSAC baseline on held-out
-simulated test traces.
+"""Velocity accuracy and calibration of the learned front ends vs the CFAR/RANSAC baseline on HELD-OUT
+simulated scenes (the test split of every suite: scene seeds disjoint from every training split by
+construction, see ``unrio.sim.suites.scene_seed`` and ``unrio.sim.stream``).
 
-    .venv/bin/python benchmarks/eval_velocity.py --data data/sim --out runs/eval_velocity [--weights-dir DIR]
+    .venv/bin/python benchmarks/eval_velocity.py --data data/sim --out runs/eval_velocity [--weights-dir DIR] \
+        [--generate 2 --duration 10 --divider 4]
 
-For every test trace (``<data>/<suite>/test/*``) and method it runs the estimator on every frame with ground
-truth and reports per-axis RMSE (m/s) over the frames the method answered, the share answered, and for
-the methods with a covariance: the share of per-axis errors within 1σ / 2σ and the mean Gaussian NLL of the
-per-frame σ against a constant per-axis σ fitted on training data (stored in the checkpoint after stage 3).
-Prints markdown tables and writes ``<out>/eval_velocity.json``.
+For every test trace (``<data>/<suite>/test/*``; ``--generate N`` first simulates the missing ones, traces
+0…N−1 of the test split) and method it runs the estimator on every frame with ground truth and reports, per
+axis, RMSE and bias (mean error, m/s) over the frames the method answered, the share answered, and for the
+methods with a covariance: the share of errors within 1σ / 2σ and the mean Gaussian NLL of the per-frame σ
+against a constant per-axis σ fitted on training data (stored in the checkpoint after stage 3)
+(:func:`unrio.model.training.velocity_metrics`). Prints markdown tables and writes ``<out>/eval_velocity.json``.
 """
 
 from __future__ import annotations
@@ -108,6 +111,8 @@ def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int
 
 
 def summarise(results: list[dict]) -> dict:
+    from unrio.model.training import velocity_metrics
+
     table = {}
     for group, suites in GROUPS.items():
         rows = [r for r in results if any(f"/{s}/test/" in r["trace"] for s in suites)]
@@ -115,7 +120,7 @@ def summarise(results: list[dict]) -> dict:
             continue
         g = {"n_traces": len(rows), "n_frames": int(sum(r["n"] for r in rows)),
              "speed_rms": float(np.sqrt(np.mean(np.concatenate([np.sum(np.square(r["v_gt"]), 1) for r in rows])))),
-             "v_max": None, "methods": {}}
+             "methods": {}}
         for name in METHODS:
             have = [r for r in rows if name in r["methods"]]
             if not have:
@@ -125,14 +130,14 @@ def summarise(results: list[dict]) -> dict:
             gt = np.concatenate([np.asarray(r["v_gt"]) for r in have])
             ok = np.isfinite(v).all(1)
             e = v[ok] - gt[ok]
-            m = {"answered": float(ok.mean()), "rmse_xyz": np.sqrt(np.mean(e ** 2, 0)).tolist() if ok.any() else None}
-            if name != "cfar-ransac" and ok.any():
-                sig = np.sqrt(np.clip(np.diagonal(cov[ok], axis1=1, axis2=2), 1e-12, None))
-                z = np.abs(e) / sig
-                m.update(within_1sigma=float((z < 1).mean()), within_2sigma=float((z < 2).mean()),
-                         nll_per_frame=nll(e, sig))
+            m = {"answered": float(ok.mean())}
+            if ok.any():
+                sig = None
+                if name != "cfar-ransac":
+                    sig = np.sqrt(np.clip(np.diagonal(cov[ok], axis1=1, axis2=2), 1e-12, None))
+                m.update(velocity_metrics(e, sig))
                 const = have[0]["methods"][name]["constant_sigma"]
-                if const is not None:
+                if sig is not None and const is not None:
                     m["nll_constant"] = nll(e, np.asarray(const)[None, :])
             g["methods"][name] = m
         table[group] = g
@@ -140,18 +145,33 @@ def summarise(results: list[dict]) -> dict:
 
 
 def markdown(table: dict) -> str:
-    lines = ["| traces | frames | method | RMSE x | RMSE y | RMSE z | answered | ≤1σ | ≤2σ | NLL per-frame σ | NLL constant σ |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    def f(x, p=3):
+        return "–" if x is None else f"{x:.{p}f}"
+
+    lines = ["| suite (held-out test) | frames | method | RMSE x / y / z | bias x / y / z | ≤1σ x / y / z | "
+             "≤2σ x / y / z | NLL | NLL const σ | answered |", "|---|---|---|---|---|---|---|---|---|---|"]
     for group, g in table.items():
         for name, m in g["methods"].items():
-            r = m["rmse_xyz"] or [float("nan")] * 3
-
-            def f(x, p=3):
-                return "–" if x is None else f"{x:.{p}f}"
-            lines.append(f"| {group} | {g['n_frames']} | {name} | {r[0]:.3f} | {r[1]:.3f} | {r[2]:.3f} | "
-                         f"{m['answered'] * 100:.0f}% | {f(m.get('within_1sigma'), 2)} | {f(m.get('within_2sigma'), 2)} | "
-                         f"{f(m.get('nll_per_frame'), 2)} | {f(m.get('nll_constant'), 2)} |")
+            def axes(key, p=3, m=m):
+                return " / ".join(f(m.get(key.format(a)), p) for a in "xyz")
+            lines.append(f"| {group} | {g['n_frames']} | {name} | {axes('rmse_{}_mps')} | {axes('bias_{}_mps')} | "
+                         f"{axes('cov1_{}', 2)} | {axes('cov2_{}', 2)} | {f(m.get('nll'), 2)} | "
+                         f"{f(m.get('nll_constant'), 2)} | {m['answered'] * 100:.0f}% |")
     return "\n".join(lines)
+
+
+def generate_missing(data: Path, suites: list[str], n: int, duration_s: float, divider: int) -> None:
+    """Simulate test traces 0…n−1 of each suite that are not in ``data`` yet (held-out scene seeds)."""
+    from unrio.sim.suites import simulate_trace, trace_name
+
+    for s in suites:
+        for i in range(n):
+            if (data / s / "test" / trace_name(s, "test", i) / "_sim" / "sim.json").is_file():
+                continue
+            t0 = time.perf_counter()
+            simulate_trace(data, s, split="test", index=i, seed=0, duration_s=duration_s, radar_rate_divider=divider)
+            print(f"simulated {trace_name(s, 'test', i)} ({duration_s:.0f} s, every {divider}. frame): "
+                  f"{time.perf_counter() - t0:.0f} s", flush=True)
 
 
 def main() -> None:
@@ -164,11 +184,16 @@ def main() -> None:
     ap.add_argument("--stride", type=int, default=1, help="evaluate every k-th frame")
     ap.add_argument("--methods", nargs="*", default=list(METHODS), help=f"subset of {METHODS}")
     ap.add_argument("--fresh", action="store_true", help="ignore per-(trace, method) results kept in OUT/raw")
+    ap.add_argument("--generate", type=int, default=0, help="first simulate test traces 0…N−1 of each suite if missing")
+    ap.add_argument("--duration", type=float, default=10.0, help="with --generate: trace length (s)")
+    ap.add_argument("--divider", type=int, default=4, help="with --generate: keep every k-th radar frame")
     args = ap.parse_args()
     import torch
 
     torch.set_num_threads(args.threads)
     suites = args.suites or [s for ss in GROUPS.values() for s in ss]
+    if args.generate:
+        generate_missing(args.data, suites, args.generate, args.duration, args.divider)
     traces = sorted(p for s in suites for p in (args.data / s / "test").glob(f"{s}-test-*")
                     if (p / "_sim" / "sim.json").is_file())
     raw = args.out / "raw"

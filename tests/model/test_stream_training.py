@@ -61,3 +61,32 @@ def test_velocity_metrics_per_axis():
     assert m["bias_x_mps"] == pytest.approx(0.2) and m["bias_y_mps"] == pytest.approx(-0.2)
     assert m["rmse_x_mps"] == pytest.approx(math.sqrt(0.05))
     assert m["cov1_x"] == 0.5 and m["cov1_y"] == 1.0 and m["cov2_x"] == 1.0
+
+
+def test_tiny_model_trained_on_the_stream_beats_a_constant_predictor_on_held_out_scenes(tmp_path):
+    """~250 steps of the Doppler branch of a tiny model on frames of the stream's train split (pre-generated
+    once, 160 frames), judged on 48 frames of held-out val scenes: the WLS velocity of its Doppler image
+    beats the best constant velocity (the training mean) by ≥ 10 %."""
+    import numpy as np
+    import yaml
+
+    from unrio.model.config import load_model_config
+    from unrio.model.data import SpectrumDataset, collate, stream_pool
+    from unrio.model.training import evaluate
+
+    mc = load_model_config("tiny", name="tiny-stream", range_crop=64, d_model=32, head_hidden=32)
+    path = tmp_path / "tiny-stream.yaml"
+    path.write_text(yaml.safe_dump(json.loads(mc.model_dump_json())))
+    sc = StreamConfig(presets={"iq1m-indoor": 1.0}, max_scatterers=100, frames_per_scene=8, pedestrian_fraction=0.0,
+                      max_speed_vmax={"iq1m-indoor": 0.9}, yaw_rate_max_rps=0.3)
+    tr = stream_pool(sc, mc, 160, tmp_path / "c", progress=False)
+    va = stream_pool(sc.for_split("val"), mc, 48, tmp_path / "c", progress=False)
+    cfg = load_train_config(2, "doppler", preset=str(path), epochs=100, batch=8, max_steps=250, lr=3e-3,
+                            val_fraction=0.0, depth_weight=0.0)
+    res = train(cfg, tmp_path / "run", entries=tr, progress=False)  # no per-epoch validation: one at the end
+    held_out = torch.utils.data.DataLoader(SpectrumDataset(va), batch_size=16, collate_fn=collate)
+    val = evaluate(res.model, cfg, held_out, torch.device("cpu"))
+    v_val = np.concatenate([e.labels["v_radar"] for e in va])
+    v_mean = np.concatenate([e.labels["v_radar"] for e in tr]).mean(0)
+    constant = float(np.sqrt(((v_val - v_mean) ** 2).sum(1).mean()))
+    assert val["wls_rmse_mps"] < 0.9 * constant, (val["wls_rmse_mps"], constant)

@@ -11,7 +11,8 @@ hands them out (it takes one batch from each worker in turn). With DDP, rank ``r
 batches ``r, r + R, …``.
 
 A scene draws (all from generators seeded by its scene seed): a radar preset (``presets`` weights), a scene
-kind and layout, the simulator's physical parameters (:func:`draw_physics`), pedestrians (share
+kind and layout, the simulator's physical parameters (:func:`unrio.sim.radar.draw_physics`: the trace
+simulator's domain randomisation), pedestrians (share
 ``pedestrian_fraction``) and, per frame, a free pose (random heading and height) and a motion: static,
 forward/backward, lateral, diagonal, vertical or any 3-D direction, speed from 0 to ``max_speed_vmax ×
 v_max`` of the preset (half of the moving frames below v_max, half up to the maximum: aliasing up to that
@@ -50,7 +51,7 @@ from unrio.radar.config import preset as radar_preset
 from unrio.radar.iq import decode_iiqq
 from unrio.radar.spectrum import SpectrumConfig
 from unrio.sim.lidar import label_images
-from unrio.sim.radar import RadarSimConfig, RadarSimulator, radar_pose
+from unrio.sim.radar import RadarSimConfig, RadarSimulator, draw_physics, nominal_physics, radar_pose
 from unrio.sim.trajectory import constant_velocity_trajectory
 from unrio.sim.world import INDOOR_LAYOUTS, make_scene
 
@@ -90,20 +91,6 @@ def allowed_layouts(split: str, kind: str, held_out: tuple[str, ...]) -> tuple[s
     return base
 
 
-def draw_physics(rng: np.random.Generator, base: RadarSimConfig = RadarSimConfig()) -> RadarSimConfig:
-    """Domain randomisation of the forward model: receiver noise (×0.5 … ×6), link budget (×0.5 … ×2),
-    uncalibrated channel gain / phase errors, floor-bounce strength and antenna beam widths."""
-    return base.model_copy(update={
-        "noise_std_counts": base.noise_std_counts * float(np.exp(rng.uniform(math.log(0.5), math.log(6.0)))),
-        "amplitude_scale": base.amplitude_scale * float(np.exp(rng.uniform(-0.7, 0.7))),
-        "channel_gain_error_db": float(rng.uniform(0.1, 1.0)),
-        "channel_phase_error_deg": float(rng.uniform(1.0, 8.0)),
-        "multipath_gain": float(rng.uniform(0.05, 0.5)),
-        "az_half_power_deg": float(rng.uniform(45.0, 70.0)),
-        "el_half_power_deg": float(rng.uniform(20.0, 40.0)),
-    })
-
-
 _DEFAULT_KINDS = {"iq1m-indoor": ("indoor",), "iq1m-outdoor": ("outdoor", "indoor"), "iq1m-bike": ("outdoor",),
                   "coloradar": ("indoor", "outdoor")}
 _DEFAULT_SPEED = {"iq1m-indoor": 1.5, "iq1m-outdoor": 3.5, "iq1m-bike": 1.2, "coloradar": 3.5}
@@ -131,6 +118,7 @@ class StreamConfig(BaseModel):
     pedestrian_fraction: float = Field(0.3, ge=0, le=1)
     pedestrians: tuple[int, int] = (1, 3)
     ood_fraction: float = Field(0.0, ge=0, le=1)
+    #: draw each scene's physics (:func:`unrio.sim.radar.draw_physics`); False: the calibrated nominal values
     randomise_physics: bool = True
     radar_sim: RadarSimConfig = Field(default_factory=RadarSimConfig)
     #: cap on scatterers per frame (None: the simulator's); lower is faster and cruder
@@ -305,9 +293,10 @@ class SimStream(torch.utils.data.IterableDataset):
         layouts = allowed_layouts(cfg.split, kind, cfg.held_out_layouts)
         layout = layouts[int(rng.integers(len(layouts)))]
         scene = make_scene(kind, seed=s_seed, layout=layout if kind == "indoor" else None)
-        physics = draw_physics(rng, cfg.radar_sim) if cfg.randomise_physics else cfg.radar_sim
+        sim_cfg = cfg.radar_sim
         if cfg.max_scatterers is not None:
-            physics = physics.model_copy(update={"max_scatterers": cfg.max_scatterers})
+            sim_cfg = sim_cfg.model_copy(update={"max_scatterers": cfg.max_scatterers})
+        physics = draw_physics(rng, sim_cfg) if cfg.randomise_physics else nominal_physics(sim_cfg)
         frames = []
         for _ in range(cfg.frames_per_scene):
             x, y, heading = scene.start_pose(rng, cfg.clearance_m)
@@ -326,7 +315,7 @@ class SimStream(torch.utils.data.IterableDataset):
             look = np.array([[math.cos(f["yaw"]), math.sin(f["yaw"])] for f in frames])
             scene.add_pedestrians(rng, int(rng.integers(cfg.pedestrians[0], cfg.pedestrians[1] + 1)), anchors, look)
         traj0 = constant_velocity_trajectory(np.zeros(3), start=frames[0]["p"], yaw_rad=frames[0]["yaw"])
-        sim = RadarSimulator(radar, physics, scene, traj0, np.eye(4), seed=s_seed)
+        sim = RadarSimulator(radar, sim_cfg, scene, traj0, np.eye(4), seed=s_seed, physics=physics)
         entry = {"seed": s_seed, "preset": name, "radar": radar, "scene": scene, "sim": sim, "frames": frames,
                  "kind": kind, "layout": scene.layout}
         if len(self._scene_cache) > 4:
@@ -360,7 +349,7 @@ class SimStream(torch.utils.data.IterableDataset):
         traj = constant_velocity_trajectory(R0 @ fr["v_radar"], start=fr["p"], yaw_rad=fr["yaw"], duration_s=1.0,
                                             yaw_rate_rps=fr["yaw_rate"])
         sim: RadarSimulator = sc["sim"]
-        sim.traj = traj  # the simulator is per scene (fixed coupling, channel errors, noise bank); motion per frame
+        sim.traj = traj  # one simulator per scene (its receiver errors, noise bank, mirrors); a motion per frame
         t_mid = 0.5 * sim.active_time_s
         pose = radar_pose(traj, np.eye(4), np.array([t_mid]))
         raw, _ = sim.frame(t_mid, rng)

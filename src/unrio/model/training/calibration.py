@@ -71,8 +71,8 @@ def predict_velocity(model: UnrioNet, batch: dict, branch: str, wls_scale: dict 
     dop = (o["doppler"].float() * vmax[:, :, None]).double()
     weights = {"uniform": torch.zeros_like(dop)}
     if "depth_logvar" in o:
-        weights = {"depth": (o["depth_logvar"].float() + 2 * torch.log(batch["depth_max_m"].float())[:, None, None]
-                             ).double()}
+        weights["depth"] = ((o["depth_logvar"].float() + 2 * torch.log(batch["depth_max_m"].float())[:, None, None]
+                             ).double())
     if "doppler_logvar" in o:
         weights["doppler"] = (o["doppler_logvar"].float() + 2 * torch.log(vmax)[:, :, None]).double()
     out = {}
