@@ -88,8 +88,8 @@ class RadarSimConfig(BaseModel):
     occlusion: bool = True
     channel_gain_error_db: float = Field(0.9, ge=0, description="1σ fixed per-(tx, rx) gain error")
     channel_phase_error_deg: float = Field(7.0, ge=0, description="1σ fixed per-(tx, rx) phase error")
-    iq_gain_imbalance_db: float = Field(0.2, ge=0, description="1σ per-channel I/Q gain imbalance")
-    iq_phase_imbalance_deg: float = Field(2.0, ge=0, description="1σ per-channel I/Q phase imbalance")
+    iq_gain_imbalance_db: float = Field(0.05, ge=0, description="1σ per-channel I/Q gain imbalance")
+    iq_phase_imbalance_deg: float = Field(0.4, ge=0, description="1σ per-channel I/Q phase imbalance")
     phase_noise_deg: float = Field(1.0, ge=0, description="rms slow-time LO phase jitter seen at 10 m")
     randomize: bool = Field(True, description="draw each trace's physics around these values (draw_physics)")
 
@@ -123,7 +123,7 @@ PHYSICS_RANGES: dict[str, tuple[str, float, float]] = {
     "noise_floor_slope_db": ("abs", 1.2, 3.0),  # real: +1.9…2.5 dB
     "channel_gain_error_db": ("mul", 0.7, 1.3),  # real residual 0.87 dB
     "channel_phase_error_deg": ("mul", 0.7, 1.3),  # real residual 6.1°
-    "iq_gain_imbalance_db": ("mul", 0.25, 2.0),  # image rejection ≈ −25…−45 dBc
+    "iq_gain_imbalance_db": ("mul", 0.25, 2.0),  # image rejection ≈ −42…−60 dBc (real frame: ≤ −42 dB)
     "iq_phase_imbalance_deg": ("mul", 0.25, 1.5),
     "phase_noise_deg": ("mul", 0.3, 2.0),
     "reflection_scale": ("logmul", 0.6, 1.5),  # walls 5–12 % of the power

@@ -37,11 +37,19 @@ from unrio.radar.config import preset as radar_preset
 from unrio.resources import configs_dir
 from unrio.sim.imu import imu_preset, simulate_imu
 from unrio.sim.lidar import label_images
-from unrio.sim.radar import RadarSimConfig, RadarSimulator, radar_pose
+from unrio.sim.radar import (
+    PHYSICS_RANGES,
+    RadarSimConfig,
+    RadarSimulator,
+    SimPhysics,
+    draw_physics,
+    nominal_physics,
+    radar_pose,
+)
 from unrio.sim.trajectory import KINDS, Trajectory, make_trajectory
 from unrio.sim.world import Scene, make_scene
 
-GENERATOR_VERSION = "unrio-sim 1.0"
+GENERATOR_VERSION = "unrio-sim 2.0"
 SPLITS = ("train", "val", "test")
 #: scene seeds of split s lie in [offset, offset + 2^40): disjoint by construction
 _SPLIT_OFFSET = {"train": 0, "val": 1 << 40, "test": 2 << 40}
@@ -162,6 +170,15 @@ def _setup(cfg: SuiteConfig, split: str, index: int, seed: int, duration_s: floa
     return scene, traj, info
 
 
+def trace_physics(suite: str | SuiteConfig, *, split: str = "train", index: int = 0, seed: int = 0) -> SimPhysics:
+    """The physical parameters a trace uses: drawn from its own seed (:func:`unrio.sim.radar.draw_physics`)
+    when the suite's ``radar_sim.randomize`` is on, else the calibrated nominal values."""
+    cfg = load_suite(suite) if isinstance(suite, str) else suite
+    if not cfg.radar_sim.randomize:
+        return nominal_physics(cfg.radar_sim)
+    return draw_physics(np.random.default_rng([_h("physics", seed, cfg.name, split, index), 6]), cfg.radar_sim)
+
+
 def build_trace_world(suite: str | SuiteConfig, *, split: str = "train", index: int = 0, seed: int = 0,
                       duration_s: float | None = None) -> tuple[SuiteConfig, Scene, Trajectory, dict[str, Any]]:
     """The scene, trajectory and metadata a trace would use (for previews and tests), without writing."""
@@ -220,7 +237,8 @@ def simulate_trace(out_dir: str | Path, suite: str | SuiteConfig, *, split: str 
         n_raw = int(np.floor(dur / period + 1e-9))
         raw_idx = np.arange(0, n_raw, radar_rate_divider)
         ts = (raw_idx + 0.5) * period
-        sim = RadarSimulator(rc, cfg.radar_sim, scene, traj, T_br, seed=tseed)
+        physics = trace_physics(cfg, split=split, index=index, seed=seed)
+        sim = RadarSimulator(rc, cfg.radar_sim, scene, traj, T_br, seed=tseed, physics=physics)
         pose = radar_pose(traj, T_br, ts)
         v_radar = np.einsum("nji,nj->ni", pose.R, pose.v)
         C, T, R, S = rc.iq_shape
@@ -229,7 +247,7 @@ def simulate_trace(out_dir: str | Path, suite: str | SuiteConfig, *, split: str 
                  "doppler_resolution": rc.velocity_resolution_mps, "config": rc.model_dump(mode="json")}
         (path / "radar").mkdir(exist_ok=True)
         (path / "radar" / "radar.json").write_text(json.dumps(rjson, indent=2))
-        stats = {"n_scatterers": [], "n_dynamic": [], "clipped_fraction": []}
+        stats = {"n_scatterers": [], "n_dynamic": [], "n_ghosts": [], "n_through_wall": [], "clipped_fraction": []}
         with SensorWriter(path / "radar", {
                 "iq": ChannelSpec(type="i2", shape=(C, T, R, 2 * S), desc="DCA1000 IIQQ int16"),
                 "ts": ChannelSpec(type="f8", shape=(), desc="frame centre time, s"),
@@ -272,6 +290,10 @@ def simulate_trace(out_dir: str | Path, suite: str | SuiteConfig, *, split: str 
             "v_max_mps": rc.max_velocity_mps, "scene_scatterers": int(scene.scatterers.n),
             "mean_frame_scatterers": float(np.mean(stats["n_scatterers"])) if len(ts) else 0.0,
             "max_clipped_fraction": float(np.max(stats["clipped_fraction"], initial=0.0)),
+            "mean_frame_ghosts": float(np.mean(stats["n_ghosts"])) if len(ts) else 0.0,
+            "mean_frame_through_wall": float(np.mean(stats["n_through_wall"])) if len(ts) else 0.0,
+            "physics": physics.model_dump(mode="json"), "physics_randomized": bool(cfg.radar_sim.randomize),
+            "physics_ranges": {k: list(v) for k, v in PHYSICS_RANGES.items()},
             "trajectory_info": {k: v for k, v in traj.info.items() if isinstance(v, (int, float, bool, list, str))},
             "radar_sim": cfg.radar_sim.model_dump(mode="json"), "suite_config": cfg.model_dump(mode="json"),
         }

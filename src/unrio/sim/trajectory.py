@@ -11,9 +11,9 @@ C² (or smoother) primitives with analytic first and second derivatives:
 Frames (DESIGN.md): body FLU, world z-up. Angular velocity is returned in the BODY frame:
 ``ω_body = [φ̇ − ψ̇ sinθ,  θ̇ cosφ + ψ̇ cosθ sinφ,  −θ̇ sinφ + ψ̇ cosθ cosφ]`` for roll φ, pitch θ, yaw ψ.
 
-Kinds (:func:`make_trajectory`): ``forward`` (0.3–1.5 m/s, radar looks along travel), ``lateral`` (radar looks
-80–100° off travel: the body moves sideways), ``mixed`` (turns, forward and lateral segments), ``handheld``
-(walking with pitch/roll sway and vertical bob; always 3-D), ``fast`` (3–8 m/s). All start with a stationary
+Kinds (:func:`make_trajectory`): ``forward`` (0.3–1.8 m/s, radar looks along travel), ``lateral`` (radar looks
+80–100° off travel: the body moves sideways), ``mixed`` (0.3–1.8 m/s; turns, forward and lateral segments), ``handheld``
+(0.6–2.0 m/s, walking with pitch/roll sway and vertical bob; always 3-D), ``fast`` (3–8 m/s). All start with a stationary
 period (default 2 s) so an IMU can initialise.
 """
 
@@ -201,7 +201,7 @@ class Trajectory:
 
 
 # ---- planning ----------------------------------------------------------------------------------------
-_SPEED = {"forward": (0.3, 1.5), "lateral": (0.3, 1.2), "mixed": (0.3, 1.3), "handheld": (0.6, 1.5),
+_SPEED = {"forward": (0.3, 1.8), "lateral": (0.3, 1.2), "mixed": (0.3, 1.8), "handheld": (0.6, 2.0),
           "fast": (3.0, 8.0)}
 
 

@@ -202,8 +202,41 @@ def _indoor(rng: np.random.Generator, layout: str, extent_m: float | None) -> tu
                 cx, cy = rng.uniform(x0 + 1, x1 - 1), rng.uniform(y0 + 1, y1 - 1)
                 yaw = rng.uniform(-np.pi, np.pi)
             b.box((cx, cy, hz), (hx, hy, hz), yaw, "furniture", corners=int(rng.integers(0, 3)))
+    _neighbour_rooms(b, rng, rects, H)
     info = {"height_m": H, "rects": rects, "start": start}
     return b, rects, info
+
+
+def _neighbour_rooms(b: _Builder, rng: np.random.Generator, rects: list, H: float) -> None:
+    """The rooms behind the walls: per side of each walkable rectangle (probability 0.8) a parallel back wall
+    3.3–6 m beyond it and a little furniture in between. Walls pass part of the power, so the radar sees
+    them attenuated (through-wall returns) — they never intrude into the walkable area."""
+    def free_of_rects(c, h):
+        x0, x1, y0, y1 = c[0] - h[0], c[0] + h[0], c[1] - h[1], c[1] + h[1]
+        return all(x1 < rx0 - 0.3 or x0 > rx1 + 0.3 or y1 < ry0 - 0.3 or y0 > ry1 + 0.3
+                   for rx0, ry0, rx1, ry1 in rects)
+
+    for x0, y0, x1, y1 in rects:
+        for side in ("S", "N", "W", "E"):
+            if rng.random() > 0.8:
+                continue
+            depth = rng.uniform(3.3, 6.0)
+            if side in ("S", "N"):
+                fixed = y0 - depth if side == "S" else y1 + depth
+                c, h = ((x0 + x1) / 2, fixed, H / 2), ((x1 - x0) / 2 + 1.0, 0.06, H / 2)
+                mid = (fixed + (y0 if side == "S" else y1)) / 2
+                boxes = [(rng.uniform(x0 + 0.5, x1 - 0.5), mid + rng.uniform(-1.0, 1.0)) for _ in range(int(rng.integers(1, 4)))]
+            else:
+                fixed = x0 - depth if side == "W" else x1 + depth
+                c, h = (fixed, (y0 + y1) / 2, H / 2), (0.06, (y1 - y0) / 2 + 1.0, H / 2)
+                mid = (fixed + (x0 if side == "W" else x1)) / 2
+                boxes = [(mid + rng.uniform(-1.0, 1.0), rng.uniform(y0 + 0.5, y1 - 0.5)) for _ in range(int(rng.integers(1, 4)))]
+            if free_of_rects(c, h):
+                b.box(c, h, 0.0, "wall")
+            for bx, by in boxes:
+                hb = (rng.uniform(0.2, 0.7), rng.uniform(0.2, 0.5), rng.uniform(0.3, 0.9))
+                if free_of_rects((bx, by), hb):
+                    b.box((bx, by, hb[2]), hb, rng.uniform(-np.pi, np.pi), "furniture", corners=int(rng.integers(0, 2)))
 
 
 def _outdoor(rng: np.random.Generator, extent_m: float | None) -> tuple[_Builder, list, dict]:
