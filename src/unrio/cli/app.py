@@ -14,7 +14,8 @@ app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Radar-inertial odometry from raw mmWave radar I/Q.")
 
 #: sub-command modules, in the order they appear in --help
-COMMAND_MODULES = ("demo", "simulate", "spectrum", "train", "run", "config", "evaluate", "ablate", "bench")
+COMMAND_MODULES = ("demo", "simulate", "spectrum", "train", "run", "config", "evaluate", "ablate", "bench",
+                   "calibrate", "doctor")
 
 
 def _dist_version(name: str) -> str:

@@ -61,6 +61,8 @@ class CalibrationResult:
     cost_curve: tuple[np.ndarray, np.ndarray]
     source: str = ""
     notes: list[str] = field(default_factory=list)
+    t_s: np.ndarray | None = None  #: radar times of the frames used (radar clock)
+    v_radar_imu: np.ndarray | None = None  #: (N, 3) the IMU-propagated radar velocity the fit predicts there
 
     @property
     def T_body_radar(self) -> np.ndarray:
@@ -310,10 +312,13 @@ def calibrate(t_radar_s: np.ndarray, v_radar: np.ndarray, imu: ImuSamples, *,
         rot_sigma = float("nan")
     off_sigma = float(np.sqrt(2.0 * chi2_per / curv)) if np.isfinite(curv) and curv > 0 else float("nan")
     rms = float(np.sqrt(np.mean(np.sum(r**2, axis=1))))
+    R_w = sds[0].at(t + d_hat)[0]
+    v_pred = v - np.einsum("ji,nkj,nk->ni", R, R_w, r)  # v_r − Rᵀ R_wbᵀ r
     return CalibrationResult(time_offset_s=d_hat, R_body_radar=R, p_body_radar=p, acc_bias=ba, gravity_world=g,
                              gyro_bias=bg + dbg, lever_arm_estimated=est_p, n_measurements=int(t.shape[0]),
                              n_windows=int(win.max()) + 1, residual_rms_mps=rms, rotation_sigma_deg=rot_sigma,
-                             time_offset_sigma_s=off_sigma, cost_curve=(grid, costs), source=source, notes=notes)
+                             time_offset_sigma_s=off_sigma, cost_curve=(grid, costs), source=source, notes=notes,
+                             t_s=t, v_radar_imu=v_pred)
 
 
 # ---- from a trace -------------------------------------------------------------------------------------

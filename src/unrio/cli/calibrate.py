@@ -1,0 +1,102 @@
+"""``unrio calibrate``: radar–IMU time offset and radar→IMU extrinsic from a trace with motion.
+
+Library API: :func:`unrio.odometry.calibration.calibrate_trace` and :func:`write_calibration_yaml`; this
+command opens the trace, calls them, prints the fit and writes the YAML that ``unrio run --calib`` and the
+DCA1000 reader accept.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+
+def open_user_trace(path: Path, *, kind: str | None = None, calib: Path | None = None, imu: Path | None = None,
+                    board: str | None = None, radar_cfg: Path | None = None):
+    """Open a trace for the CLI: DCA1000 capture folders take ``imu``/``board``/``radar_cfg``/``calib``; other
+    kinds go through :func:`unrio.datasets.registry.open_trace` (``calib`` as the reader's calibration), and a
+    ``time_offset_s`` in the calibration YAML is applied with :class:`TimeShiftedTrace`."""
+    from unrio.datasets.dca1000 import Dca1000Trace, looks_like_capture
+    from unrio.datasets.registry import guess_kind, open_trace
+    from unrio.errors import ConfigError
+    from unrio.odometry.calibration import TimeShiftedTrace, read_time_offset
+
+    k = (kind or "").lower() or None
+    if k == "dca1000" or (k is None and guess_kind(path) in (None, "dca1000") and looks_like_capture(path)):
+        return Dca1000Trace(path, config=radar_cfg, board=board, imu=imu, calib=calib)
+    if imu is not None or board is not None or radar_cfg is not None:
+        raise ConfigError(f"{path}: --imu/--board/--radar-cfg apply to DCA1000 capture folders only")
+    kw = {}
+    if calib is not None:
+        kk = (k or guess_kind(path) or "").lower()
+        kw = {"calib_dir": calib} if kk == "coloradar" else {"calib_yaml": calib}
+    tr = open_trace(path, kind=k, **kw)
+    if calib is not None and calib.is_file() and calib.suffix in (".yaml", ".yml"):
+        off = read_time_offset(calib)
+        if off:
+            tr = TimeShiftedTrace(tr, off)
+    return tr
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("calibrate")
+    def calibrate_cmd(
+        trace: Path = typer.Argument(..., help="Trace: DCA1000 capture folder, simulated/IQ1M folder, ROS bag, …"),
+        out: Path = typer.Option(None, "--out", "-o", help="Calibration YAML to write (default: "
+                                 "<folder>/calibration.yaml, or <bag>.calibration.yaml)."),
+        source: str = typer.Option("pc", "--source", help="Radar velocity: pc (CFAR/RANSAC) or gt (ground truth)."),
+        max_offset: float = typer.Option(0.2, "--max-offset", help="Search the time offset over ±this (s)."),
+        window: float = typer.Option(5.0, "--window", help="Window length (s) of the batch fit."),
+        lever_arm: str = typer.Option("auto", "--lever-arm", help="auto | on | off: estimate the lever arm."),
+        max_frames: int = typer.Option(None, "--max-frames", help="Use the first N frames."),
+        kind: str = typer.Option(None, "--kind", help="Dataset kind (roverd | coloradar | rosbag | dca1000)."),
+        calib: Path = typer.Option(None, "--calib", help="Prior calibration (YAML / ColoRadar calib/)."),
+        imu: Path = typer.Option(None, "--imu", help="DCA1000: IMU CSV (t, ax, ay, az, gx, gy, gz) or ROS bag."),
+        board: str = typer.Option(None, "--board", help="DCA1000: board layout (unrio.radar.boards)."),
+        radar_cfg: Path = typer.Option(None, "--radar-cfg", help="DCA1000: SDK .cfg or Studio *_LogFile.txt."),
+        plot: Path = typer.Option(None, "--plot", help="Write the cost-vs-offset curve as a PNG."),
+        progress: bool = typer.Option(True, "--progress/--no-progress"),
+    ) -> None:
+        """Estimate the radar–IMU time offset and rotation (and lever arm) of TRACE; write a calibration YAML."""
+        import numpy as np
+        from scipy.spatial.transform import Rotation
+
+        from unrio.errors import ConfigError
+        from unrio.odometry.calibration import calibrate_trace, write_calibration_yaml
+
+        if lever_arm not in ("auto", "on", "off"):
+            raise ConfigError(f"--lever-arm: expected auto, on or off, found {lever_arm!r}")
+        tr = open_user_trace(trace, kind=kind, calib=calib, imu=imu, board=board, radar_cfg=radar_cfg)
+        res = calibrate_trace(tr, source=source, max_frames=max_frames, progress=progress, max_offset_s=max_offset,
+                              window_s=window, estimate_lever_arm=None if lever_arm == "auto" else lever_arm == "on")
+        rpy = Rotation.from_matrix(res.R_body_radar).as_euler("xyz", degrees=True)
+        d = np.degrees(Rotation.from_matrix(np.asarray(tr.T_body_radar)[:3, :3].T @ res.R_body_radar).magnitude())
+        typer.echo(f"{tr}: {res.n_measurements} radar velocities ({source}), {res.n_windows} windows, residual "
+                   f"{res.residual_rms_mps:.3f} m/s")
+        typer.echo(f"  time offset t_imu − t_radar = {res.time_offset_s * 1e3:+.2f} ms (σ {res.time_offset_sigma_s * 1e3:.2f} ms)")
+        typer.echo(f"  R_body_radar rpy = ({rpy[0]:+.2f}, {rpy[1]:+.2f}, {rpy[2]:+.2f})° (σ {res.rotation_sigma_deg:.2f}°), "
+                   f"{d:.2f}° from the trace's extrinsic")
+        typer.echo(f"  p_body_radar = {np.round(res.p_body_radar, 3).tolist()} m "
+                   f"({'estimated' if res.lever_arm_estimated else 'held at the prior'})")
+        for n in res.notes:
+            typer.secho(f"  note: {n}", fg=typer.colors.YELLOW)
+        if out is None:
+            p = Path(tr.path)
+            out = p / "calibration.yaml" if p.is_dir() else p.with_suffix(".calibration.yaml")
+        write_calibration_yaml(out, res, tr)
+        typer.echo(f"wrote {out}  (use: unrio run {trace} --calib {out})")
+        if plot is not None:
+            import matplotlib
+
+            matplotlib.use("Agg")
+            import matplotlib.pyplot as plt
+
+            fig, ax = plt.subplots(figsize=(5, 3))
+            ax.plot(res.cost_curve[0] * 1e3, res.cost_curve[1], lw=1.5)
+            ax.axvline(res.time_offset_s * 1e3, color="k", ls="--", lw=1)
+            ax.set_xlabel("time offset t_imu − t_radar (ms)")
+            ax.set_ylabel("weighted residual cost")
+            fig.tight_layout()
+            fig.savefig(plot, dpi=120)
+            typer.echo(f"wrote {plot}")
