@@ -20,13 +20,19 @@ FIELDS = ("acc_noise_density", "gyro_noise_density", "acc_bias_random_walk", "gy
           "acc_bias_initial_sigma", "gyro_bias_initial_sigma")
 
 
-@pytest.mark.parametrize("name", ["mti3", "gx5"])
-def test_presets_match_the_simulator(name):
-    sim_imu = pytest.importorskip("unrio.sim.imu")
-    sim = sim_imu.IMU_PRESETS[name]
-    ours = imu_params(name)
+@pytest.mark.parametrize("name", ["mti3", "gx5", "adis16448", "rio-handheld"])
+def test_presets_come_from_the_one_floor_table(name):
+    """Simulator and estimators read the same IMU_NOISE entry: a simulated trace is estimated with the noise
+    it was generated with (and the datasheet numbers are pinned here once)."""
+    from unrio.constants import IMU_NOISE
+    from unrio.sim.imu import IMU_PRESETS
+
+    ours, sim, floor = imu_params(name), IMU_PRESETS[name], IMU_NOISE[name]
     for f in FIELDS:
-        assert getattr(ours, f) == pytest.approx(getattr(sim, f), rel=1e-12), f
+        assert getattr(ours, f) == getattr(sim, f) == getattr(floor, f), f
+    if name == "mti3":  # Xsens MTi 1-series: 0.007 °/s/√Hz, 120 µg/√Hz
+        assert ours.gyro_noise_density == pytest.approx(np.deg2rad(0.007))
+        assert ours.acc_noise_density == pytest.approx(120 * 9.80665e-6)
 
 
 def test_unknown_preset_raises():

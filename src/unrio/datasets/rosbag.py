@@ -240,8 +240,8 @@ class RosbagTrace(Trace):
                  calib_radar_frame: str = "reve"):
         try:
             from rosbags.highlevel import AnyReader
-        except ImportError as exc:  # pragma: no cover - rosbags is a runtime dependency
-            raise DatasetError("reading ROS bags needs the 'rosbags' package: pip install rosbags") from exc
+        except ImportError as exc:  # pragma: no cover - rosbags is the optional [rosbag] extra
+            raise DatasetError("reading ROS bags needs the optional 'rosbags' package: pip install 'unrio[rosbag]'") from exc
 
         self.path = Path(bag_path)
         if not self.path.exists():

@@ -9,15 +9,15 @@ This module imports neither gtsam nor the simulator; :func:`preintegration_param
 
 from __future__ import annotations
 
+from dataclasses import asdict
+
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from unrio.constants import GRAVITY_MPS2
+from unrio.constants import GRAVITY_MPS2, IMU_NOISE
 from unrio.errors import ConfigError, EstimationError
 from unrio.types import ImuSamples
 
-_DEG = np.pi / 180.0
-_UG = 9.80665e-6  # 1 µg in m/s²
 
 
 class ImuParams(BaseModel):
@@ -35,28 +35,9 @@ class ImuParams(BaseModel):
     gyro_bias_initial_sigma: float = Field(3.5e-3, gt=0, description="rad/s")
 
 
-#: Estimator presets. ``mti3`` and ``gx5`` carry the same numbers as the simulator's ``IMU_PRESETS``
-#: (``unrio.sim.imu``; equality is pinned by ``tests/odometry/test_imu.py``): MTi-3 gyro noise 0.007 °/s/√Hz,
-#: accelerometer 120 µg/√Hz; 3DM-GX5 0.005 °/s/√Hz and 100 µg/√Hz; bias random walks as in the simulator.
-#: ``adis16448`` (the real ROS bag's IMU) uses the widely published Kalibr-style values for that part:
-#: gyro 1.6968e-4 rad/s/√Hz, acc 2.0e-3 m/s²/√Hz, random walks 1.9393e-5 rad/s²/√Hz and 3.0e-3 m/s³/√Hz.
-IMU_PARAMS: dict[str, ImuParams] = {
-    "mti3": ImuParams(name="mti3", acc_noise_density=120 * _UG, gyro_noise_density=0.007 * _DEG,
-                      acc_bias_random_walk=4e-4, gyro_bias_random_walk=3e-5,
-                      acc_bias_initial_sigma=0.05, gyro_bias_initial_sigma=0.2 * _DEG),
-    "gx5": ImuParams(name="gx5", acc_noise_density=100 * _UG, gyro_noise_density=0.005 * _DEG,
-                     acc_bias_random_walk=2.5e-4, gyro_bias_random_walk=2e-5,
-                     acc_bias_initial_sigma=0.02, gyro_bias_initial_sigma=0.08 * _DEG),
-    "adis16448": ImuParams(name="adis16448", acc_noise_density=2.0e-3, gyro_noise_density=1.6968e-4,
-                           acc_bias_random_walk=3.0e-3, gyro_bias_random_walk=1.9393e-5,
-                           acc_bias_initial_sigma=0.1, gyro_bias_initial_sigma=0.01),
-    # EKF-RIO's noise for its real handheld data (acc 0.03 m/s²/√Hz, gyro 0.2 °/s/√Hz): an order of magnitude
-    # above datasheet densities, absorbing vibration, timing and scale errors. The datasheet ``adis16448``
-    # values are overconfident on the real RIO bag (EKF-RIO diverges), so ROS-bag traces default to this.
-    "rio-handheld": ImuParams(name="rio-handheld", acc_noise_density=0.03, gyro_noise_density=0.2 * _DEG,
-                              acc_bias_random_walk=1e-3, gyro_bias_random_walk=1e-4 * _DEG,
-                              acc_bias_initial_sigma=0.02, gyro_bias_initial_sigma=0.01),
-}
+#: Estimator presets: every IMU of :data:`unrio.constants.IMU_NOISE` (the simulator's ``mti3``/``gx5`` are the
+#: same entries, so a simulated trace is estimated with the noise it was generated with).
+IMU_PARAMS: dict[str, ImuParams] = {name: ImuParams(name=name, **asdict(d)) for name, d in IMU_NOISE.items()}
 
 
 def imu_params(name: str) -> ImuParams:

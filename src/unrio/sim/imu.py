@@ -10,16 +10,16 @@ Timestamp jitter: the sample is taken on the nominal grid; the reported time get
 
 from __future__ import annotations
 
+from dataclasses import asdict
+
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from unrio.constants import GRAVITY_MPS2
+from unrio.constants import GRAVITY_MPS2, IMU_NOISE
 from unrio.errors import ConfigError
 from unrio.sim.trajectory import Trajectory
 from unrio.types import ImuSamples
 
-_DEG = np.pi / 180.0
-_UG = 9.80665e-6  # 1 µg in m/s²
 
 
 class ImuNoise(BaseModel):
@@ -36,17 +36,9 @@ class ImuNoise(BaseModel):
     gyro_bias_initial_sigma: float = Field(0.0, ge=0, description="rad/s")
 
 
-#: Datasheet-class presets. MTi-3 (Xsens MTi 1-series datasheet): gyro noise 0.007 °/s/√Hz, accelerometer
-#: noise 120 µg/√Hz, gyro in-run bias stability 10 °/h; 3DM-GX5-25 (MicroStrain datasheet): gyro noise
-#: 0.005 °/s/√Hz, accelerometer 100 µg/√Hz, gyro bias instability 8 °/h. Bias random walks are the usual
-#: order-of-magnitude VIO tuning for such parts; initial biases are typical turn-on residuals.
+#: Simulator presets: every IMU of :data:`unrio.constants.IMU_NOISE` plus ``none`` (noise-free).
 IMU_PRESETS: dict[str, ImuNoise] = {
-    "mti3": ImuNoise(name="mti3", acc_noise_density=120 * _UG, gyro_noise_density=0.007 * _DEG,
-                     acc_bias_random_walk=4e-4, gyro_bias_random_walk=3e-5,
-                     acc_bias_initial_sigma=0.05, gyro_bias_initial_sigma=0.2 * _DEG),
-    "gx5": ImuNoise(name="gx5", acc_noise_density=100 * _UG, gyro_noise_density=0.005 * _DEG,
-                    acc_bias_random_walk=2.5e-4, gyro_bias_random_walk=2e-5,
-                    acc_bias_initial_sigma=0.02, gyro_bias_initial_sigma=0.08 * _DEG),
+    **{name: ImuNoise(name=name, **asdict(d)) for name, d in IMU_NOISE.items()},
     "none": ImuNoise(name="none"),
 }
 

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Reproduces the shipped weights in src/unrio/weights/ (see README.md there for data, times and results).
-# Run from the repository root after generating the data with src/unrio/weights/gen_model_data.py (plan in README.md).
+# Run from the repository root after generating the data with experiments/gen_model_data.py (plan in
+# src/unrio/weights/README.md).
 set -euo pipefail
 PY=${PY:-.venv/bin/python}
 UNRIO=${UNRIO:-.venv/bin/unrio}

@@ -1,7 +1,9 @@
-"""Simulated data for the shipped model weights (see src/unrio/weights/README.md). Run from the repo root.
+"""Simulated data for the shipped model weights (see src/unrio/weights/README.md).
 
-Runs the plan trace by trace; several copies may run at once: a trace is claimed by creating
-``<out>/.claims/<suite>-<split>-<index>`` atomically and skipped when its ``_sim/sim.json`` exists.
+Usage (from anywhere): ``python experiments/gen_model_data.py [--out DIR] [--reverse] [--first SUITE:SPLIT]``;
+``--out`` defaults to ``data/sim`` under the repository root. Runs the plan trace by trace; several copies may
+run at once: a trace is claimed by creating ``<out>/.claims/<suite>-<split>-<index>`` atomically and skipped
+when its ``_sim/sim.json`` exists.
 """
 import os
 import sys
@@ -10,7 +12,8 @@ from pathlib import Path
 
 from unrio.sim.suites import simulate_trace, trace_name
 
-OUT = Path("/work/main/data/sim")
+REPO = Path(__file__).resolve().parents[1]
+OUT = Path(sys.argv[sys.argv.index("--out") + 1]) if "--out" in sys.argv else REPO / "data" / "sim"
 PLAN = [
     # (suite, split, n_traces, duration_s, radar_rate_divider)
     *[(s, "train", 8, 24.0, 4) for s in ("indoor-forward", "indoor-lateral", "indoor-mixed", "indoor-dynamic",
