@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 from unrio_dataset_fixtures import write_ros1_bag
 
+pytest.importorskip("rosbags", reason="ROS-bag reading is the optional [rosbag] extra (pip install 'unrio[rosbag]')")
+
 from unrio.datasets.rosbag import RosbagTrace, read_calib_yaml
 from unrio.errors import DatasetError
 
