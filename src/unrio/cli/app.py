@@ -9,6 +9,7 @@ from importlib.metadata import PackageNotFoundError, version
 import typer
 
 import unrio
+from unrio.errors import UnrioError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Radar-inertial odometry from raw mmWave radar I/Q.")
@@ -50,8 +51,6 @@ for _name in COMMAND_MODULES:
 
 
 def main() -> None:
-    from unrio.errors import UnrioError
-
     try:
         app()
     except UnrioError as exc:  # user-facing errors: message, no traceback

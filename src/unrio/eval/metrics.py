@@ -29,6 +29,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Literal
 
 import numpy as np
+from scipy.stats import norm
 
 from unrio.errors import EstimationError
 from unrio.odometry.state import EstimatedTrajectory
@@ -297,8 +298,6 @@ def reliability_curve(err: np.ndarray, sigma: np.ndarray,
                       levels: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Calibration data: for each nominal two-sided confidence level ``p``, the observed share of
     ``|err| ≤ z_p σ`` (pooled over all entries). ``err``, ``sigma`` same shape. Returns ``(levels, observed)``."""
-    from scipy.stats import norm
-
     levels = np.linspace(0.05, 0.95, 19) if levels is None else np.asarray(levels, dtype=float)
     err, sigma = np.asarray(err, dtype=float).ravel(), np.asarray(sigma, dtype=float).ravel()
     ok = np.isfinite(err) & np.isfinite(sigma) & (sigma > 0)
