@@ -168,6 +168,16 @@ def test_nan_in_ground_truth_rotation_fails_at_open(iq1m_trace):
         RoverdTrace(iq1m_trace)
 
 
+@pytest.mark.parametrize("value", ["abc", [[1, 2]], [[float("nan")] * 4] * 4, (2 * np.eye(4)).tolist()])
+def test_bad_extrinsic_in_sim_json_names_the_field(sim_trace, value):
+    p = sim_trace / "_sim" / "sim.json"
+    meta = json.loads(p.read_text())
+    meta["T_body_radar"] = value
+    p.write_text(json.dumps(meta))
+    with pytest.raises(DatasetError, match=r"sim\.json: field 'T_body_radar'"):
+        RoverdTrace(sim_trace)
+
+
 def _faults(root: Path):
     for p in sorted(root.rglob("*")):
         if p.is_file():

@@ -50,6 +50,21 @@ IQ1M_T_BODY_RADAR = np.array([[1.0, 0, 0, 0.006], [0, 1.0, 0, 0.0], [0, 0, 1.0, 
 IQ1M_T_RADAR_LIDAR = np.array([[-1.0, 0, 0, 0], [0, -1.0, 0, 0], [0, 0, 1.0, 0], [0, 0, 0, 1.0]])
 
 
+def _transform(value: object, where: object, field: str) -> np.ndarray:
+    """A 4×4 rigid transform from user data, or :class:`DatasetError` naming ``where`` and ``field``."""
+    try:
+        T = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise DatasetError(f"{where}: field '{field}': expected a 4×4 matrix of numbers, found {value!r:.80}") from exc
+    if T.shape != (4, 4) or not np.isfinite(T).all():
+        raise DatasetError(f"{where}: field '{field}': expected a finite 4×4 matrix, found shape {T.shape}"
+                           + ("" if T.shape != (4, 4) else " with NaN/inf"))
+    R = T[:3, :3]
+    if np.abs(R.T @ R - np.eye(3)).max() > 1e-4 or abs(np.linalg.det(R) - 1) > 1e-4:
+        raise DatasetError(f"{where}: field '{field}': the rotation block is not a rotation (RᵀR ≠ I or det ≠ 1)")
+    return T
+
+
 class RoverdTrace(Trace):
     """A roverd trace folder: real IQ1M or a simulated trace (same layout; see the common brief / DESIGN.md).
 
@@ -143,18 +158,17 @@ class RoverdTrace(Trace):
         sim_json = self.path / "_sim" / "sim.json"
         self.sim_info = read_json_object(sim_json, "simulator metadata") if sim_json.is_file() else None
         if T_body_radar is not None:
-            self.T_body_radar, ext_src = np.asarray(T_body_radar, dtype=np.float64), "argument"
+            self.T_body_radar, ext_src = _transform(T_body_radar, "argument", "T_body_radar"), "argument"
         elif self.sim_info is not None and "T_body_radar" in self.sim_info:
-            self.T_body_radar, ext_src = np.asarray(self.sim_info["T_body_radar"], dtype=np.float64), str(sim_json)
+            self.T_body_radar = _transform(self.sim_info["T_body_radar"], sim_json, "T_body_radar")
+            ext_src = str(sim_json)
         else:
             self.T_body_radar, ext_src = IQ1M_T_BODY_RADAR.copy(), "IQ1M URDF default (lever arm uncertain)"
-        if self.T_body_radar.shape != (4, 4):
-            raise DatasetError(f"{ext_src}: field 'T_body_radar': expected 4×4, found {self.T_body_radar.shape}")
         has_lidar = (self.path / "lidar" / META).is_file()
         if T_radar_lidar is not None:
-            self.T_radar_lidar = np.asarray(T_radar_lidar, dtype=np.float64)
+            self.T_radar_lidar = _transform(T_radar_lidar, "argument", "T_radar_lidar")
         elif self.sim_info is not None and "T_radar_lidar" in self.sim_info:
-            self.T_radar_lidar = np.asarray(self.sim_info["T_radar_lidar"], dtype=np.float64)
+            self.T_radar_lidar = _transform(self.sim_info["T_radar_lidar"], sim_json, "T_radar_lidar")
         else:
             self.T_radar_lidar = IQ1M_T_RADAR_LIDAR.copy() if has_lidar else None
 
