@@ -76,7 +76,8 @@ def _xwr14_lanes(radar: RadarConfig, lanes: int | None) -> int:
 
 def decode_frame(words: np.ndarray, radar: RadarConfig, family: str, iq_order: str = "iq",
                  lanes: int | None = None, what: str = "frame") -> np.ndarray:
-    """One frame of int16 ``words`` → complex64 ``(chirp, tx, rx, sample)`` (layouts: module docstring)."""
+    """One frame of int16 ``words`` → complex64 ``(chirp, tx, rx, sample)`` (layouts: module docstring); the
+    chirps of a loop are stored in firing order ``radar.tx_order`` and land on their physical TX index."""
     n_c, n_t, n_r, n_s = radar.iq_shape
     if iq_order not in ("iq", "qi"):
         raise FormatError(f"{what}: field 'iq_order': expected 'iq' or 'qi', found {iq_order!r}")
@@ -104,13 +105,22 @@ def decode_frame(words: np.ndarray, radar: RadarConfig, family: str, iq_order: s
         v = x.reshape(n_c, n_t, n_r, n_s // 2, 2, 2)  # (..., pair, [A, B], [2k, 2k+1])
         a, b = v[..., 0, :].reshape(n_c, n_t, n_r, n_s), v[..., 1, :].reshape(n_c, n_t, n_r, n_s)
         iq.real, iq.imag = (a, b) if iq_order == "iq" else (b, a)
+    order = list(radar.tx_order)
+    if order != list(range(n_t)):  # chirps are stored in firing (slot) order; the tx axis is the physical TX
+        out = np.empty_like(iq)
+        out[:, order] = iq
+        iq = out
     return iq
 
 
-def encode_frame(iq: np.ndarray, family: str, iq_order: str = "iq", lanes: int | None = None) -> np.ndarray:
-    """complex ``(chirp, tx, rx, sample)`` → int16 words of one frame (rounded, clipped): the inverse of
-    :func:`decode_frame`, for writing captures from the simulator."""
+def encode_frame(iq: np.ndarray, family: str, iq_order: str = "iq", lanes: int | None = None,
+                 tx_order: tuple[int, ...] | None = None) -> np.ndarray:
+    """complex ``(chirp, tx, rx, sample)`` (tx = physical TX) → int16 words of one frame in firing order
+    ``tx_order`` (rounded, clipped): the inverse of :func:`decode_frame`, for writing captures from the
+    simulator."""
     iq = np.asarray(iq)
+    if tx_order is not None:
+        iq = iq[:, list(tx_order)]
     n_c, n_t, n_r, n_s = iq.shape
     re_ = np.clip(np.rint(iq.real), -32768, 32767).astype("<i2")
     im_ = np.clip(np.rint(iq.imag), -32768, 32767).astype("<i2")
@@ -534,7 +544,7 @@ class Dca1000Trace(Trace):
                 first = lg.get("first_packet_id", 0)
                 a = (lg["out_of_sequence_from"] - first) * self._packet_bytes // 2
                 b = (lg["out_of_sequence_to"] - first + 1) * self._packet_bytes // 2
-                v[max(0, a // self._fw): min(self._n, b // self._fw + 1)] = False
+                v[max(0, a // self._fw): min(self._n, (b - 1) // self._fw + 1)] = False
             self.meta.extra["zero_runs"] = len(runs)
             self.meta.extra["n_invalid"] = int((~v).sum())
             if lg.get("zero_filled_packets", 0) and not runs:
