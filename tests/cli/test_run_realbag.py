@@ -9,7 +9,8 @@ from typer.testing import CliRunner
 
 from unrio.cli.app import app
 
-REAL = Path("/work/shared/realdata/rio")
+#: real samples live next to the checkout: <repo>/../shared/realdata (read-only)
+REAL = Path(__file__).resolve().parents[2] / ".." / "shared" / "realdata" / "rio"
 BAG, CALIB = REAL / "ti_mmwave_rospkg_demo.bag", REAL / "calib_ti_mmwave_rospkg_dataset.yaml"
 
 

@@ -21,7 +21,8 @@ from unrio.odometry.ekf_rio import EkfRio, EkfRioConfig, ekf_rio_imu_params
 from unrio.velocity.measurement import VelocityMeasurement
 from unrio.velocity.pointcloud import CfarVelocityEstimator, RansacConfig
 
-BAG_DIR = Path("/work/shared/realdata/rio")
+#: real samples live next to the checkout: <repo>/../shared/realdata (read-only)
+BAG_DIR = Path(__file__).resolve().parents[2] / ".." / "shared" / "realdata" / "rio"
 BAG = BAG_DIR / "ti_mmwave_rospkg_demo.bag"
 CALIB = BAG_DIR / "calib_ti_mmwave_rospkg_dataset.yaml"
 

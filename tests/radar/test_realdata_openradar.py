@@ -16,7 +16,9 @@ import pytest
 from unrio.radar import spectrum as sp
 from unrio.radar.config import AntennaArray, RadarConfig
 
-DATA = Path("/work/shared/realdata/OpenRadar/doppler_example_1.npy")
+#: real samples live next to the checkout: <repo>/../shared/realdata (read-only)
+REALDATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "realdata"
+DATA = REALDATA / "OpenRadar" / "doppler_example_1.npy"
 pytestmark = pytest.mark.skipif(not DATA.is_file(), reason=f"OpenRadar real-data frame not present at {DATA}")
 
 
