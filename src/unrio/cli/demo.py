@@ -23,15 +23,17 @@ def register(app: typer.Typer) -> None:
         random_model: str = typer.Option("cpu", "--random-model", hidden=True,
                                          help="Model preset behind --weights random (timing checks)."),
         max_frames: int = typer.Option(None, "--max-frames", help="Stop after N frames per trace (quick checks)."),
+        traces: int = typer.Option(None, "--traces", min=1, help="Only the first N demo traces (quick checks)."),
     ) -> None:
         """Simulate forward, lateral, fast (aliased) and dynamic traces; run every method; report."""
         from unrio.cli.run import cli_overrides
-        from unrio.eval.demo import run_demo
+        from unrio.eval.demo import DEMO_TRACES, run_demo
         from unrio.runner.config import load_run_config
 
         cfg = load_run_config(config, cli_overrides(methods=method, weights=weights, max_frames=max_frames,
                                                     random_model=random_model))
-        res = run_demo(out, config=cfg, duration_s=duration, workers=workers, progress=progress, echo=typer.echo)
+        res = run_demo(out, config=cfg, duration_s=duration, workers=workers, progress=progress, echo=typer.echo,
+                       jobs=DEMO_TRACES[:traces] if traces else DEMO_TRACES)
         typer.echo("")
         typer.echo(res.evaluation.table.to_markdown())
         typer.echo("")
