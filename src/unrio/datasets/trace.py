@@ -36,7 +36,7 @@ from unrio.errors import DatasetError, UnrioError
 from unrio.radar.config import RadarConfig
 from unrio.types import GroundTruth, ImuSamples, RadarPoints
 
-log = logging.getLogger("unrio.datasets")
+log = logging.getLogger(__name__)
 
 
 Severity = Literal["info", "warn", "error"]

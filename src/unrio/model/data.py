@@ -34,7 +34,7 @@ from unrio.model.augment import Augment
 from unrio.model.config import InputGeometry, ModelConfig
 from unrio.radar.config import RadarConfig
 
-log = logging.getLogger("unrio.model")
+log = logging.getLogger(__name__)
 
 CACHE_VERSION = 1
 F16_MAX = 60000.0
