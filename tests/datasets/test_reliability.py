@@ -346,3 +346,18 @@ def test_interpolation_tolerates_duplicate_pose_times():
     vals, inside = interpolate_poses(t, np.zeros((4, 3)), R, np.array([0.5, 1.5]))
     assert inside.all()
     np.testing.assert_allclose(Rotation.from_matrix(vals["R_world_radar"]).as_euler("xyz")[:, 2], [0.05, 0.15])
+
+
+def test_cli_simulate_refuses_existing_traces_without_force(tmp_path):
+    from typer.testing import CliRunner
+
+    from unrio.cli.app import app
+
+    args = ["simulate", "indoor-lateral", "--out", str(tmp_path), "--traces", "1", "--duration", "0.2",
+            "--split", "val"]
+    assert CliRunner().invoke(app, args).exit_code == 0
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code != 0 and isinstance(r.exception, DatasetError) and "--force" in str(r.exception)
+    r = CliRunner().invoke(app, [*args, "--force"])
+    assert r.exit_code == 0, r.output
+    assert is_complete(tmp_path / "indoor-lateral" / "val" / "indoor-lateral-val-000")
