@@ -361,3 +361,16 @@ def test_cli_simulate_refuses_existing_traces_without_force(tmp_path):
     r = CliRunner().invoke(app, [*args, "--force"])
     assert r.exit_code == 0, r.output
     assert is_complete(tmp_path / "indoor-lateral" / "val" / "indoor-lateral-val-000")
+
+
+def test_synchronizer_flags_frames_bridging_an_imu_dropout(tmp_path):
+    from unrio.datasets.sync import Synchronizer
+
+    root = tmp_path / "t"
+    write_iq1m_trace(root, n_frames=20)  # 1 s of radar at 20 Hz, IMU at 100 Hz
+    t = np.arange(T0 - 0.3, T0 + 1.3, 0.01)
+    rewrite_imu(root, t[(t < T0 + 0.3) | (t > T0 + 0.6)])  # a 0.3 s hole under frames 6…12
+    sync = Synchronizer(RoverdTrace(root))
+    gaps = [b.index for b in sync if b.imu_gap_s > sync.imu_gap_threshold_s]
+    assert gaps == list(range(6, 14)) and sync.n_imu_gaps == 8  # every frame whose IMU is bridged across it
+    assert sync.imu_gap_threshold_s == pytest.approx(0.2)

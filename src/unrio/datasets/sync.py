@@ -13,6 +13,10 @@ For radar frame ``i`` at ``t_i`` a :class:`FrameBundle` holds
   between the neighbouring rows (``'interpolated'``) when ``t_i`` lies inside the ground-truth span; outside
   it ``gt`` is None and ``gt_status='outside_span'`` (flagged, not extrapolated); ``'none'`` when the trace
   has no ground truth.
+* ``imu_gap_s``: the longest spacing between consecutive IMU samples of the bundle. Across an IMU dropout the
+  interval is bridged by linear interpolation between the samples either side; a bundle whose gap exceeds
+  ``Synchronizer.imu_gap_threshold_s`` (``IMU_GAP_FACTOR`` IMU periods, at least ``IMU_GAP_MIN_S``) is
+  counted in ``n_imu_gaps`` so the caller can reject or down-weight it.
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from unrio.datasets.trace import Trace, increasing_keep, log
+from unrio.datasets.trace import IMU_GAP_FACTOR, IMU_GAP_MIN_S, Trace, increasing_keep, log
 from unrio.types import GroundTruth, ImuSamples
 
 
@@ -40,6 +44,7 @@ class FrameBundle:
     gt_status: str = "none"
     t_prev_s: float = float("nan")
     imu_complete: bool = True
+    imu_gap_s: float = 0.0
 
 
 def imu_between(imu: ImuSamples, t0: float, t1: float) -> tuple[ImuSamples, bool]:
@@ -122,7 +127,7 @@ class Synchronizer:
 
     ``skip_invalid=True`` yields only frames with ``valid`` set; the IMU interval of a yielded frame then
     starts at the previous *yielded* frame, so the IMU still tiles time. Counts: ``n_invalid`` (frames with
-    valid=0), ``n_outside_gt`` (frames outside the ground-truth span), ``n_imu_incomplete``.
+    valid=0), ``n_outside_gt`` (frames outside the ground-truth span), ``n_imu_incomplete``, ``n_imu_gaps``.
     Iteration reads no radar data; get it with ``trace.iq(bundle.index)``.
     """
 
@@ -155,6 +160,9 @@ class Synchronizer:
         self.n_invalid = int((~self.valid_mask).sum())
         self.n_outside_gt = int(outside.sum())
         self.n_imu_incomplete = 0
+        self.n_imu_gaps = 0
+        med = float(np.median(np.diff(self.imu.t_s))) if len(self.imu) > 1 else 0.0
+        self.imu_gap_threshold_s = max(IMU_GAP_FACTOR * med, IMU_GAP_MIN_S)
         if self.n_outside_gt:
             log.info("%s: %d of %d radar frames lie outside the ground-truth span (flagged)", trace.path,
                      self.n_outside_gt, n)
@@ -185,17 +193,23 @@ class Synchronizer:
         t = float(self.t[i])
         imu, complete = imu_between(self.imu, t_prev, t)
         gt, status = self.gt_at(i)
+        ti = self.imu.t_s  # the recorded samples that bracket [t_prev, t]: their largest spacing is the gap bridged
+        lo = max(int(np.searchsorted(ti, t_prev, side="right")) - 1, 0)
+        hi = min(int(np.searchsorted(ti, t, side="left")), ti.size - 1)
+        gap = float(np.diff(ti[lo:hi + 1]).max()) if hi > lo else (t - float(t_prev) if ti.size == 0 else 0.0)
         return FrameBundle(index=int(i), t_s=t, valid=bool(self.valid_mask[i]), imu=imu, gt=gt, gt_status=status,
-                           t_prev_s=float(t_prev), imu_complete=complete)
+                           t_prev_s=float(t_prev), imu_complete=complete, imu_gap_s=gap)
 
     def __iter__(self) -> Iterator[FrameBundle]:
         self.n_imu_incomplete = 0
+        self.n_imu_gaps = 0
         t_prev = float(self.t[0]) - self.first_interval_s if self.t.size else 0.0
         for i in range(self.t.shape[0]):
             if self.skip_invalid and not self.valid_mask[i]:
                 continue
             b = self.bundle(i, t_prev)
             self.n_imu_incomplete += int(not b.imu_complete)
+            self.n_imu_gaps += int(b.imu_gap_s > self.imu_gap_threshold_s)
             t_prev = b.t_s
             yield b
 
