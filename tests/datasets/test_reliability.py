@@ -231,6 +231,16 @@ def test_radar_iq_cut_mid_frame_keeps_intact_frames(tmp_path):
     assert by_severity(tr.validate(), "error") == []
 
 
+def test_lidar_lzmaf_channel_cut_mid_frame_keeps_intact_frames(tmp_path):
+    root = tmp_path / "t"
+    write_iq1m_trace(root, n_frames=4, lidar_wall_m=3.0)  # 2 LiDAR scans (10 Hz) over the 4 radar frames
+    full = RoverdTrace(root).lidar_points_radar(0)
+    cut(root / "lidar" / "rng", 50)
+    tr = RoverdTrace(root)
+    np.testing.assert_array_equal(tr.lidar_points_radar(0), full)
+    assert tr.skipped == {"lidar_frame_cut_short": 1}
+
+
 def test_imu_cut_mid_sample_is_counted(iq1m_trace):
     cut(iq1m_trace / "imu" / "acc", 5)
     tr = RoverdTrace(iq1m_trace)

@@ -401,8 +401,12 @@ class RoverdTrace(Trace):
                 raise DatasetError(f"{lidar_dir / META}: expected channels rng, ts; found {sorted(meta)}")
             info = OusterInfo.from_json(lidar_dir / "lidar.json")
             rng = open_channel(lidar_dir, "rng", meta)
-            ts = np.asarray(open_channel(lidar_dir, "ts", meta).read_all(), dtype=np.float64)
+            ts_ch = open_channel(lidar_dir, "ts", meta)
+            ts = np.asarray(ts_ch.read_all(), dtype=np.float64)
             n = min(len(rng), ts.shape[0])
+            cut = [ch.path for ch in (rng, ts_ch) if ch.partial_tail_bytes]
+            self._count_skipped("lidar_frame_cut_short" if cut else "lidar_channel_length_mismatch",
+                                max(len(rng), ts.shape[0]) - n, cut[0] if cut else lidar_dir)
             keep = increasing_keep(ts[:n])
             self._count_skipped("lidar_ts_nonmonotonic", n - keep.shape[0], lidar_dir / "ts")
             self._lidar = (info, rng, ts[keep], keep)
