@@ -34,7 +34,7 @@ def test_speed_ranges_and_lateral_look():
     fast = make_trajectory("fast", duration_s=20.0, seed=1)
     lat = make_trajectory("lateral", duration_s=20.0, seed=1)
     t = np.linspace(6, 20, 100)
-    assert 0.2 < np.median(fwd.speed(t)) < 1.6
+    assert 0.2 < np.median(fwd.speed(t)) < 1.9  # forward cruise 0.3–1.8 m/s
     assert 2.5 < np.median(fast.speed(t)) < 8.5
     v_body = np.einsum("nji,nj->ni", lat.rotation(t), lat.velocity(t))
     ang = np.degrees(np.abs(np.arctan2(v_body[:, 1], v_body[:, 0])))
@@ -105,3 +105,15 @@ def test_imu_noise_statistics_and_determinism():
     assert np.all(np.diff(a.t_s) > 0)
     sd = np.std(a.gyro - ta["gyro_bias"], axis=0)
     np.testing.assert_allclose(sd, noise.gyro_noise_density * 10.0, rtol=0.3)
+
+
+def test_vibration_adds_small_fast_velocity_once_moving():
+    base = make_trajectory("forward", duration_s=10.0, seed=3)
+    vib = make_trajectory("forward", duration_s=10.0, seed=3, vibration_mps=0.05)
+    t_rest = np.linspace(0.0, 1.9, 40)
+    t = np.linspace(5.0, 10.0, 2000)
+    dv = vib.velocity(t) - base.velocity(t)
+    assert np.abs(vib.velocity(t_rest)).max() < 1e-9  # still at rest during the stationary start
+    assert np.sqrt(np.mean(dv[:, :2] ** 2)) == pytest.approx(0.05, rel=0.35)
+    assert np.abs(vib.position(t) - base.position(t)).max() < 0.01  # millimetres, not a different path
+    assert np.abs(dv[:, 2]).max() < 1e-12  # planar: no vertical shake

@@ -68,7 +68,7 @@ class RadarSimConfig(BaseModel):
     model_config = ConfigDict(frozen=True)
 
     amplitude_scale: float = Field(4000.0, gt=0, description="counts for σ = 1 m² at 1 m on boresight")
-    noise_std_counts: float = Field(20.0, ge=0, description="thermal noise at near range, per I and per Q")
+    noise_std_counts: float = Field(22.0, ge=0, description="thermal noise at near range, per I and per Q")
     noise_floor_slope_db: float = Field(2.2, description="IF/ADC noise floor, far minus near range (dB)")
     max_scatterers: int = Field(900, ge=1, description="strongest visible scatterers kept per frame")
     preselect_factor: float = Field(1.6, ge=1)
@@ -81,15 +81,17 @@ class RadarSimConfig(BaseModel):
     coupling_range_m: float = 0.06
     dc_offset_counts: float = 25.0
     multipath: bool = True
-    multipath_gain: float = Field(1.0, ge=0, description="scale on the physical specular-multipath amplitude")
-    n_ghosts: int = Field(80, ge=0, description="strongest static scatterers that get multipath images")
-    max_mirrors: int = Field(8, ge=0, description="nearest mirror planes used per frame")
+    multipath_gain: float = Field(1.4, ge=0, description="scale on the specular-multipath amplitude (calibrated: "
+                                  "the one-Γ model × 1.4 gives the real outlier share; unmodelled glass / metal)")
+    n_ghosts: int = Field(200, ge=0, description="strongest static scatterers that get multipath images")
+    max_mirrors: int = Field(10, ge=0, description="nearest mirror planes used per frame")
+    max_ghost_paths: int = Field(300, ge=0, description="strongest multipath paths synthesised per frame")
     transmission: bool = Field(True, description="walls pass a share of the power (rooms behind them return)")
     occlusion: bool = True
     channel_gain_error_db: float = Field(0.9, ge=0, description="1σ fixed per-(tx, rx) gain error")
     channel_phase_error_deg: float = Field(7.0, ge=0, description="1σ fixed per-(tx, rx) phase error")
-    iq_gain_imbalance_db: float = Field(0.05, ge=0, description="1σ per-channel I/Q gain imbalance")
-    iq_phase_imbalance_deg: float = Field(0.4, ge=0, description="1σ per-channel I/Q phase imbalance")
+    iq_gain_imbalance_db: float = Field(0.02, ge=0, description="1σ per-channel I/Q gain imbalance")
+    iq_phase_imbalance_deg: float = Field(0.15, ge=0, description="1σ per-channel I/Q phase imbalance")
     phase_noise_deg: float = Field(1.0, ge=0, description="rms slow-time LO phase jitter seen at 10 m")
     randomize: bool = Field(True, description="draw each trace's physics around these values (draw_physics)")
 
@@ -123,7 +125,7 @@ PHYSICS_RANGES: dict[str, tuple[str, float, float]] = {
     "noise_floor_slope_db": ("abs", 1.2, 3.0),  # real: +1.9…2.5 dB
     "channel_gain_error_db": ("mul", 0.7, 1.3),  # real residual 0.87 dB
     "channel_phase_error_deg": ("mul", 0.7, 1.3),  # real residual 6.1°
-    "iq_gain_imbalance_db": ("mul", 0.25, 2.0),  # image rejection ≈ −42…−60 dBc (real frame: ≤ −42 dB)
+    "iq_gain_imbalance_db": ("mul", 0.25, 2.0),  # image rejection ≈ −51…−69 dBc (real frame: no image above −42 dB)
     "iq_phase_imbalance_deg": ("mul", 0.25, 1.5),
     "phase_noise_deg": ("mul", 0.3, 2.0),
     "reflection_scale": ("logmul", 0.6, 1.5),  # walls 5–12 % of the power
@@ -255,16 +257,16 @@ def beat_signal(cfg: RadarConfig, ranges_m: np.ndarray, dirs: np.ndarray, amps: 
     g0 = np.floor(x0 - W / 2)  # first grid point of the kernel support − 1
     tab = _kernel_table()
     ti = ((g0 + 1 - x0 + W / 2) * (tab.shape[0] - 1) + 0.5).astype(np.int32)  # offset ∈ (0, 1] → table row
-    kern = tab[ti]  # (T, N, L, W) float32 kernel samples
+    kern = np.take(tab, ti, axis=0)  # (T, N, L, W) float32 kernel samples
     rows = (g0.astype(np.int32) + (W + 1) + np.arange(T * L, dtype=np.int32).reshape(T, 1, L) * Ge)[..., None] \
         + np.arange(W, dtype=np.int32)
     # one real spreading matrix, block-diagonal over (TX, loop): rows (tx, loop, grid), columns (tx, scatterer,
     # loop); the complex slow-time phase and the per-channel weights form its right-hand side
     rhs = (slow[..., None] * wa.transpose(0, 2, 1)[:, :, None, :]).reshape(T * N * L, R)  # (T, N, L, R)
     indptr = np.arange(T * N * L + 1, dtype=np.int32) * W
-    mat = sparse.csc_matrix((kern.reshape(-1).astype(np.complex64), rows.reshape(-1), indptr),
-                            shape=(T * L * Ge, T * N * L))
-    ext = (mat @ rhs).reshape(T, L, Ge, R)
+    mat = sparse.csc_matrix((kern.reshape(-1), rows.reshape(-1), indptr), shape=(T * L * Ge, T * N * L))
+    # real matrix × complex columns as float32 (re, im interleaved), viewed back as complex64
+    ext = (mat @ rhs.view(np.float32)).view(np.complex64).reshape(T, L, Ge, R)
     grid = ext[:, :, W:W + G].copy()
     grid[:, :, :W] += ext[:, :, W + G:]
     grid[:, :, G - W:] += ext[:, :, :W]
@@ -494,7 +496,8 @@ class RadarSimulator:
         extra_pts = np.zeros((0, 3))
         ghost_rows: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         if sim.multipath and ph.multipath_gain > 0 and self.mirrors.size and n_direct and sim.n_ghosts:
-            extra_pts, ghost_rows = self._multipath(p_m, R_m, q_mid, u_w, amp, g, ~is_dyn & ~through, r_max)
+            extra_pts, ghost_rows = self._multipath(p_m, R_m, q_mid, u_w, amp, g, ~is_dyn & ~through, r_max,
+                                                    nrm[idx], corner[idx])
         pts = np.concatenate([q_mid, extra_pts]) - p_m
         r2 = (pts**2).sum(-1)[None] - 2 * pc @ pts.T + (pc**2).sum(-1)[:, None]
         if is_dyn.any():
@@ -518,7 +521,8 @@ class RadarSimulator:
                 "index": np.concatenate([idx] + [idx[row[0]] for row in ghost_rows]), "pos": q_mid}
 
     def _multipath(self, p: np.ndarray, R_m: np.ndarray, q_all: np.ndarray, u_w_all: np.ndarray,
-                   amp_all: np.ndarray, g_all: np.ndarray, eligible: np.ndarray, r_max: float):
+                   amp_all: np.ndarray, g_all: np.ndarray, eligible: np.ndarray, r_max: float,
+                   normal_all: np.ndarray, corner_all: np.ndarray):
         """First-order specular paths of the strongest eligible direct returns (see the module doc). Returns
         the mirror images ``q'`` (to be ranged per chirp) and rows ``(source index, image index, kind,
         apparent radar-frame directions, amplitudes)`` with kind 'single' (half-path (|q−p| + |q'−p|)/2) or
@@ -562,10 +566,8 @@ class RadarSimulator:
         r_x = np.linalg.norm(d_x, axis=1)
         u_xw = d_x / r_x[:, None]
         r_img = np.linalg.norm(qi - p, axis=1)
-        # the radar must see the specular point (nothing nearer on that ray), and the image must be in range
-        t_hit, _ = self.scene.prims.raycast(p, u_xw, max_t=r_max + 1.0)
-        seen = (t_hit >= r_x - 0.05) & (0.5 * (r_img + np.linalg.norm(q[kk] - p, axis=1)) < r_max)
-        kk, mm, u_xw, r_x, r_img, qi = kk[seen], mm[seen], u_xw[seen], r_x[seen], r_img[seen], qi[seen]
+        inr = 0.5 * (r_img + np.linalg.norm(q[kk] - p, axis=1)) < r_max  # the image must be in range
+        kk, mm, u_xw, r_x, r_img, qi = kk[inr], mm[inr], u_xw[inr], r_x[inr], r_img[inr], qi[inr]
         if kk.size == 0:
             return np.zeros((0, 3)), []
         cos_i = sp[mm] / r_x
@@ -576,15 +578,46 @@ class RadarSimulator:
         src = cand[kk]
         r_q = np.linalg.norm(q[kk] - p, axis=1)
         g_q = np.maximum(g_all[src], 1e-9)
+        # bistatic response of the scatterer for the single-bounce paths (lit from the image p', seen from p):
+        # corner reflectors retro-reflect (narrow in the bistatic angle β); surfaces keep only their diffuse
+        # part ∝ cos θ_in · cos θ_out instead of the monostatic cos² + specular lobe
+        u_qp = -u_w_all[src]  # scatterer → radar
+        d_qi = p_img[mm] - q[kk]
+        u_qi = d_qi / np.linalg.norm(d_qi, axis=1, keepdims=True)  # scatterer → radar image
+        beta = np.arccos(np.clip(np.einsum("ij,ij->i", u_qp, u_qi), -1.0, 1.0))
+        n_s = normal_all[src]
+        iso = ~np.any(n_s != 0, axis=1)
+        c_out = np.clip(np.einsum("ij,ij->i", u_qp, n_s), 0.0, 1.0)
+        c_in = np.clip(np.einsum("ij,ij->i", u_qi, n_s), 0.0, 1.0)
+        rho_mono = np.maximum(reflectivity(c_out, corner_all[src]), 1e-12)
+        bi = np.where(corner_all[src], np.exp(-(beta / np.deg2rad(15.0)) ** 2),
+                      np.where(iso, 1.0, np.sqrt(c_in * c_out / rho_mono)))
         a0 = amp_all[src] * ph.multipath_gain
-        a_single = a0 * gam * np.sqrt(g_x / g_q) * r_q / r_img
+        a_single = a0 * bi * gam * np.sqrt(g_x / g_q) * r_q / r_img
         a_double = a0 * gam**2 * (g_x / g_q) * (r_q / r_img) ** 2
         floor_amp = 0.003 * ph.noise_std_counts  # < 3 dB SNR after full coherent integration: not worth it
+        # the radar must see the specular point (nothing nearer on that ray): ray-cast only the pairs that can
+        # hold one of the strongest max_ghost_paths paths
+        strong = np.nonzero((np.maximum(a_single, a_double) > floor_amp) & (g_x > sim.min_gain))[0]
+        if strong.size > sim.max_ghost_paths:
+            strong = strong[np.argpartition(-a_single[strong], sim.max_ghost_paths - 1)[:sim.max_ghost_paths]]
+        vis = np.zeros(kk.size, bool)
+        if strong.size:
+            t_hit, _ = self.scene.prims.raycast(p, u_xw[strong], max_t=r_max + 1.0)
+            vis[strong] = t_hit >= r_x[strong] - 0.05
+        a_single, a_double = np.where(vis, a_single, 0.0), np.where(vis, a_double, 0.0)
         n_img = np.arange(kk.size)
+        # the strongest max_ghost_paths of the three path kinds (amplitudes above floor_amp)
+        a_all = np.concatenate([a_single, a_single, a_double])
+        a_all = np.where((a_all > floor_amp) & np.tile(g_x > sim.min_gain, 3), a_all, 0.0)
+        keep = np.zeros(a_all.size, bool)
+        n_keep = min(sim.max_ghost_paths, int((a_all > 0).sum()))
+        if n_keep:
+            keep[np.argpartition(-a_all, n_keep - 1)[:n_keep]] = True
         rows = []
-        for kind, u_g, a_g in (("single", u_w_all[src] @ R_m, a_single), ("single", u_xr, a_single),
-                               ("double", u_xr, a_double)):
-            m = (a_g > floor_amp) & (g_x > self.sim.min_gain)
+        for j, (kind, u_g, a_g) in enumerate((("single", u_w_all[src] @ R_m, a_single), ("single", u_xr, a_single),
+                                              ("double", u_xr, a_double))):
+            m = keep[j * kk.size:(j + 1) * kk.size]
             if m.any():
                 rows.append((src[m], n_img[m], kind, u_g[m], a_g[m]))
         return qi, rows

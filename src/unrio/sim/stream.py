@@ -50,6 +50,7 @@ from unrio.radar.config import RadarConfig
 from unrio.radar.config import preset as radar_preset
 from unrio.radar.iq import decode_iiqq
 from unrio.radar.spectrum import SpectrumConfig
+from unrio.radar.spectrum_torch import TorchSpectrum
 from unrio.sim.lidar import label_images
 from unrio.sim.radar import RadarSimConfig, RadarSimulator, draw_physics, nominal_physics, radar_pose
 from unrio.sim.trajectory import constant_velocity_trajectory
@@ -268,8 +269,6 @@ class SimStream(torch.utils.data.IterableDataset):
 
     def _frontend(self, p: str):
         if p not in self._front:
-            from unrio.radar.spectrum_torch import TorchSpectrum
-
             mod = TorchSpectrum(radar_preset(p), self.spectra[p])
 
             def run(iq: torch.Tensor, mod=mod) -> torch.Tensor:

@@ -81,6 +81,8 @@ class SuiteConfig(BaseModel):
     rpy_body_radar_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
     label_grid: tuple[int, int] = (8, 32)
     clearance_m: float = 0.5
+    vibration_mps: float = Field(0.04, ge=0, description="rig vibration once moving, RMS velocity per axis "
+                                 "(3–12 Hz; cart / hand)")
     frame_drop_probability: float = Field(0.0, ge=0, le=1, description="share of radar frames with lost "
                                           "packets: a random run of chirps zero-filled and valid = 0 (as DCA1000)")
     radar_sim: RadarSimConfig = Field(default_factory=RadarSimConfig)
@@ -152,7 +154,7 @@ def _setup(cfg: SuiteConfig, split: str, index: int, seed: int, duration_s: floa
     traj = make_trajectory(kind, duration_s=duration_s, seed=s_seed, scene=scene, planar=cfg.planar,
                            radar_yaw_rad=radar_yaw, stationary_s=cfg.stationary_s,
                            height_m=scene.sensor_height_m - T_br[2, 3], clearance_m=cfg.clearance_m,
-                           speed_scale=cfg.speed_scale)
+                           speed_scale=cfg.speed_scale, vibration_mps=cfg.vibration_mps)
     dynamic = bool(rng.random() < cfg.dynamic_fraction)
     if dynamic:
         tt = np.linspace(cfg.stationary_s, duration_s, 40)

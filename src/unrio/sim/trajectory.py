@@ -20,7 +20,7 @@ period (default 2 s) so an IMU can initialise.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -273,7 +273,7 @@ def _steer(scene: FreeSpace, x: float, y: float, psi: float, step: float, cleara
 def make_trajectory(kind: str, *, duration_s: float, seed: int, scene: FreeSpace | None = None,
                     planar: bool = True, radar_yaw_rad: float = 0.0, stationary_s: float = 2.0,
                     height_m: float | None = None, clearance_m: float = 0.5, speed_scale: float = 1.0,
-                    speed_mps: float | None = None, max_tries: int = 12) -> Trajectory:
+                    speed_mps: float | None = None, max_tries: int = 12, vibration_mps: float = 0.0) -> Trajectory:
     """Build a seeded trajectory of ``kind`` (one of :data:`KINDS`).
 
     ``radar_yaw_rad`` is the radar boresight's yaw in the body frame; body yaw is chosen so that the
@@ -282,7 +282,9 @@ def make_trajectory(kind: str, *, duration_s: float, seed: int, scene: FreeSpace
     steer around obstacles keeping ``clearance_m`` and the dense path is verified, retrying on failure.
     ``planar=False`` adds slow height and tilt changes (``handheld`` is always 3-D). The cruise speed is
     drawn from the kind's range (times ``speed_scale``) unless ``speed_mps`` fixes it — e.g. a guaranteed
-    path length ``≈ speed_mps · (duration_s − stationary_s)`` in free space.
+    path length ``≈ speed_mps · (duration_s − stationary_s)`` in free space. ``vibration_mps`` adds rig
+    vibration once moving (:func:`_vibration`: 3–12 Hz, that RMS velocity per horizontal axis, and vertical
+    when not planar) — what a cart or a hand adds on top of the planned motion; the IMU sees it too.
     """
     if kind not in KINDS:
         raise ConfigError(f"trajectory kind: expected one of {KINDS}, found {kind!r}")
@@ -294,6 +296,8 @@ def make_trajectory(kind: str, *, duration_s: float, seed: int, scene: FreeSpace
         scale = speed_scale * (0.8 ** max(0, attempt - max_tries // 2))
         traj = _build(kind, rng, duration_s, scene, planar, radar_yaw_rad, stationary_s, height_m,
                       clearance_m, scale, speed_mps)
+        if vibration_mps > 0:
+            traj = _vibration(traj, np.random.default_rng([int(seed) & 0xFFFFFFFF, 7920, attempt]), vibration_mps)
         if scene is None:
             return traj
         tt = np.arange(0.0, duration_s + 1e-9, 0.05)
@@ -307,6 +311,23 @@ def make_trajectory(kind: str, *, duration_s: float, seed: int, scene: FreeSpace
     assert best is not None
     best.info["collision_warning"] = True
     return best
+
+
+def _vibration(traj: Trajectory, rng: np.random.Generator, rms_mps: float) -> Trajectory:
+    """Add rig vibration to the position channels: per axis three sines at 3–12 Hz whose velocities sum to
+    ``rms_mps`` RMS, switched on smoothly at the end of the stationary start (millimetre displacements)."""
+    a_v = rms_mps / np.sqrt(1.5)  # three sines of velocity amplitude a_v: RMS = a_v·√(3/2)
+
+    def shake() -> _Sines:
+        f = rng.uniform(3.0, 12.0, 3)
+        return _Sines(tuple(a_v / (2 * np.pi * f)), tuple(f), tuple(rng.uniform(0, 2 * np.pi, 3)), traj.stationary_s)
+
+    upd = {"x": _sum(traj.x, shake()), "y": _sum(traj.y, shake())}
+    if not traj.planar:
+        upd["z"] = _sum(traj.z, shake())
+    out = replace(traj, info=dict(traj.info), **upd)
+    out.info["vibration_mps"] = float(rms_mps)
+    return out
 
 
 def _build(kind: str, rng: np.random.Generator, duration_s: float, scene: FreeSpace | None, planar: bool,

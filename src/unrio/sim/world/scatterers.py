@@ -9,9 +9,9 @@ import numpy as np
 
 # material: (scatterers per m², RCS mean dBsm, RCS std dB)
 MATERIALS: dict[str, tuple[float, float, float]] = {
-    "wall": (8.0, -24.0, 5.0), "floor": (3.0, -30.0, 5.0), "ceiling": (2.0, -27.0, 5.0),
-    "furniture": (15.0, -19.0, 6.0), "shelf": (25.0, -15.0, 6.0), "pillar": (15.0, -14.0, 4.0),
-    "door": (6.0, -22.0, 5.0), "facade": (3.0, -20.0, 6.0), "ground": (1.0, -30.0, 5.0),
+    "wall": (16.0, -27.0, 5.0), "floor": (6.0, -33.0, 5.0), "ceiling": (4.0, -30.0, 5.0),
+    "furniture": (30.0, -22.0, 6.0), "shelf": (50.0, -18.0, 6.0), "pillar": (30.0, -17.0, 4.0),
+    "door": (12.0, -25.0, 5.0), "facade": (3.0, -20.0, 6.0), "ground": (1.0, -30.0, 5.0),
     "car": (25.0, -10.0, 6.0), "pole": (40.0, -8.0, 4.0), "trunk": (20.0, -14.0, 4.0),
     "canopy": (0.0, -24.0, 6.0), "person": (0.0, -14.0, 4.0),
 }
@@ -23,7 +23,7 @@ MATERIALS: dict[str, tuple[float, float, float]] = {
 #: surfaces smoother than λ/(8 cos θ) ≈ 0.5 mm are mirrors (Rayleigh criterion); drywall and plaster walls
 #: pass a good part of the power (the rooms behind them return), furniture and people are treated as opaque.
 MATERIAL_RF: dict[str, tuple[float, float, float]] = {
-    "wall": (0.08, 0.3e-3, 0.35), "floor": (0.10, 1.0e-3, 0.0), "ceiling": (0.06, 1.5e-3, 0.0),
+    "wall": (0.08, 0.15e-3, 0.35), "floor": (0.10, 1.0e-3, 0.0), "ceiling": (0.06, 1.5e-3, 0.0),
     "furniture": (0.05, 0.5e-3, 0.0), "shelf": (0.5, 0.2e-3, 0.0), "pillar": (0.11, 0.5e-3, 0.0),
     "door": (0.046, 0.2e-3, 0.5), "facade": (0.11, 1.0e-3, 0.0), "ground": (0.08, 3.0e-3, 0.0),
     "car": (1.0, 0.05e-3, 0.0), "pole": (1.0, 0.1e-3, 0.0), "trunk": (0.1, 5.0e-3, 0.0),
