@@ -78,6 +78,20 @@ def test_bag_corrupted_in_the_middle_skips_the_damaged_chunk(bag):
     assert any(f.field == "bag" and f.severity == "warn" for f in tr.validate())
 
 
+def test_bag_with_a_damaged_chunk_header_resumes_at_the_next_chunk(bag):
+    path, calib, truth = bag
+    data = bytearray(path.read_bytes())
+    k = [i for i in range(len(data)) if data.startswith(b"\x04\x00\x00\x00op=\x05", i)][10]  # 11th chunk
+    data[k - 40:k + 8] = b"\xff" * 48  # its record header is garbage now
+    path.write_bytes(bytes(data))
+    tr = RosbagTrace(path, calib)
+    assert 25 <= tr.n_frames < 30  # only the scans of that chunk are lost, not everything after it
+    assert tr.skipped["bag_chunk_damaged"] == 1
+    k = np.searchsorted(truth["t_radar"], tr.radar_t_s - 1e-6)
+    np.testing.assert_allclose(tr.radar_t_s, truth["t_radar"][k], atol=1e-6)
+    np.testing.assert_allclose(tr.radar_t_s[-1], truth["t_radar"][-1], atol=1e-6)
+
+
 @pytest.mark.parametrize("damage", ["header", "garbage"])
 def test_unreadable_bag_is_a_clear_error(tmp_path, damage):
     path = tmp_path / "bad.bag"

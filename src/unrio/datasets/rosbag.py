@@ -20,6 +20,7 @@ All scans are held in memory (point-cloud bags are small: ~40 points per scan).
 from __future__ import annotations
 
 import io
+import mmap
 import struct
 from pathlib import Path
 
@@ -114,9 +115,10 @@ def scan_ros1(path: Path, types: tuple[str, ...], topics: set[str] = frozenset()
     """Read a ROS1 (v2.0) bag record by record, ignoring its index — what ``rosbag reindex`` would recover.
 
     Keeps messages of connections whose type is in ``types`` (normalised ``pkg/msg/Name``) or whose topic is
-    in ``topics``. A chunk that fails to decompress or parse is skipped and counted; reading stops at a record
-    cut off by the end of the file. Returns ``({topic: msgtype}, [(topic, t_bag_ns, message)], stats)`` with
-    ``stats = {chunks, bad_chunks, bad_messages, messages, tail_bytes}``.
+    in ``topics``. A chunk that fails to decompress or parse is skipped and counted, an undecodable message
+    too; after a damaged record header reading resumes at the next chunk that parses; it stops at a record cut
+    off by the end of the file. Returns ``({topic: msgtype}, [(topic, t_bag_ns, message)], stats)`` with
+    ``stats = {chunks, bad_chunks, bad_messages, messages, tail_bytes, skipped_bytes}``.
     """
     from rosbags.rosbag1.reader import decompressors
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
@@ -124,7 +126,7 @@ def scan_ros1(path: Path, types: tuple[str, ...], topics: set[str] = frozenset()
     store = get_typestore(Stores.ROS1_NOETIC)
     conns: dict[int, tuple[str, str]] = {}
     out: list[tuple[str, int, object]] = []
-    stats = {"chunks": 0, "bad_chunks": 0, "bad_messages": 0, "messages": 0, "tail_bytes": 0}
+    stats = {"chunks": 0, "bad_chunks": 0, "bad_messages": 0, "messages": 0, "tail_bytes": 0, "skipped_bytes": 0}
     size = path.stat().st_size
 
     def connection(fields: dict[str, bytes], data: bytes) -> None:
@@ -146,6 +148,34 @@ def scan_ros1(path: Path, types: tuple[str, ...], topics: set[str] = frozenset()
                 pass
         conns[cid] = (topic, msgtype)
 
+    def chunk_records(fields: dict[str, bytes], data: bytes) -> list[tuple[dict[str, bytes], bytes]]:
+        comp = fields.get("compression", b"none").decode()
+        body = io.BytesIO(decompressors[comp](data))
+        recs = []
+        while (inner := _ros1_record(body, str(path))) is not None:
+            recs.append(inner)
+        return recs
+
+    def resync(f, pos: int) -> int | None:
+        """The next position after ``pos`` where a whole, parsable chunk record starts (a chunk header holds
+        the field ``op=\\x05``, 4 bytes long; the record starts up to a few hundred bytes before it)."""
+        with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+            k = pos
+            while (k := mm.find(b"\x04\x00\x00\x00op=\x05", k + 1)) >= 0:
+                for s in range(max(k - 512, pos + 1), k - 3):
+                    (hlen,) = struct.unpack_from("<I", mm, s)
+                    if not (k + 8 <= s + 4 + hlen <= min(s + 4 + 4096, size)):
+                        continue
+                    f.seek(s)
+                    try:
+                        rec = _ros1_record(f, str(path))
+                        if rec is not None and rec[0].get("op", b"")[:1] == b"\x05":
+                            chunk_records(*rec)
+                            return s
+                    except Exception:  # noqa: BLE001,S112 - not a record start: try the next candidate
+                        continue
+        return None
+
     with open(path, "rb") as f:
         f.readline()  # magic
         while True:
@@ -153,13 +183,20 @@ def scan_ros1(path: Path, types: tuple[str, ...], topics: set[str] = frozenset()
             try:
                 rec = _ros1_record(f, str(path))
             except EOFError:
-                stats["tail_bytes"] = size - start
-                break
+                rec = "cut"
             except (ValueError, struct.error):
-                stats["tail_bytes"] = size - start  # garbage where a record should start: nothing after is safe
-                break
+                rec = "garbage"
             if rec is None:
                 break
+            if isinstance(rec, str):  # a damaged record header: skip to the next chunk that parses, if any
+                nxt = resync(f, start)
+                if nxt is None:
+                    stats["tail_bytes"] = size - start
+                    break
+                stats["skipped_bytes"] += nxt - start
+                stats["bad_chunks"] += 1
+                f.seek(nxt)
+                continue
             fields, data = rec
             op = fields.get("op", b"\x00")[:1]
             if op == b"\x07":
@@ -167,26 +204,22 @@ def scan_ros1(path: Path, types: tuple[str, ...], topics: set[str] = frozenset()
             elif op == b"\x05":
                 stats["chunks"] += 1
                 try:
-                    comp = fields.get("compression", b"none").decode()
-                    body = io.BytesIO(decompressors[comp](data))
-                    while (inner := _ros1_record(body, str(path))) is not None:
-                        h, d = inner
-                        iop = h.get("op", b"\x00")[:1]
+                    recs = chunk_records(fields, data)
+                except Exception:  # noqa: BLE001 - any failure inside a chunk loses only that chunk
+                    stats["bad_chunks"] += 1
+                    recs = []
+                for h, d in recs:
+                    iop = h.get("op", b"\x00")[:1]
+                    try:
                         if iop == b"\x07":
                             connection(h, d)
                         elif iop == b"\x02":
-                            cid = struct.unpack("<I", h["conn"])[0]
-                            topic, msgtype = conns[cid]
+                            topic, msgtype = conns[struct.unpack("<I", h["conn"])[0]]
                             if msgtype in types or topic in topics:
                                 sec, nsec = struct.unpack("<II", h["time"])
-                                try:
-                                    msg = store.deserialize_ros1(d, msgtype)
-                                except Exception:  # noqa: BLE001 - one undecodable message
-                                    stats["bad_messages"] += 1
-                                    continue
-                                out.append((topic, sec * 1_000_000_000 + nsec, msg))
-                except Exception:  # noqa: BLE001 - any failure inside a chunk loses only that chunk
-                    stats["bad_chunks"] += 1
+                                out.append((topic, sec * 1_000_000_000 + nsec, store.deserialize_ros1(d, msgtype)))
+                    except Exception:  # noqa: BLE001 - one undecodable record
+                        stats["bad_messages"] += 1
     stats["messages"] = len(out)
     return {t: m for t, m in conns.values()}, out, stats
 
@@ -252,7 +285,6 @@ class RosbagTrace(Trace):
         radar_topic = radar_topic or calib.get("topic_radar_scan")
         imu_topic = imu_topic or calib.get("topic_imu")
         trigger_topic = trigger_topic or calib.get("topic_radar_trigger")
-        self._trigger_topic_given = trigger_topic is not None
         wanted_types = ("sensor_msgs/msg/PointCloud2", "sensor_msgs/msg/Imu", "std_msgs/msg/Header")
         try:
             reader = AnyReader([self.path])
@@ -418,6 +450,8 @@ class RosbagTrace(Trace):
             lost.append(f"{stats['bad_chunks']} damaged chunk(s) skipped")
         if stats["tail_bytes"]:
             lost.append(f"the last {stats['tail_bytes']} bytes are an incomplete record (cut off)")
+        if stats["skipped_bytes"]:
+            lost.append(f"{stats['skipped_bytes']} unreadable bytes skipped")
         if stats["bad_messages"]:
             lost.append(f"{stats['bad_messages']} undecodable message(s) skipped")
         self._count_skipped("bag_chunk_damaged", stats["bad_chunks"], self.path)
