@@ -66,3 +66,13 @@ def test_no_damaged_file_gives_a_traceback(seq, tmp_path):
             shutil.rmtree(root)
             n += 1
     assert n >= 30  # 11 text/calibration files + one frame file, three faults each
+
+
+@pytest.mark.parametrize("q", ["0 0 0 0", "0 0 nan 1"])
+def test_zero_or_nan_quaternion_in_a_transform_is_a_clear_error(seq, tmp_path, q):
+    src, _ = seq
+    root = tmp_path / "seq"
+    shutil.copytree(src, root)
+    (root / "calib" / "transforms" / "base_to_imu.txt").write_text(f"0 0 0\n{q}\n")
+    with pytest.raises(DatasetError, match=r"base_to_imu\.txt: line 2 'qx qy qz qw': expected a finite non-zero"):
+        ColoradarTrace(root)

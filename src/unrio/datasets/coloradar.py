@@ -95,8 +95,11 @@ def read_transform(path: str | Path) -> np.ndarray:
     except (IndexError, ValueError) as exc:
         raise DatasetError(f"{path}: expected line 1 'tx ty tz' and line 2 'qx qy qz qw', found "
                            f"{lines[:2]}") from exc
-    if t.shape != (3,) or q.shape != (4,) or not np.isfinite(q).all() or np.linalg.norm(q) < 1e-9:
+    if t.shape != (3,) or q.shape != (4,):
         raise DatasetError(f"{path}: expected 3 translation and 4 quaternion values, found {lines[:2]}")
+    if not (np.isfinite(q).all() and np.isfinite(t).all()) or np.linalg.norm(q) < 1e-9:
+        raise DatasetError(f"{path}: line 2 'qx qy qz qw': expected a finite non-zero quaternion (and a finite "
+                           f"translation), found q = {q.tolist()}, t = {t.tolist()}")
     T = np.eye(4)
     T[:3, :3] = Rotation.from_quat(q / np.linalg.norm(q)).as_matrix()
     T[:3, 3] = t
