@@ -235,3 +235,17 @@ def test_bad_shape_or_dtype_raises_format_error_naming_expected_shape():
     with pytest.raises(FormatError, match=r"padding"):
         sp.spectrum_cube(np.zeros(cfg.iq_shape, np.complex64), cfg,
                          sp.SpectrumConfig(elevation_size=1, azimuth_size=8))
+
+
+@pytest.mark.parametrize("name", PRESET_NAMES)
+@pytest.mark.parametrize("windows", [False, True])
+def test_fast_range_doppler_matches_the_reference(name, windows):
+    cfg = preset(name)
+    spec = sp.SpectrumConfig(range_window=windows, doppler_window=windows)
+    iq = beat_iq(cfg, [{"r": 2.0, "v": 0.4, "az": 0.2, "el": 0.0}, {"r": 4.5, "v": -0.3, "az": -0.4, "el": 0.1}])
+    fast = sp.FastRangeDoppler(cfg, spec)
+    out = fast(iq)
+    ref = sp.range_doppler(iq, cfg, spec)
+    assert out.dtype == np.complex64 and out.shape == ref.shape
+    assert np.abs(out - ref).max() <= 1e-5 * np.abs(ref).max()
+    np.testing.assert_allclose(fast.dc[0], iq.mean(axis=0), rtol=1e-5, atol=1e-7)

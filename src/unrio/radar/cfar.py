@@ -39,7 +39,14 @@ from pydantic import BaseModel, ConfigDict, Field
 from scipy import ndimage
 
 from unrio.radar.config import RadarConfig
-from unrio.radar.spectrum import SpectrumConfig, check_iq, doppler_bins_mps, hann, range_doppler, tdm_phase
+from unrio.radar.spectrum import (
+    FastRangeDoppler,
+    SpectrumConfig,
+    check_iq,
+    doppler_bins_mps,
+    hann,
+    range_doppler,
+)
 from unrio.types import RadarPoints
 
 
@@ -67,7 +74,7 @@ class CfarConfig(BaseModel):
     min_range_m: float = 0.3
     max_range_m: float = 100.0
     max_points: int = Field(512, ge=1)
-    #: 'scipy': the same steps as :func:`unrio.radar.spectrum.range_doppler` with ``scipy.fft`` in complex64
+    #: 'scipy': :class:`unrio.radar.spectrum.FastRangeDoppler` (the same steps as :func:`~unrio.radar.spectrum.range_doppler` with ``scipy.fft`` in complex64)
     #: (≈4–5× faster than numpy's complex128 FFT; equality pinned by tests); 'reference': call it directly
     fft_backend: Literal["scipy", "reference"] = "scipy"
 
@@ -181,20 +188,9 @@ class PointCloudExtractor:
         self._doppler_mps = doppler_bins_mps(radar_cfg)
         self._dr = radar_cfg.range_resolution_m
         self._dv = radar_cfg.velocity_resolution_mps
-        n_d, _, _, n_s = radar_cfg.iq_shape
-        self._w_range = hann(n_s) if self.spec.range_window else None
-        self._w_doppler = hann(n_d)[:, None, None, None] if self.spec.doppler_window else None
-        self._tdm = tdm_phase(radar_cfg)
-        # one fused multiplier: range window × Doppler window × (−1)^l (= fftshift of the Doppler FFT, N even)
-        w = np.ones((n_d, 1, 1, n_s), np.complex64)
-        if self._w_range is not None:
-            w = w * self._w_range
-        if self._w_doppler is not None:
-            w = w * self._w_doppler
-        if n_d % 2 == 0:
-            w = w * ((-1.0) ** np.arange(n_d))[:, None, None, None]
-        self._w_all = w.astype(np.complex64)
-        self._shift_by_sign = n_d % 2 == 0
+        self._fast_rd = FastRangeDoppler(radar_cfg, self.spec)
+        self._w_range = hann(radar_cfg.samples_per_chirp) if self.spec.range_window else None
+        self._dc: np.ndarray | None = None
 
     @property
     def config(self) -> CfarConfig:
@@ -205,15 +201,9 @@ class PointCloudExtractor:
         :func:`unrio.radar.spectrum.range_doppler` with this extractor's spectrum config."""
         if self.cfg.fft_backend == "reference":
             return range_doppler(iq, self.radar, self.spec)
-        x = check_iq(iq, self.radar)
-        self._dc = x.mean(axis=0, keepdims=True)  # (1, tx, rx, S): the zero-Doppler content
-        x = (x - self._dc) * self._w_all  # DC removal (always on for CFAR), windows, fftshift as (−1)^l
-        x = sfft.fft(x, axis=-1, overwrite_x=True)
-        x = sfft.fft(x, axis=0, overwrite_x=True)
-        if not self._shift_by_sign:
-            x = sfft.fftshift(x, axes=0)
-        x *= self._tdm
-        return x.astype(np.complex64, copy=False)
+        rd = self._fast_rd(iq)
+        self._dc = self._fast_rd.dc
+        return rd
 
     def __call__(self, t_s: float, iq: np.ndarray) -> RadarPoints:
         rd = self.range_doppler(iq)  # (D, tx, rx, R)

@@ -23,6 +23,7 @@ Bin helpers give range (m) and radial velocity (m/s); the unit direction of each
 from __future__ import annotations
 
 import numpy as np
+import scipy.fft as sfft
 from pydantic import BaseModel, ConfigDict, Field
 
 from unrio.errors import FormatError
@@ -73,6 +74,43 @@ def range_doppler(iq: np.ndarray, cfg: RadarConfig, spec: SpectrumConfig = Spect
     if spec.tdm_compensation:
         x = x * tdm_phase(cfg)
     return x.astype(np.complex64, copy=False)
+
+
+class FastRangeDoppler:
+    """Steps 1–5 of :func:`range_doppler` as a reusable callable: the same result (to complex64 rounding,
+    parity-tested) with every constant factor precomputed and ``scipy.fft`` in place, for per-frame use (CFAR).
+
+    DC removal and TDM compensation are always applied (``spec``'s windows are honoured); the fftshift of the
+    Doppler axis is folded into the windows as ``(−1)^l`` when the chirp count is even. ``dc`` holds the
+    chirp mean ``(1, tx, rx, sample)`` of the last frame (the zero-Doppler content DC removal took out).
+    """
+
+    def __init__(self, cfg: RadarConfig, spec: SpectrumConfig = SpectrumConfig()) -> None:
+        self.cfg = cfg
+        n_d, _, _, n_s = cfg.iq_shape
+        w = np.ones((n_d, 1, 1, n_s), np.complex64)
+        if spec.range_window:
+            w = w * hann(n_s)
+        if spec.doppler_window:
+            w = w * hann(n_d)[:, None, None, None]
+        if n_d % 2 == 0:
+            w = w * ((-1.0) ** np.arange(n_d))[:, None, None, None]
+        self._w_all = w.astype(np.complex64)
+        self._shift_by_sign = n_d % 2 == 0
+        self._tdm = tdm_phase(cfg)
+        self.dc: np.ndarray | None = None
+
+    def __call__(self, iq: np.ndarray) -> np.ndarray:
+        """``(chirp, tx, rx, sample)`` → ``(doppler, tx, rx, range)`` complex64."""
+        x = check_iq(iq, self.cfg)
+        self.dc = x.mean(axis=0, keepdims=True)
+        x = (x - self.dc) * self._w_all
+        x = sfft.fft(x, axis=-1, overwrite_x=True)
+        x = sfft.fft(x, axis=0, overwrite_x=True)
+        if not self._shift_by_sign:
+            x = sfft.fftshift(x, axes=0)
+        x *= self._tdm
+        return x.astype(np.complex64, copy=False)
 
 
 def tdm_phase(cfg: RadarConfig) -> np.ndarray:
