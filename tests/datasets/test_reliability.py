@@ -123,6 +123,17 @@ def test_trace_writer_force_replaces_whole_trace(tmp_path, sim_trace):
     assert json.loads((sim_trace / COMPLETE_MARKER).read_text())["n_frames"] == 2
 
 
+def test_partial_trace_is_invisible_to_discovery_while_written(tmp_path, sim_trace):
+    from unrio.datasets.roverd.splits import discover_traces
+
+    with TraceWriter(tmp_path / "sim-001") as tmp:
+        shutil.copytree(sim_trace, tmp, dirs_exist_ok=True)
+        (tmp / COMPLETE_MARKER).unlink()
+        assert discover_traces(tmp_path) == [sim_trace]  # the half-written one is hidden
+    assert discover_traces(tmp_path) == [sim_trace, tmp_path / "sim-001"]
+    assert RoverdTrace(tmp_path / "sim-001").n_frames == 4
+
+
 def test_simulate_trace_refuses_overwrite_without_force(tmp_path):
     from unrio.sim.suites import load_suite, simulate_trace
 
