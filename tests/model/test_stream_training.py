@@ -90,3 +90,4 @@ def test_tiny_model_trained_on_the_stream_beats_a_constant_predictor_on_held_out
     v_mean = np.concatenate([e.labels["v_radar"] for e in tr]).mean(0)
     constant = float(np.sqrt(((v_val - v_mean) ** 2).sum(1).mean()))
     assert val["wls_rmse_mps"] < 0.9 * constant, (val["wls_rmse_mps"], constant)
+

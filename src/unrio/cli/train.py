@@ -92,6 +92,8 @@ def register(app: typer.Typer) -> None:
                                                               "stopping."),
         val_frames: int = typer.Option(None, "--val-frames", help="Stream: held-out validation frames."),
         workers: int = typer.Option(None, "--workers", help="Stream: DataLoader processes simulating frames."),
+        pool: int = typer.Option(None, "--pool", help="Stream: train epoch-wise on this many frames of the stream, "
+                                                      "simulated once and cached (faster feed on few cores)."),
         seed: int = typer.Option(None, "--seed"),
         threads: int = typer.Option(None, "--threads", help="torch CPU threads."),
         bf16: str = typer.Option(None, "--bf16", help="auto | on | off (autocast)."),
@@ -120,7 +122,8 @@ def register(app: typer.Typer) -> None:
             cfg = load_train_config(stage, branch, config, preset=preset, epochs=epochs, batch=batch, lr=lr,
                                     max_minutes=max_minutes, max_steps=max_steps, seed=seed, threads=threads,
                                     bf16=bf16, eval_every=eval_every, patience=patience, val_frames=val_frames,
-                                    workers=workers, model_overrides=overrides or None)
+                                    workers=workers, pool_frames=pool,
+                                    model_overrides=overrides or None)
             kw = {"cfg": cfg, "out": out, "init": init, "data": [str(p) for p in data] if data else None,
                   "val_data": [str(p) for p in val] if val else None,
                   "stream": load_stream_config(stream) if stream is not None else None}

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import torch
 from safetensors import safe_open
-from safetensors.torch import save_file
+from safetensors.torch import load_file, save_file
 
 from unrio.errors import ModelError
 from unrio.model.config import ModelConfig
@@ -61,8 +61,6 @@ def read_metadata(path: str | Path) -> dict:
 
 def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> tuple[UnrioNet, dict]:
     """Rebuild the model from a checkpoint; returns ``(model (fp32, eval mode), metadata)``."""
-    from safetensors.torch import load_file
-
     meta = read_metadata(path)
     cfg = ModelConfig(**meta["model"])
     model = UnrioNet(cfg)

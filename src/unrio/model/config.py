@@ -21,6 +21,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from unrio.errors import ConfigError, ModelError
 from unrio.radar.config import RadarConfig
 from unrio.radar.spectrum import SpectrumConfig
+from unrio.resources import configs_dir
 
 
 class ModelConfig(BaseModel):
@@ -149,8 +150,6 @@ class InputGeometry:
 
 def load_model_config(name_or_path: str | Path, **overrides: object) -> ModelConfig:
     """A preset from ``configs/model/<name>.yaml`` (``cpu``, ``paper``, ``tiny``) or a YAML path, with overrides."""
-    from unrio.resources import configs_dir
-
     p = Path(name_or_path)
     if not p.suffix:
         p = configs_dir() / "model" / f"{name_or_path}.yaml"

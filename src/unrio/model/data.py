@@ -26,13 +26,18 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from torch.utils.data import Dataset, Sampler
+from torch.utils.data import Dataset, DistributedSampler, Sampler
+from tqdm import tqdm
 
+from unrio.datasets.registry import open_trace
+from unrio.datasets.roverd.splits import discover_traces
 from unrio.datasets.trace import Trace
 from unrio.errors import DatasetError
 from unrio.model.augment import Augment
 from unrio.model.config import InputGeometry, ModelConfig
-from unrio.radar.config import RadarConfig
+from unrio.radar.config import RadarConfig, preset
+from unrio.radar.spectrum_torch import TorchSpectrum
+from unrio.sim.stream import stream_for_model
 
 log = logging.getLogger(__name__)
 
@@ -43,8 +48,6 @@ F16_MAX = 60000.0
 def resolve_trace_dirs(paths: Sequence[str | Path]) -> list[Path]:
     """Expand each path: a trace folder (holds ``radar/meta.json``) stays, any other folder contributes
     every trace folder below it (a suite output). Raises :class:`DatasetError` if nothing is found."""
-    from unrio.datasets.roverd.splits import discover_traces
-
     out: list[Path] = []
     for p in map(Path, paths):
         if (p / "radar" / "meta.json").is_file():
@@ -61,20 +64,12 @@ def resolve_trace_dirs(paths: Sequence[str | Path]) -> list[Path]:
 
 def _frontend(radar: RadarConfig, cfg: ModelConfig):
     """A batched callable complex IQ ``(B, C, T, R, S)`` → cube ``(B, D, E, A, R)`` complex64 numpy."""
-    spec = cfg.spectrum_config(radar)
-    try:
-        from unrio.radar.spectrum_torch import TorchSpectrum
+    mod = TorchSpectrum(radar, cfg.spectrum_config(radar))
 
-        mod = TorchSpectrum(radar, spec)
-
-        def run(iq: np.ndarray) -> np.ndarray:
-            with torch.no_grad():
-                return mod(torch.from_numpy(np.ascontiguousarray(iq, dtype=np.complex64))).numpy()
-        return run
-    except (ImportError, AttributeError):  # front end without the torch path: numpy reference
-        from unrio.radar.spectrum import spectrum_cube
-
-        return lambda iq: spectrum_cube(iq, radar, spec)
+    def run(iq: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return mod(torch.from_numpy(np.ascontiguousarray(iq, dtype=np.complex64))).numpy()
+    return run
 
 
 def cube_to_storage(cube: np.ndarray) -> tuple[np.ndarray, int]:
@@ -121,8 +116,6 @@ def build_cache(trace: Trace | str | Path, cfg: ModelConfig, cache_root: str | P
                 batch: int = 8, progress: bool = True) -> CacheEntry:
     """Preprocess one trace into the cache (or reuse a complete one). Returns its :class:`CacheEntry`."""
     if not isinstance(trace, Trace):
-        from unrio.datasets.registry import open_trace
-
         trace = open_trace(trace)
     radar = trace.radar
     if radar is None:
@@ -154,8 +147,6 @@ def build_cache(trace: Trace | str | Path, cfg: ModelConfig, cache_root: str | P
     n_clip = 0
     it = range(0, n, batch)
     if progress:
-        from tqdm import tqdm
-
         it = tqdm(it, desc=f"cache {trace.path.name}", unit="batch", leave=False)
     for s in it:
         chunk = rows[s:s + batch]
@@ -276,8 +267,6 @@ class GroupedDistributedBatchSampler(Sampler[list[int]]):
 
     def __init__(self, dataset: SpectrumDataset, batch_size: int, world_size: int = 1, rank: int = 0,
                  shuffle: bool = True, seed: int = 0, drop_last: bool = True):
-        from torch.utils.data import DistributedSampler
-
         self.batch_size, self.shuffle, self.seed, self.drop_last = batch_size, shuffle, seed, drop_last
         self.epoch = 0
         groups: dict[int, list[int]] = {}
@@ -338,8 +327,6 @@ def stream_pool(stream_cfg, cfg: ModelConfig, n_frames: int, cache_root: str | P
     once and cached like traces (one entry per radar preset, keyed by the stream config, frame count and
     model input settings), so :class:`SpectrumDataset` serves them: the held-out validation pool of stream
     training, and the pre-generated alternative to on-the-fly frames. Labels add ``ood`` and ``scene_seed``."""
-    from unrio.sim.stream import stream_for_model
-
     spec = {p: cfg.spectrum_config(RadarConfig(**_preset_json(p))).model_dump(mode="json") for p in stream_cfg.presets}
     blob = json.dumps({"v": CACHE_VERSION, "stream": stream_cfg.model_dump(mode="json"), "n": n_frames,
                        "spec": spec, "grid": list(cfg.output_grid), "batch": batch}, sort_keys=True, default=str)
@@ -353,8 +340,6 @@ def stream_pool(stream_cfg, cfg: ModelConfig, n_frames: int, cache_root: str | P
     n_b = -(-n_frames // batch)
     it = range(n_b)
     if progress:
-        from tqdm import tqdm
-
         it = tqdm(it, desc=f"stream pool {stream_cfg.split}", unit="batch", leave=False)
     parts: dict[str, list[np.ndarray]] = {p: [] for p in names}
     for b in it:
@@ -394,6 +379,4 @@ def stream_pool(stream_cfg, cfg: ModelConfig, n_frames: int, cache_root: str | P
 
 
 def _preset_json(name: str) -> dict:
-    from unrio.radar.config import preset
-
     return preset(name).model_dump()

@@ -26,6 +26,7 @@ from collections.abc import Iterable
 import torch
 from torch import nn
 
+from unrio.errors import ModelError
 from unrio.model.config import ModelConfig
 from unrio.model.heads import LogVarHead, VelocityHead, soft_clamp
 from unrio.model.tokenizer import SpectrumTokenizer
@@ -100,8 +101,6 @@ class UnrioNet(nn.Module):
         want = set(self.available_heads if heads is None else heads)
         unknown = want - set(self.available_heads)
         if unknown:
-            from unrio.errors import ModelError
-
             raise ModelError(f"UnrioNet '{self.cfg.name}': field 'heads': expected a subset of "
                              f"{self.available_heads}, found {sorted(unknown)}")
         mem = self.encode(inputs["spectrum"])

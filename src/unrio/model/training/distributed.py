@@ -7,6 +7,7 @@ import os
 from dataclasses import dataclass
 
 import torch
+import torch.distributed as dist
 
 
 @dataclass(frozen=True)
@@ -22,8 +23,6 @@ class Dist:
 
 def setup_distributed() -> Dist:
     """Initialise ``torch.distributed`` from torchrun's env vars when ``WORLD_SIZE > 1``."""
-    import torch.distributed as dist
-
     world = int(os.environ.get("WORLD_SIZE", "1"))
     cuda = torch.cuda.is_available()
     if world <= 1:
@@ -40,8 +39,6 @@ def all_max(x: float, d: Dist) -> float:
     """``max`` of ``x`` over the ranks (``x`` itself without DDP)."""
     if d.world <= 1:
         return x
-    import torch.distributed as dist
-
     t = torch.tensor([x], dtype=torch.float64, device=d.device)
     dist.all_reduce(t, op=dist.ReduceOp.MAX)
     return float(t)
@@ -49,6 +46,4 @@ def all_max(x: float, d: Dist) -> float:
 
 def barrier(d: Dist) -> None:
     if d.world > 1:
-        import torch.distributed as dist
-
         dist.barrier()

@@ -6,6 +6,8 @@ gradient-norm clipping, seeded; tqdm bar with loss and the stage's held-out metr
 * **Traces** (``data`` / ``entries``): epochs over cached frames; the schedule runs on
   ``max(step / total_steps, elapsed / max_minutes)`` (a time-capped run still anneals); validation on
   ``val_entries`` or, failing that, the last ``val_fraction`` of each trace.
+* **Stream pool** (``stream`` and ``pool_frames``): the first ``pool_frames`` frames of the stream's train
+  split, simulated once and cached, trained on epoch-wise as traces (validation: the held-out pool below).
 * **Stream** (``stream``): batches of fresh scenes from :class:`unrio.sim.stream.SimStream` (train split);
   the run is ``max_steps`` long and the schedule runs on ``step / max_steps`` only, so a run can be stopped
   (``max_minutes`` caps one invocation) and resumed any number of times with the same result; every
@@ -33,6 +35,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from safetensors.torch import load_file
+from torch.nn.parallel import DistributedDataParallel as DDP
+from tqdm import tqdm
 
 from unrio.errors import ConfigError, ModelError
 from unrio.model.augment import Augment
@@ -52,8 +57,12 @@ from unrio.model.network import UnrioNet
 from unrio.model.training.calibration import calibrate, predict_velocity, velocity_metrics
 from unrio.model.training.distributed import Dist, all_max, barrier, setup_distributed
 from unrio.model.training.recipes import TrainConfig, objective, recipe, set_trainable
+from unrio.radar.config import RadarConfig, preset
+from unrio.radar.iq import decode_iiqq
+from unrio.radar.spectrum_torch import TorchSpectrum
+from unrio.sim.stream import stream_for_model
 
-log = logging.getLogger("unrio.model")
+log = logging.getLogger(__name__)
 
 
 def seed_everything(seed: int) -> None:
@@ -135,28 +144,40 @@ def prepare_entries(paths, model_cfg: ModelConfig, cache_root: str | Path, main:
 
 
 # ---- evaluation -----------------------------------------------------------------------------------------
-def _ood_inputs(shape: tuple[int, ...], device) -> torch.Tensor:
-    """Two unlike-training inputs of one input shape ``(D, E, A, R)``: all-zero and white complex noise."""
-    g = torch.Generator().manual_seed(0)
-    noise = torch.randn((1, *shape, 2), generator=g)
-    noise = noise / torch.linalg.vector_norm(noise, dim=-1).mean()
-    return torch.cat([torch.zeros((1, *shape, 2)), noise]).to(device)
+def ood_probes(model_cfg: ModelConfig, radar_name: str) -> dict[str, torch.Tensor]:
+    """Model inputs ``{kind: (1, D, E, A, R, 2)}`` of I/Q frames unlike any scene, through the model's own
+    front end: all-zero, white noise (30 counts) and random int16 words (the stream's OOD kinds)."""
+    radar = preset(radar_name)
+    shape = radar.iq_shape
+    rng = np.random.default_rng(0)
+    iq = {"zeros": np.zeros(shape, np.complex64),
+          "noise": (30 * (rng.standard_normal(shape) + 1j * rng.standard_normal(shape))).astype(np.complex64),
+          "garbage": decode_iiqq(rng.integers(-32768, 32768, size=shape[:3] + (2 * shape[3],), dtype=np.int16),
+                                 shape)}
+    front = TorchSpectrum(radar, model_cfg.spectrum_config(radar))
+    out = {}
+    with torch.no_grad():
+        for k, x in iq.items():
+            z = torch.view_as_real(front(torch.from_numpy(x[None]))).float()
+            m = torch.linalg.vector_norm(z, dim=-1).mean().clamp_min(1e-30)
+            out[k] = z / m
+    return out
 
 
-def evaluate(model: UnrioNet, cfg: TrainConfig, batches, device: torch.device) -> dict[str, float]:
+def evaluate(model: UnrioNet, cfg: TrainConfig, batches, device: torch.device,
+             probes: dict[str, torch.Tensor] | None = None) -> dict[str, float]:
     """Held-out metrics of ``batches`` (an iterable of batch dicts): the mean of the stage objective's
     metrics, the velocity metrics of every estimator the branch offers (:func:`velocity_metrics`; Doppler
     branch prefixed ``wls_uniform_`` / ``wls_depth_`` / ``wls_doppler_``), the stage's selection metric
-    (``vel_rmse_mps``, ``wls_rmse_mps``, ``depth_mae_m`` or ``nll``) and, for models with a velocity σ,
-    ``ood_sigma_ratio_{zeros,noise}``: median σ on an all-zero / white-noise input over the median σ of
-    the held-out frames (the reliability check: ≥ 10 wanted)."""
+    (``vel_rmse_mps``, ``wls_rmse_mps``, ``depth_mae_m`` or ``nll``) and, for models with a velocity σ and
+    ``probes`` (:func:`ood_probes`), ``ood_sigma_ratio_<kind>``: the smallest per-axis σ on that input over
+    the median σ of the held-out frames (the reliability check: ≥ 10 wanted)."""
     loss_fn = objective(cfg, model.cfg)
     heads = recipe(cfg.stage, cfg.branch).heads
     sums: dict[str, float] = {}
     n = 0
     errs: dict[str, list] = {}
     sigs: dict[str, list] = {}
-    shape = None
     norms: dict[str, list] = {"v_max_mps": [], "depth_max_m": []}
     was = model.training
     model.eval()
@@ -165,7 +186,6 @@ def evaluate(model: UnrioNet, cfg: TrainConfig, batches, device: torch.device) -
             b = _to(b, device)
             ind = ~b["ood"].bool() if "ood" in b else torch.ones(b["v_radar"].shape[0], dtype=torch.bool,
                                                                   device=device)
-            shape = tuple(b["spectrum"].shape[1:5])
             for k in norms:
                 norms[k].extend(b[k].cpu().tolist())
             out = model(b, heads=heads)
@@ -196,12 +216,12 @@ def evaluate(model: UnrioNet, cfg: TrainConfig, batches, device: torch.device) -
             main = "doppler" if "doppler" in errs else "depth" if "depth" in errs else None
         if cfg.stage == 3 and main is not None:
             res["nll"] = res.get("nll" if main == "velocity" else f"wls_{main}_nll", float("nan"))
-        if main is not None and main in sigs and shape is not None:
+        if main is not None and main in sigs and probes:
             typical = float(np.median(np.concatenate(sigs[main])))
-            scale = {k: torch.full((2,), float(np.median(v)), device=device) for k, v in norms.items()}
-            ood = predict_velocity(model, {"spectrum": _ood_inputs(shape, device), **scale}, cfg.branch)[main][1]
-            for j, what in enumerate(("zeros", "noise")):
-                res[f"ood_sigma_ratio_{what}"] = float(ood[j].median()) / max(typical, 1e-12)
+            scale = {k: torch.full((1,), float(np.median(v)), device=device) for k, v in norms.items()}
+            for what, x in probes.items():
+                sig = predict_velocity(model, {"spectrum": x.to(device), **scale}, cfg.branch)[main][1]
+                res[f"ood_sigma_ratio_{what}"] = float(sig.min()) / max(typical, 1e-12)
     model.train(was)
     return res
 
@@ -223,8 +243,6 @@ class TrainResult:
 
 
 def _radar_of(e: CacheEntry):
-    from unrio.radar.config import RadarConfig
-
     return RadarConfig(**e.meta["radar"])
 
 
@@ -240,8 +258,6 @@ def _presets(entries: list[CacheEntry]) -> dict:
 
 
 def _stream_presets(stream_cfg, model_cfg: ModelConfig) -> dict:
-    from unrio.radar.config import preset
-
     out = {}
     for p in stream_cfg.presets:
         r = preset(p)
@@ -278,6 +294,13 @@ def train(cfg: TrainConfig, out: str | Path, data: list | None = None, *, entrie
     seed_everything(cfg.seed)  # identical augmentation/sampling streams on every rank
     if val_entries is None and val_data:
         val_entries = prepare_entries(val_data, model.cfg, cache_root, d.main)
+    if stream is not None and cfg.pool_frames:
+        entries = stream_pool(stream, model.cfg, cfg.pool_frames, cache_root, progress=progress and d.main)
+        if val_entries is None:
+            val_entries = stream_pool(stream.for_split("val").model_copy(update={"ood_fraction": 0.0}), model.cfg,
+                                      cfg.val_frames, cache_root, progress=progress and d.main)
+        return _train_traces(cfg, out, d, model, init_meta, entries, val_entries, init, resume, progress,
+                             on_epoch_end, stream)
     if stream is not None:
         return _train_stream(cfg, out, d, model, init_meta, stream, val_entries, init, resume, cache_root, progress,
                              on_epoch_end)
@@ -295,8 +318,6 @@ def _setup_opt(cfg: TrainConfig, model: UnrioNet, d: Dist):
     opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
     net = model
     if d.world > 1:
-        from torch.nn.parallel import DistributedDataParallel as DDP
-
         net = DDP(model, device_ids=[d.device.index] if d.device.type == "cuda" else None)
     return params, frozen, opt, net
 
@@ -320,8 +341,6 @@ def _step(cfg, net, opt, params, loss_fn, heads, batch, d, lr, step) -> float:
 
 
 def _load_state(out: Path, model: UnrioNet, opt) -> dict:
-    from safetensors.torch import load_file
-
     st = torch.load(out / "state.pt", map_location="cpu", weights_only=False)
     model.load_state_dict({k: v.float() for k, v in load_file(str(out / "last.safetensors")).items()})
     opt.load_state_dict(st["optimizer"])
@@ -337,7 +356,8 @@ def _compute(init_meta: dict, steps: int, frames: int, cpu_s: float, wall_s: flo
             "init_recorded": bool(prev)}
 
 
-def _train_traces(cfg, out, d, model, init_meta, entries, val_entries, init, resume, progress, on_epoch_end):
+def _train_traces(cfg, out, d, model, init_meta, entries, val_entries, init, resume, progress, on_epoch_end,
+                  stream=None):
     for e in entries + list(val_entries or []):
         model.cfg.geometry(_radar_of(e))  # raises ModelError if the patch does not tile this radar
     aug = cfg.augment
@@ -351,6 +371,12 @@ def _train_traces(cfg, out, d, model, init_meta, entries, val_entries, init, res
     else:
         train_set, val_set = full, SpectrumDataset([], None)
     params, frozen_modules, opt, net = _setup_opt(cfg, model, d)
+    probes = None
+    if model.cfg.uncertainty and cfg.stage == 3:
+        try:
+            probes = ood_probes(model.cfg, entries[0].meta["radar_preset"])
+        except ConfigError:  # a trace radar that is not a preset: no probes
+            log.info("no OOD probes for radar %s", entries[0].meta["radar_preset"])
     sampler = GroupedDistributedBatchSampler(train_set, cfg.batch, d.world, d.rank, shuffle=True, seed=cfg.seed)
     loader = torch.utils.data.DataLoader(train_set, batch_sampler=sampler, collate_fn=collate)
     steps_per_epoch = len(sampler)
@@ -374,7 +400,8 @@ def _train_traces(cfg, out, d, model, init_meta, entries, val_entries, init, res
             log.info("resumed %s at epoch %d step %d", out, epoch0, step)
     cpu_start = cpu_seconds()
     meta_base = {"stage": cfg.stage, "branch": cfg.branch, "train": cfg.model_dump(mode="json"),
-                 "git_revision": git_revision(), "data": manifest(entries),
+                 "git_revision": git_revision(),
+                 "data": {**manifest(entries), **({"stream": stream.model_dump(mode="json")} if stream else {})},
                  "val_data": manifest(val_entries) if val_entries else "last val_fraction of each training trace",
                  "radar_presets": _presets(entries), "init": str(init) if init else None,
                  "init_stage": init_meta.get("stage"), "torch": torch.__version__}
@@ -386,8 +413,6 @@ def _train_traces(cfg, out, d, model, init_meta, entries, val_entries, init, res
     max_s = cfg.max_minutes * 60 if cfg.max_minutes else None
     bar = None
     if progress and d.main:
-        from tqdm import tqdm
-
         bar = tqdm(total=total, initial=step, desc=f"stage {cfg.stage} {cfg.branch}", unit="step", dynamic_ncols=True)
     val: dict = history[-1]["val"] if history else {}
     done = step >= total
@@ -431,7 +456,7 @@ def _train_traces(cfg, out, d, model, init_meta, entries, val_entries, init, res
             break
         epoch += 1
         if d.main:
-            val = evaluate(model, cfg, _val_loader(val_set), d.device) if len(val_set) else {}
+            val = evaluate(model, cfg, _val_loader(val_set), d.device, probes) if len(val_set) else {}
             rec = {"epoch": epoch, "step": step, "train_loss": run_loss / max(run_n, 1),
                    "elapsed_s": time.monotonic() - t0, "val": val}
             history.append(rec)
@@ -468,8 +493,6 @@ def _train_traces(cfg, out, d, model, init_meta, entries, val_entries, init, res
 
 def _train_stream(cfg, out, d, model, init_meta, stream_cfg, val_entries, init, resume, cache_root, progress,
                   on_epoch_end):
-    from unrio.sim.stream import stream_for_model
-
     if cfg.max_steps is None:
         raise ConfigError("train on a stream: field 'max_steps': expected the run length in optimiser steps (the "
                           "cosine schedule's end), found none")
@@ -477,8 +500,6 @@ def _train_stream(cfg, out, d, model, init_meta, stream_cfg, val_entries, init, 
         raise ConfigError(f"train on a stream: field 'stream.split': expected 'train', found {stream_cfg.split!r}")
     total = cfg.max_steps
     aug = cfg.augment
-    from unrio.radar.config import preset
-
     n_cols = int(preset(next(iter(stream_cfg.presets))).antenna.grid_indices[3])
     augment = Augment(aug.azimuth_flip, aug.doppler_flip, aug.amplitude_sigma, aug.phase_rotation,
                       n_azimuth_elements=n_cols)
@@ -489,6 +510,8 @@ def _train_stream(cfg, out, d, model, init_meta, stream_cfg, val_entries, init, 
         val_entries = stream_pool(val_cfg, model.cfg, cfg.val_frames, cache_root, progress=progress and d.main)
     val_batches = _Batches(_val_loader(SpectrumDataset(val_entries, None, seed=cfg.seed)))
     params, frozen_modules, opt, net = _setup_opt(cfg, model, d)
+    probes = ood_probes(model.cfg, next(iter(stream_cfg.presets))) if model.cfg.uncertainty and cfg.stage == 3 \
+        else None
     loss_fn = objective(cfg, model.cfg)
     rec_ = recipe(cfg.stage, cfg.branch)
     heads, key = rec_.heads, rec_.val_metric
@@ -520,8 +543,6 @@ def _train_stream(cfg, out, d, model, init_meta, stream_cfg, val_entries, init, 
     max_s = cfg.max_minutes * 60 if cfg.max_minutes else None
     bar = None
     if progress and d.main:
-        from tqdm import tqdm
-
         bar = tqdm(total=total, initial=step, desc=f"stage {cfg.stage} {cfg.branch} (stream)", unit="step",
                    dynamic_ncols=True)
     val: dict = history[-1]["val"] if history else {}
@@ -541,7 +562,7 @@ def _train_stream(cfg, out, d, model, init_meta, stream_cfg, val_entries, init, 
             return
         rec = None
         if evaluated:
-            val = evaluate(model, cfg, val_batches, d.device)
+            val = evaluate(model, cfg, val_batches, d.device, probes)
             rec = {"step": step, "frames_seen": step * cfg.batch * d.world, "elapsed_s": time.monotonic() - t0,
                    "train_loss": float(np.mean(window)) if window else None, "val": val}
             history.append(rec)

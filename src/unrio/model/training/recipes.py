@@ -30,6 +30,7 @@ from unrio.errors import ConfigError, ModelError
 from unrio.model.config import ModelConfig
 from unrio.model.losses import DenseNLL, DepthLoss, DopplerLoss, GrtVelocityLoss, VelocityLoss, VelocityNLL
 from unrio.model.network import UnrioNet
+from unrio.resources import configs_dir
 
 Branch = Literal["velocity", "doppler", "grt"]
 
@@ -106,14 +107,17 @@ class TrainConfig(BaseModel):
     #: stage 2 velocity/GRT: weight of the direction term 1 − cos(n̂, v*) (see losses.direction_loss)
     direction_weight: float = 0.0
     #: stage 3: weight of the out-of-distribution term (frames flagged ``ood`` must get a log-variance of at
-    #: least ``ood_log_var`` in normalised units; 0 = σ ≥ v_max) — see losses.ood_logvar_loss
+    #: least ``ood_log_var`` in normalised units; 2 = σ ≥ e·v_max ≈ 3.3 m/s indoors) — see losses.ood_logvar_loss
     ood_weight: float = 1.0
-    ood_log_var: float = 0.0
+    ood_log_var: float = 2.0
     log_every: int = 10
     #: stream data: steps between held-out evaluations / checkpoints (an "epoch" of the stream)
     eval_every: int = Field(200, ge=1)
     #: stream data: stop after this many evaluations without a better held-out ``val_metric`` (None: never)
     patience: int | None = None
+    #: stream data: train epoch-wise on this many frames of the stream's train split, simulated once and
+    #: cached (the faster feed on few cores: see benchmarks/RESULTS_model.md) instead of fresh frames per step
+    pool_frames: int | None = Field(None, ge=1)
     #: stream data: frames of the held-out validation pool (the stream's ``val`` split, cached)
     val_frames: int = Field(256, ge=1)
     #: stream data, stage 3: un-augmented training-stream frames the calibration is fitted on
@@ -128,8 +132,6 @@ class TrainConfig(BaseModel):
 def load_train_config(stage: int, branch: str, path: str | Path | None = None, **overrides) -> TrainConfig:
     """The preset ``configs/train/stage{stage}-{branch}.yaml`` (stage 1: ``stage1.yaml``) or ``path``,
     with ``overrides`` (None values ignored)."""
-    from unrio.resources import configs_dir
-
     if path is None:
         name = "stage1" if stage == 1 and branch != "grt" else f"stage{stage}-{branch}"
         path = configs_dir() / "train" / f"{name}.yaml"

@@ -1,0 +1,13 @@
+# Training stream (unrio.sim.stream.StreamConfig): fresh scenes of the train split, held-out validation scenes
+# of the val split (other scene seeds, plus the held-out layout family "hall"). `unrio train --stream
+# configs/train/stream.yaml`. IQ1M family: both IQ1M presets share the model input shape.
+presets: {iq1m-indoor: 0.6, iq1m-outdoor: 0.4}
+held_out_layouts: [hall]
+frames_per_scene: 4
+max_speed_vmax: {iq1m-indoor: 1.5, iq1m-outdoor: 3.5}
+motions: {static: 0.08, forward: 0.3, lateral: 0.2, diagonal: 0.2, vertical: 0.07, random: 0.15}
+yaw_rate_max_rps: 1.0
+pedestrian_fraction: 0.3
+# out-of-distribution negatives (all-zero / white-noise / random-int16 I/Q): stage 3 learns a large σ on them
+ood_fraction: 0.08
+randomise_physics: true
