@@ -149,7 +149,11 @@ def run_doctor(trace, *, max_frames: int = 300, velocities: tuple[np.ndarray, np
     if t_r.size and t_i.size:
         lo, hi = max(t_r[0], t_i[0]), min(t_r[-1], t_i[-1])
         overlap = max(0.0, hi - lo) / max(t_r[-1] - t_r[0], 1e-9)
-    if t_r.size and t_i.size and overlap < 0.5:
+    if unit_r or unit_i:
+        which = ", ".join(f"{n} timestamps look like {u}" for n, u in (("radar", unit_r), ("IMU", unit_i)) if u)
+        checks.append(Check("timestamps", "fail", f"units: {which}", "give every timestamp in seconds",
+                            {"radar_units": unit_r, "imu_units": unit_i}))
+    elif t_r.size and t_i.size and overlap < 0.5:
         checks.append(Check("timestamps", "fail", f"radar [{t_r[0]:.3f}, {t_r[-1]:.3f}] s and IMU [{t_i[0]:.3f}, "
                             f"{t_i[-1]:.3f}] s overlap on {100 * overlap:.0f} % of the radar span",
                             "put radar and IMU on one clock (trigger/timestamp side file, or t0_s), then run "
@@ -178,7 +182,7 @@ def run_doctor(trace, *, max_frames: int = 300, velocities: tuple[np.ndarray, np
                         "invalid frames are skipped and counted", {"share": share_bad}))
 
     # -- gravity and IMU units --
-    T_static = static_start_s(imu) if len(imu) >= 10 else 0.0
+    T_static = static_start_s(imu) if len(imu) >= 10 and not unit_i else 0.0
     if len(imu) >= 10:
         n0 = max(5, int(np.searchsorted(t_i, t_i[0] + max(min(T_static, 2.0), 0.2))))
         g_meas = float(np.linalg.norm(np.asarray(imu.acc[:n0]).mean(0)))
@@ -199,9 +203,12 @@ def run_doctor(trace, *, max_frames: int = 300, velocities: tuple[np.ndarray, np
                                 "" if st == "pass" else "check accelerometer scale/units and the static window",
                                 {"g_meas": g_meas, "gyro_max": gyro_max}))
     st = "pass" if T_static >= 1.0 else "warn" if T_static >= 0.3 else "fail"
-    checks.append(Check("static start", st, f"{T_static:.1f} s at rest at the start",
-                        "" if st == "pass" else "start each recording with 1–2 s at rest (gravity alignment and "
-                        "gyro bias need it)", {"static_s": T_static}))
+    if unit_i:
+        checks.append(Check("static start", "warn", "not checked (IMU timestamps not in seconds)"))
+    else:
+        checks.append(Check("static start", st, f"{T_static:.1f} s at rest at the start",
+                            "" if st == "pass" else "start each recording with 1–2 s at rest (gravity alignment and "
+                            "gyro bias need it)", {"static_s": T_static}))
 
     # -- radar velocities (CFAR/RANSAC) --
     pts_per_frame = None
@@ -241,7 +248,7 @@ def run_doctor(trace, *, max_frames: int = 300, velocities: tuple[np.ndarray, np
                                     "" if st == "pass" else "positive Doppler must mean range increasing and "
                                     "axes FLU: set doppler_sign=-1 / check the board's azimuth sign",
                                     {"median_cos": c}))
-        if calibrate_fit and len(imu) >= 10 and ok.sum() >= 20:
+        if calibrate_fit and len(imu) >= 10 and ok.sum() >= 20 and not (unit_i or unit_r) and overlap >= 0.5:
             cal, sign_check = _calibration_checks(trace, tv, vv, sv, imu, checks)
             if gt is None or not len(gt):
                 checks.append(sign_check)
@@ -357,7 +364,7 @@ def _calibration_checks(trace, tv, vv, sv, imu, checks):
         checks.append(Check("extrinsic", "fail", f"T_body_radar rotation is not a rotation (det {np.linalg.det(R0):.3f})",
                             "fix the calibration file (orthonormal, det +1)"))
     else:
-        st = "pass" if d_deg < max(2.0, 3 * cal.rotation_sigma_deg) else "warn" if d_deg < 10 else "fail"
+        st = "pass" if d_deg < max(3.0, 3 * cal.rotation_sigma_deg) else "warn" if d_deg < 10 else "fail"
         if lever > 1.0:
             st = "warn" if st == "pass" else st
         checks.append(Check("extrinsic", st, f"fit differs from the given T_body_radar by {d_deg:.1f}° "
