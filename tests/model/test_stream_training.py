@@ -91,3 +91,20 @@ def test_tiny_model_trained_on_the_stream_beats_a_constant_predictor_on_held_out
     constant = float(np.sqrt(((v_val - v_mean) ** 2).sum(1).mean()))
     assert val["wls_rmse_mps"] < 0.9 * constant, (val["wls_rmse_mps"], constant)
 
+
+
+@pytest.mark.parametrize("stage,branch", [(1, "velocity"), (2, "doppler"), (2, "grt"), (3, "doppler")])
+def test_every_branch_trains_on_the_stream(tmp_path, stage, branch):
+    init = None
+    if stage == 3:
+        init = train(load_train_config(2, branch, preset="tiny", batch=2, max_steps=1, eval_every=1, val_frames=2,
+                                       workers=0), tmp_path / "s2", stream=STREAM, cache_root=tmp_path / "c",
+                     progress=False).checkpoint
+    res = train(load_train_config(stage, branch, preset="tiny", batch=2, max_steps=2, eval_every=2, val_frames=4,
+                                  workers=1, calibration_frames=4), tmp_path / "run", stream=STREAM, init=init, cache_root=tmp_path / "c",
+                progress=False)
+    assert res.steps == 2 and all(math.isfinite(x) for x in res.losses)
+    meta = read_metadata(res.checkpoint)
+    assert meta["branch"] == branch and meta["compute"]["run"]["frames_seen"] == 4
+    if stage == 3:
+        assert "calibration" in meta and {"ood_sigma_ratio_zeros", "nll"} <= set(res.val)
