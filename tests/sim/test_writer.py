@@ -49,6 +49,15 @@ def test_layout(traces):
                 "dynamic", "duration_s"):
         assert key in sim
     assert sim["dynamic"] and sim["n_pedestrians"] >= 1
+    # the trace's drawn physics is recorded, reproducible from its arguments and inside the documented ranges
+    from unrio.sim.radar import PHYSICS_RANGES, SimPhysics
+    from unrio.sim.suites import trace_physics
+
+    phys = SimPhysics(**sim["physics"])
+    assert sim["physics_randomized"] and phys == trace_physics(load_suite("indoor-dynamic").model_copy(
+        update={"name": "tiny"}), split="val", index=3, seed=7)
+    assert set(sim["physics_ranges"]) == set(PHYSICS_RANGES)
+    assert 0.8 <= phys.clutter_density <= 1.0 and -2.0 <= phys.rcs_offset_db <= 2.0
     # IMU at rest during the stationary start reads gravity (+ bias + noise)
     acc = open_channel(p / "imu", "acc").read_all()
     assert abs(np.median(acc[:20, 2]) - 9.81) < 0.2

@@ -81,8 +81,8 @@ class RadarSimConfig(BaseModel):
     coupling_range_m: float = 0.06
     dc_offset_counts: float = 25.0
     multipath: bool = True
-    multipath_gain: float = Field(1.4, ge=0, description="scale on the specular-multipath amplitude (calibrated: "
-                                  "the one-Γ model × 1.4 gives the real outlier share; unmodelled glass / metal)")
+    multipath_gain: float = Field(1.6, ge=0, description="scale on the specular-multipath amplitude (calibrated: "
+                                  "the one-Γ model × 1.6 gives ≈ the real outlier share; unmodelled glass / metal)")
     n_ghosts: int = Field(200, ge=0, description="strongest static scatterers that get multipath images")
     max_mirrors: int = Field(10, ge=0, description="nearest mirror planes used per frame")
     max_ghost_paths: int = Field(300, ge=0, description="strongest multipath paths synthesised per frame")
@@ -131,10 +131,10 @@ PHYSICS_RANGES: dict[str, tuple[str, float, float]] = {
     "reflection_scale": ("logmul", 0.6, 1.5),  # walls 5–12 % of the power
     "roughness_scale": ("logmul", 0.5, 2.0),
     "transmission_scale": ("abs", 0.5, 1.5),
-    "multipath_gain": ("abs", 0.6, 1.4),
+    "multipath_gain": ("mul", 0.6, 1.4),
     "az_half_power_deg": ("add", -6.0, 6.0),  # datasheet pattern tolerance
     "el_half_power_deg": ("add", -4.0, 4.0),
-    "clutter_density": ("abs", 0.7, 1.0),
+    "clutter_density": ("abs", 0.8, 1.0),
     "rcs_offset_db": ("abs", -2.0, 2.0),
 }
 
