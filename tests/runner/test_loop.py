@@ -172,3 +172,20 @@ def test_derived_methods_resolve_from_the_table():
     assert const.frontend == pc.frontend and const.backend == pc.backend
     assert const.cov_override == ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
     assert const.frontend_id != pc.frontend_id and const.label == "PC (const)"
+
+
+def test_read_outs_of_one_branch_share_one_network_pass(tiny, monkeypatch):
+    from unrio.velocity.network import NetworkVelocityEstimator
+
+    calls = []
+    infer = NetworkVelocityEstimator.infer
+    monkeypatch.setattr(NetworkVelocityEstimator, "infer", lambda self, iq: calls.append(1) or infer(self, iq))
+    cfg = RunConfig.model_validate({"methods": ["unrio-doppler", "unrio-doppler-unc", MethodOverride(
+        name="unrio-doppler@uniform", base="unrio-doppler", readout="uniform").model_dump()],
+        "frontends": {"network": {"weights": "random", "num_threads": 1}}, "runner": {"max_frames": 30}})
+    ev = run_and_evaluate(tiny, cfg, None, progress=False)
+    assert len(calls) == 30  # one pass per frame for three methods
+    logs = {m: r.measurements for m, r in ev.run.methods.items()}
+    assert all(lg.valid.sum() > 0 for lg in logs.values())
+    assert not np.allclose(logs["unrio-doppler"].cov[logs["unrio-doppler"].valid],
+                           logs["unrio-doppler@uniform"].cov[logs["unrio-doppler@uniform"].valid])

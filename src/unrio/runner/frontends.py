@@ -89,6 +89,7 @@ def build_frontends(methods: list[Method], trace: Trace, cfg: RunConfig,
     """``({method: front end}, {method: why it could not be built})``. A front end that cannot be built (no
     weights, no IQ) fails only the methods that need it."""
     built: dict[tuple, FrontEnd] = {}
+    cache = {} if cache is None else cache  # read-outs of one branch share one estimator (one pass per frame)
     out: dict[str, FrontEnd] = {}
     errs: dict[str, str] = {}
     for m in methods:
