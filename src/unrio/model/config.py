@@ -30,7 +30,7 @@ class ModelConfig(BaseModel):
     Input: the 4-D cube ``(D, E, A, R)`` with angle FFTs padded to ``angle_padding = (E, A)`` and range
     cropped to the first ``range_crop`` bins, encoded per bin (``log_phase``: log10|X|, sin∠X, cos∠X;
     ``grt``: sqrt|X|, ∠X mod 2π). Tokens: ``(E·A·C)``-channel patches of ``patch = (Doppler, range)`` bins.
-    Outputs on the ``output_grid = (O_E, O_A)`` angle grid of :func:`unrio.radar.spectrum.bin_directions`;
+    Outputs on the ``output_grid = (O_E, O_A)`` angle grid of :func:`unrio.geometry.bin_directions`;
     each decoder query covers ``output_patch`` output pixels.
     """
 

@@ -1,6 +1,6 @@
 """Classical TI-style point cloud: range–Doppler CFAR + per-detection FFT angle of arrival.
 
-Pipeline of :class:`PointCloudExtractor` (one IQ frame → :class:`~unrio.datasets.trace.RadarPoints`):
+Pipeline of :class:`PointCloudExtractor` (one IQ frame → :class:`~unrio.types.RadarPoints`):
 
 1. range–Doppler map from the front end (:func:`unrio.radar.spectrum.range_doppler`: DC removal, range and
    Doppler FFTs, TDM-MIMO Doppler phase compensation of the later TX slots), non-coherent power

@@ -1,6 +1,6 @@
 """LiDAR-like labels on the model's output angle grid: depth and TRUE radial velocity per angle bin.
 
-For each bin of :func:`unrio.radar.spectrum.bin_directions` ``(E, A)`` a ray is cast from the radar through
+For each bin of :func:`unrio.geometry.bin_directions` ``(E, A)`` a ray is cast from the radar through
 the scene at time ``t`` (dynamic objects at their pose at ``t``). ``depth`` is the hit distance (m) — NaN for
 no hit, beyond ``max_range_m`` or an invalid bin. ``doppler`` is the radial velocity (m/s, positive = range
 increasing) of the surface the bin sees: ``(v_object − v_radar) · u`` in the world, so it equals

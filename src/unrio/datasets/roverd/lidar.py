@@ -122,7 +122,7 @@ def ouster_points(range_m: np.ndarray, info: OusterInfo, destaggered: bool = Tru
 def points_to_depth_image(points_radar: np.ndarray, elevation_size: int, azimuth_size: int,
                           max_range_m: float) -> np.ndarray:
     """Points ``(…, 3)`` in the radar frame → depth image ``(E, A)`` (m): the minimum range of the points
-    falling in each bin of :func:`unrio.radar.spectrum.bin_directions` (nearest bin in sine space, front
+    falling in each bin of :func:`unrio.geometry.bin_directions` (nearest bin in sine space, front
     hemisphere only); NaN where no point or beyond ``max_range_m``, and on invisible bins."""
     p = np.asarray(points_radar, dtype=np.float64).reshape(-1, 3)
     p = p[np.isfinite(p).all(1)]
