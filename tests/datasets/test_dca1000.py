@@ -181,12 +181,22 @@ def test_raw_log_out_of_sequence_packets(tmp_path):
     assert tr.valid.tolist() == [True, False, False, True, True, True]
 
 
-def test_zero_runs_across_chunks():
-    x = np.ones(1000, np.int16)
-    x[90:130] = 0
-    x[500:520] = 0
-    runs = zero_runs([x[:100], x[100:]], min_run=30, chunk_words=17)
-    assert runs == [(90, 130)]
+def test_zero_runs_match_a_brute_force_scan():
+    rng = np.random.default_rng(7)
+    for trial in range(40):
+        x = rng.integers(1, 5, 3000).astype(np.int16)
+        for _ in range(rng.integers(0, 6)):
+            a = int(rng.integers(0, 3000))
+            x[a:a + int(rng.integers(1, 120))] = 0
+        x[rng.random(3000) < 0.02] = 0  # isolated zeros (ADC noise hits 0 now and then)
+        m = int(rng.integers(5, 60))
+        z = np.concatenate([[0], (x == 0).astype(np.int8), [0]])
+        d = np.diff(z)
+        starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+        ref = [(int(a), int(b)) for a, b in zip(starts, ends, strict=True) if b - a >= m]
+        cuts = sorted(rng.choice(np.arange(1, 3000), size=int(rng.integers(0, 4)), replace=False).tolist())
+        parts = np.split(x, cuts)
+        assert zero_runs(parts, m) == ref, (trial, m, cuts)
 
 
 def test_time_base_imu_gt_and_calibration(tmp_path):

@@ -93,7 +93,6 @@ def decode_frame(words: np.ndarray, radar: RadarConfig, family: str, iq_order: s
         raise FormatError(f"{what}: field 'family': expected one of {FAMILIES}, found {family!r}")
     if x.size != n_expected:
         raise FormatError(f"{what}: expected {n_expected} int16 words ({2 * n_expected} bytes), found {x.size}")
-    x = x.astype(np.float32)
     iq = np.empty((n_c, n_t, n_r, n_s), dtype=np.complex64)
     if family == "xwr14":
         v = x.reshape(n_c, n_t, n_s, 2, lanes)[..., :n_r]  # (..., sample, [A, B], lane)
@@ -103,8 +102,9 @@ def decode_frame(words: np.ndarray, radar: RadarConfig, family: str, iq_order: s
         iq.imag = im_.transpose(0, 1, 3, 2)
     else:
         v = x.reshape(n_c, n_t, n_r, n_s // 2, 2, 2)  # (..., pair, [A, B], [2k, 2k+1])
-        a, b = v[..., 0, :].reshape(n_c, n_t, n_r, n_s), v[..., 1, :].reshape(n_c, n_t, n_r, n_s)
-        iq.real, iq.imag = (a, b) if iq_order == "iq" else (b, a)
+        iv = iq.reshape(n_c, n_t, n_r, n_s // 2, 2)
+        a, b = v[..., 0, :], v[..., 1, :]
+        iv.real, iv.imag = (a, b) if iq_order == "iq" else (b, a)
     order = list(radar.tx_order)
     if order != list(range(n_t)):  # chirps are stored in firing (slot) order; the tx axis is the physical TX
         out = np.empty_like(iq)
@@ -185,38 +185,70 @@ def read_raw_log(path: str | Path) -> dict:
     return out
 
 
-def zero_runs(stream: list[np.ndarray], min_run: int, chunk_words: int = 1 << 24) -> list[tuple[int, int]]:
+def _zero_extent(arr: np.ndarray, c: int, step: int = 4096) -> tuple[int, int]:
+    """``[start, end)`` of the run of zeros in ``arr`` that contains index ``c`` (``arr[c] == 0``)."""
+    n = arr.shape[0]
+    i = c
+    start = 0
+    while i > 0:
+        w = np.asarray(arr[max(0, i - step): i])
+        nz = np.flatnonzero(w)
+        if nz.size:
+            start = i - w.shape[0] + int(nz[-1]) + 1
+            break
+        i -= w.shape[0]
+    i = c
+    end = n
+    while i < n:
+        w = np.asarray(arr[i: i + step])
+        nz = np.flatnonzero(w)
+        if nz.size:
+            end = i + int(nz[0])
+            break
+        i += w.shape[0]
+    return start, end
+
+
+def zero_runs(stream: list[np.ndarray], min_run: int) -> list[tuple[int, int]]:
     """``[(start, end), …]`` word ranges of runs of ≥ ``min_run`` consecutive zeros across the concatenation
-    of ``stream`` (read chunk by chunk)."""
+    of ``stream``.
+
+    A run of length ≥ m contains a multiple of m, so only every m-th word is tested, and each hit is grown to
+    its run's extent; runs touching an array's end are joined with the next array's leading zeros.
+    """
+    m = max(1, int(min_run))
     runs: list[tuple[int, int]] = []
-    open_start: int | None = None
+    open_start: int | None = None  # a zero run reaching the end of the previous array (global start)
     pos = 0
     for arr in stream:
-        for s in range(0, arr.shape[0], chunk_words):
-            z = np.asarray(arr[s:s + chunk_words]) == 0
-            n = z.shape[0]
-            d = np.diff(np.concatenate([[0], z.view(np.int8), [0]]))
-            starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
-            if open_start is not None:
-                if starts.size and starts[0] == 0:
-                    starts = starts[1:]
-                    first_end = ends[0]
-                    ends = ends[1:]
-                    if first_end < n:
-                        if pos + first_end - open_start >= min_run:
-                            runs.append((open_start, pos + first_end))
-                        open_start = None
-                else:
-                    if pos - open_start >= min_run:
-                        runs.append((open_start, pos))
-                    open_start = None
-            for a, b in zip(starts, ends, strict=True):
-                if b == n:  # may continue into the next chunk
-                    open_start = pos + int(a)
-                elif b - a >= min_run:
-                    runs.append((pos + int(a), pos + int(b)))
-            pos += n
-    if open_start is not None and pos - open_start >= min_run:
+        n = arr.shape[0]
+        if n == 0:
+            continue
+        if open_start is not None and arr[0] != 0:  # the previous array's trailing run ended at the boundary
+            if pos - open_start >= m:
+                runs.append((open_start, pos))
+            open_start = None
+        found: list[tuple[int, int]] = []
+        if arr[0] == 0:
+            found.append(_zero_extent(arr, 0))
+        last_end = found[-1][1] if found else 0
+        for c in (np.flatnonzero(np.asarray(arr[::m]) == 0) * m).tolist():
+            if c < last_end:
+                continue
+            found.append(_zero_extent(arr, c))
+            last_end = found[-1][1]
+        if arr[n - 1] == 0 and (not found or found[-1][1] < n):
+            found.append(_zero_extent(arr, n - 1))
+        for a, b in found:
+            ga = pos + a
+            if a == 0 and open_start is not None:
+                ga, open_start = open_start, None
+            if b == n:
+                open_start = ga
+            elif pos + b - ga >= m:
+                runs.append((ga, pos + b))
+        pos += n
+    if open_start is not None and pos - open_start >= m:
         runs.append((open_start, pos))
     return runs
 
