@@ -113,8 +113,7 @@ class RunConfig(_Strict):
 
     @model_validator(mode="after")
     def _one_mode(self) -> RunConfig:
-        for key in ("pgo", "ekf"):
-            cfg = getattr(self.backends, key)
+        for key, cfg in (("pgo", self.backends.pgo), ("ekf", self.backends.ekf)):
             if "mode" in cfg.model_fields_set and cfg.mode != self.mode:
                 raise ValueError(f"backends.{key}.mode = {cfg.mode!r} contradicts mode = {self.mode!r} "
                                  f"(set mode once, at the top)")
