@@ -19,7 +19,6 @@ from unrio.errors import ConfigError, EstimationError
 from unrio.types import ImuSamples
 
 
-
 class ImuParams(BaseModel):
     """IMU noise model used by the estimators (densities continuous-time, sigmas 1σ)."""
 

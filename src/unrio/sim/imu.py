@@ -21,7 +21,6 @@ from unrio.sim.trajectory import Trajectory
 from unrio.types import ImuSamples
 
 
-
 class ImuNoise(BaseModel):
     """IMU error model. Densities are continuous-time (per √Hz); sigmas are 1σ."""
 
