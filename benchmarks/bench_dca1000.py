@@ -12,7 +12,7 @@ warm page cache, every frame of:
   mmap-decoded ``trace.iq(i)`` (memory-mapped + decode to complex64 (chirp, tx, rx, sample));
   split        ``trace.iq(i)`` over the split files (frames cut by a file boundary are joined);
   valid-scan   the lost-packet zero-run scan behind ``trace.valid`` (once over the whole capture).
-Prints frames/s and the ratio to the baseline.
+Prints frames/s and the ratio to the baseline, and the peak Python-heap growth while iterating (tracemalloc).
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
+import tracemalloc
 from pathlib import Path
 
 import numpy as np
@@ -112,12 +113,19 @@ def main() -> None:
                  "seq-decoded": best(seq_decoded, a.repeats), "mmap-decoded": best(mmap_decoded, a.repeats),
                  "split": best(split_decoded, a.repeats), "valid-scan": best(valid_scan, a.repeats)}
         np.testing.assert_array_equal(trs.iq(n - 1), tr.iq(n - 1))
+        tracemalloc.start()
+        base_mem = tracemalloc.get_traced_memory()[0]
+        mmap_decoded()
+        peak = tracemalloc.get_traced_memory()[1] - base_mem
+        tracemalloc.stop()
     mb = n * fb / 1e6
     print(f"frames={n} × {fb} B = {mb:.1f} MB, {len(trs.bin_files)} split files, best of {a.repeats}, page cache warm")
     print(f"{'variant':<13}{'s':>8}{'frames/s':>10}{'MB/s':>9}{'ratio':>8}")
     base = times["baseline"]
     for k, t in times.items():
         print(f"{k:<13}{t:8.4f}{n / t:10.0f}{mb / t:9.0f}{base / t:8.2f}")
+    print(f"peak Python-heap growth while iterating (mmap-decoded): {peak / 1e6:.1f} MB (complex64 frame = "
+          f"{2 * fb / 1e6:.1f} MB; the capture is {mb:.0f} MB)")
 
 
 if __name__ == "__main__":
