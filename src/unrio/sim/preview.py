@@ -1,4 +1,5 @@
-"""Pictures of a simulated trace: top-down scene/scatterers/trajectory and one frame's range–Doppler map."""
+"""Pictures of a simulated trace: top-down scene/scatterers/trajectory and one frame's range–Doppler map, with
+the frame's multipath ghosts (apparent positions) and through-wall returns marked in both panels."""
 
 from __future__ import annotations
 
@@ -7,18 +8,20 @@ from pathlib import Path
 import numpy as np
 
 from unrio.radar.config import RadarConfig
-from unrio.sim.radar import RadarSimConfig, RadarSimulator, radar_pose
+from unrio.sim.radar import RadarSimConfig, RadarSimulator, SimPhysics, radar_pose
 from unrio.sim.trajectory import Trajectory
 from unrio.sim.world import Scene
 
 
 def preview_png(out_png: str | Path, scene: Scene, traj: Trajectory, radar: RadarConfig, T_body_radar: np.ndarray,
                 *, t_frame: float | None = None, sim: RadarSimConfig | None = None, seed: int = 0,
-                iq_int16: np.ndarray | None = None, title: str = "") -> Path:
+                iq_int16: np.ndarray | None = None, title: str = "", physics: SimPhysics | None = None) -> Path:
     """Save a two-panel PNG: (left) top-down view of primitives, scatterers (colour = RCS dB), the radar
     path, the antenna lobe at ``t_frame`` and walkers' paths; (right) the range–Doppler power (dB, DC
-    removal on) of the frame at ``t_frame`` (``iq_int16`` if given, else synthesised), with ±|v_radar|
-    (wrapped into [−v_max, v_max)) marking where static returns must lie."""
+    removal and Hann windows on) of the frame at ``t_frame`` (``iq_int16`` if given, else synthesised), with ±|v_radar|
+    (wrapped into [−v_max, v_max)) marking where static returns must lie. Multipath ghosts (x, at their
+    apparent range along the direction of the last leg, Doppler from the path-length rate) and through-wall
+    returns (o) of that frame are marked in both panels (the strongest 25 of each)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -26,12 +29,12 @@ def preview_png(out_png: str | Path, scene: Scene, traj: Trajectory, radar: Rada
     from matplotlib.patches import Circle, Polygon, Rectangle
 
     from unrio.radar.iq import decode_iiqq
-    from unrio.radar.spectrum import doppler_bins_mps, range_bins_m, range_doppler_power
+    from unrio.radar.spectrum import SpectrumConfig, doppler_bins_mps, range_bins_m, range_doppler_power
 
     t_frame = float(t_frame if t_frame is not None else min(traj.duration_s, traj.stationary_s + 0.5 *
                                                              (traj.duration_s - traj.stationary_s)))
     sim = sim or RadarSimConfig()
-    rs = RadarSimulator(radar, sim, scene, traj, T_body_radar, seed=seed)
+    rs = RadarSimulator(radar, sim, scene, traj, T_body_radar, seed=seed, physics=physics)
     sel = rs.select(t_frame)
     if iq_int16 is None:
         iq_int16, _ = rs.frame(t_frame, np.random.default_rng(seed))
@@ -67,6 +70,21 @@ def preview_png(out_png: str | Path, scene: Scene, traj: Trajectory, radar: Rada
         c = car.p0 + t_frame * car.velocity
         ax.add_patch(Rectangle((c[0] - car.half[0], c[1] - car.half[1]), 2 * car.half[0], 2 * car.half[1],
                                fc="orange", ec="k", lw=0.5))
+    # the frame's multipath ghosts (apparent positions) and through-wall returns
+    L = radar.chirp_loops
+    r_mid = sel["ranges"][L // 2, 0]
+    app = pose.p[0] + r_mid[:, None] * (sel["dirs"] @ pose.R[0].T)
+    span_s = (L - 1) * radar.chirp_period_s
+    rate = (sel["ranges"][-1, 0] - sel["ranges"][0, 0]) / span_s
+    marks = {}
+    for key, sym, col, lab in (("ghost", "x", "deepskyblue", "multipath ghost"), ("through_wall", "o", "lime",
+                                                                                   "through-wall return")):
+        idx = np.nonzero(sel[key])[0]
+        idx = idx[np.argsort(-sel["amps"][idx])][:25]
+        marks[key] = (idx, sym, col)
+        if idx.size:
+            ax.scatter(app[idx, 0], app[idx, 1], s=22, marker=sym, c="none" if sym == "o" else col,
+                       edgecolors=col if sym == "o" else None, lw=1.0, label=f"{lab} ({int(sel[key].sum())})")
     ax.plot(path[:, 0], path[:, 1], "b-", lw=1.2, label="radar path")
     ax.plot(path[0, 0], path[0, 1], "bo", ms=4)
     # antenna lobe (±60° az) at the frame
@@ -90,7 +108,7 @@ def preview_png(out_png: str | Path, scene: Scene, traj: Trajectory, radar: Rada
     ax.set_title(title or f"{scene.kind}/{scene.layout}, {traj.kind} — t = {t_frame:.2f} s", fontsize=10)
 
     iq = decode_iiqq(iq_int16, radar.iq_shape)
-    rd = range_doppler_power(iq, radar)
+    rd = range_doppler_power(iq, radar, SpectrumConfig(range_window=True, doppler_window=True))
     db = 10 * np.log10(rd + 1e-3)
     dop = doppler_bins_mps(radar)
     rng_m = range_bins_m(radar)
@@ -101,10 +119,15 @@ def preview_png(out_png: str | Path, scene: Scene, traj: Trajectory, radar: Rada
     for s in (-speed, speed):
         w = (s + vmax) % (2 * vmax) - vmax
         ax2.axvline(w, color="cyan", lw=0.8, ls="--")
+    for idx, sym, col in marks.values():
+        if idx.size:
+            w = (rate[idx] + vmax) % (2 * vmax) - vmax
+            ax2.scatter(w, r_mid[idx], s=26, marker=sym, c="none" if sym == "o" else col,
+                        edgecolors=col if sym == "o" else None, lw=0.9)
     ax2.set_xlabel("radial velocity (m/s)")
     ax2.set_ylabel("range (m)")
-    ax2.set_title(f"range–Doppler (dB), |v| = {speed:.2f} m/s, v_max = {vmax:.2f} m/s "
-                  f"(dashed: ±|v| wrapped)", fontsize=9)
+    ax2.set_title(f"range–Doppler (dB), |v| = {speed:.2f} m/s, v_max = {vmax:.2f} m/s (dashed: ±|v| wrapped;\n"
+                  f"x: multipath ghosts, o: through-wall returns)", fontsize=9)
     fig.tight_layout()
     out_png = Path(out_png)
     out_png.parent.mkdir(parents=True, exist_ok=True)
@@ -117,10 +140,11 @@ def preview_trace(out_png: str | Path, suite, *, split: str = "train", index: in
                   duration_s: float | None = None, t_frame: float | None = None) -> Path:
     """Preview the trace that :func:`unrio.sim.suites.simulate_trace` would write with these arguments."""
     from unrio.radar.config import preset
-    from unrio.sim.suites import build_trace_world
+    from unrio.sim.suites import build_trace_world, trace_physics
 
     cfg, scene, traj, info = build_trace_world(suite, split=split, index=index, seed=seed, duration_s=duration_s)
     title = (f"{cfg.name} {split}#{index}: {scene.kind}/{scene.layout}, {info['trajectory_kind']}"
              f"{', dynamic' if info['dynamic'] else ''}")
     return preview_png(out_png, scene, traj, preset(cfg.radar_preset), cfg.T_body_radar(), t_frame=t_frame,
-                       sim=cfg.radar_sim, seed=seed, title=title)
+                       sim=cfg.radar_sim, seed=seed, title=title,
+                       physics=trace_physics(cfg, split=split, index=index, seed=seed))
