@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from unrio.datasets.dca1000 import Dca1000Trace, decode_frame, encode_frame, read_raw_log, zero_runs
+from unrio.datasets.registry import guess_kind, open_trace
 from unrio.errors import DatasetError
 
 REAL = Path(__file__).resolve().parents[2] / ".." / "shared" / "realdata" / "Radar-Musical-Instrument"
@@ -100,6 +101,8 @@ def test_xwr16_adc_data_bin_byte_exact(tmp_path, swap):
         np.testing.assert_array_equal(tr.iq(f), ref[f].astype(np.complex64))
     assert tr.valid.all()
     assert isinstance(tr.raw_words(1), np.memmap)  # frames are views into the mapped file
+    opened = open_trace(tmp_path, board="awr1843boost")  # the registry recognises a capture folder
+    assert isinstance(opened, Dca1000Trace) and guess_kind(tmp_path) == "dca1000"
 
 
 @pytest.mark.parametrize("rx_mask, lanes_mask, n_rx, lanes", [(15, 15, 4, 4), (3, 3, 2, 2), (3, 15, 2, 4)])

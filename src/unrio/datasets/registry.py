@@ -2,7 +2,7 @@
 
 Kinds: ``roverd`` (aliases ``iq1m``, ``sim``: a folder holding ``radar/meta.json``), ``coloradar`` (a
 sequence folder holding ``single_chip/adc_samples``), ``rosbag`` (a ROS1 ``.bag`` file, or a ROS2 bag folder
-holding ``metadata.yaml``).
+holding ``metadata.yaml``), ``dca1000`` (a TI DCA1000 capture folder: ``*.bin`` + a ``.cfg`` or ``*_LogFile.txt``).
 """
 
 from __future__ import annotations
@@ -12,18 +12,20 @@ from pathlib import Path
 from typing import Any
 
 from unrio.datasets.coloradar import ColoradarTrace
+from unrio.datasets.dca1000 import Dca1000Trace, looks_like_capture
 from unrio.datasets.rosbag import RosbagTrace
 from unrio.datasets.roverd.trace import RoverdTrace
 from unrio.datasets.trace import Trace
 from unrio.errors import ConfigError, DatasetError
 
-KINDS = ("roverd", "coloradar", "rosbag")
+KINDS = ("roverd", "coloradar", "rosbag", "dca1000")
 _ALIASES = {"iq1m": "roverd", "sim": "roverd", "roverd": "roverd", "coloradar": "coloradar", "rosbag": "rosbag",
-            "bag": "rosbag", "ros1": "rosbag", "ros2": "rosbag"}
+            "bag": "rosbag", "ros1": "rosbag", "ros2": "rosbag", "dca1000": "dca1000", "ti": "dca1000"}
 
 _LOOKED_FOR = ("roverd/IQ1M/simulated: <path>/radar/meta.json; "
                "ColoRadar: <path>/single_chip/adc_samples/; "
-               "ROS bag: a .bag file, or a folder with metadata.yaml (ROS2)")
+               "ROS bag: a .bag file, or a folder with metadata.yaml (ROS2); "
+               "DCA1000: <path>/*.bin + a TI .cfg or *_LogFile.txt")
 
 
 def guess_kind(path: str | Path) -> str | None:
@@ -45,6 +47,8 @@ def guess_kind(path: str | Path) -> str | None:
         return "coloradar"
     if (p / "metadata.yaml").is_file() and (any(p.glob("*.db3")) or any(p.glob("*.mcap"))):
         return "rosbag"
+    if looks_like_capture(p):
+        return "dca1000"
     return None
 
 
@@ -66,7 +70,7 @@ def open_trace(path: str | Path, kind: str | None = None, **kwargs: Any) -> Trac
     k = _ALIASES.get(kind.lower())
     if k is None:
         raise DatasetError(f"open_trace: field 'kind': expected one of {sorted(_ALIASES)}, found {kind!r}")
-    reader = {"roverd": RoverdTrace, "coloradar": ColoradarTrace, "rosbag": RosbagTrace}[k]
+    reader = {"roverd": RoverdTrace, "coloradar": ColoradarTrace, "rosbag": RosbagTrace, "dca1000": Dca1000Trace}[k]
     params = inspect.signature(reader.__init__).parameters
     unknown = sorted(set(kwargs) - set(params) - {"self"})
     if unknown:
