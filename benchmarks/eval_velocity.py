@@ -174,6 +174,57 @@ def generate_missing(data: Path, suites: list[str], n: int, duration_s: float, d
                   f"{time.perf_counter() - t0:.0f} s", flush=True)
 
 
+def stream_test(n_frames: int, weights_dir: Path | None, cache: Path, stream_yaml: str | None) -> dict:
+    """Per radar preset × motion kind: every shipped checkpoint on ``n_frames`` frames of the training stream's
+    TEST split (scene seeds and the held-out layout family never trained on; ``unrio.sim.stream``)."""
+    import torch
+
+    from unrio.cli.train import load_stream_config
+    from unrio.model.checkpoint import load_checkpoint
+    from unrio.model.data import SpectrumDataset, collate, stream_pool
+    from unrio.model.training import velocity_metrics
+    from unrio.model.training.calibration import predict_velocity
+    from unrio.velocity.network import default_weights, weight_file_name
+
+    sc = load_stream_config(stream_yaml).for_split("test").model_copy(update={"ood_fraction": 0.0})
+    first = next(iter(sc.presets))
+    out: dict = {}
+    for branch, key, name in (("velocity", "velocity", "unrio-velocity"), ("doppler", "depth", "unrio-doppler"),
+                              ("doppler", "doppler", "unrio-doppler-unc"), ("grt", "velocity", "grt")):
+        w = default_weights(branch, first) if weights_dir is None else Path(weights_dir) / str(
+            weight_file_name(branch, first))
+        model, meta = load_checkpoint(w)
+        scale = (meta.get("calibration") or {}).get("wls_scale") or {}
+        entries = stream_pool(sc, model.cfg, n_frames, cache, progress=False)
+        # motion kind of every frame (the stream's own draw, replayed)
+        from unrio.sim.stream import stream_for_model
+
+        st = stream_for_model(sc, model.cfg.spectrum_config, model.cfg.geometry, 16)
+        fps = sc.frames_per_scene
+        for e in entries:
+            ds = SpectrumDataset([e])
+            errs, sigs = [], []
+            with torch.no_grad():
+                for b in torch.utils.data.DataLoader(ds, batch_size=32, collate_fn=collate):
+                    v, sig, _ = predict_velocity(model, b, branch, scale)[key]
+                    errs.append((v - b["v_radar"].double()).numpy())
+                    sigs.append(sig.numpy() if sig is not None and name != "grt" else None)
+            err = np.concatenate(errs)
+            sig = None if sigs[0] is None else np.concatenate(sigs)
+            motions = np.array([st.scene(int(k) // fps)["frames"][int(k) % fps]["motion"]
+                                for k in e.labels["frame_index"]])
+            speed_x = np.linalg.norm(e.labels["v_radar"], axis=1) / e.geometry.v_max_mps
+            groups = {"all": np.ones(len(err), bool), "unaliased (speed < v_max)": speed_x < 1.0,
+                      "aliased (speed ≥ v_max)": speed_x >= 1.0,
+                      **{f"motion {m}": motions == m for m in sorted(set(motions))}}
+            for g, m in groups.items():
+                if m.sum() < 3:
+                    continue
+                row = out.setdefault(f"{e.meta['radar_preset']}: {g}", {"n_frames": int(m.sum()), "methods": {}})
+                row["methods"][name] = {"answered": 1.0, **velocity_metrics(err[m], None if sig is None else sig[m])}
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", type=Path, default=Path("data/sim"))
@@ -187,10 +238,20 @@ def main() -> None:
     ap.add_argument("--generate", type=int, default=0, help="first simulate test traces 0…N−1 of each suite if missing")
     ap.add_argument("--duration", type=float, default=10.0, help="with --generate: trace length (s)")
     ap.add_argument("--divider", type=int, default=4, help="with --generate: keep every k-th radar frame")
+    ap.add_argument("--stream-test", type=int, default=0, help="instead: N frames of the training stream's test split "
+                    "(IQ1M family), per preset, speed regime and motion kind")
+    ap.add_argument("--stream", default=None, help="with --stream-test: stream YAML (default configs/train/stream.yaml)")
+    ap.add_argument("--cache", type=Path, default=Path("cache/spectra"))
     args = ap.parse_args()
     import torch
 
     torch.set_num_threads(args.threads)
+    if args.stream_test:
+        table = stream_test(args.stream_test, args.weights_dir, args.cache, args.stream or "configs/train/stream.yaml")
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "eval_stream_test.json").write_text(json.dumps(table, indent=1))
+        print(markdown(table))
+        return
     suites = args.suites or [s for ss in GROUPS.values() for s in ss]
     if args.generate:
         generate_missing(args.data, suites, args.generate, args.duration, args.divider)
