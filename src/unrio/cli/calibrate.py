@@ -14,24 +14,24 @@ import typer
 
 def open_user_trace(path: Path, *, kind: str | None = None, calib: Path | None = None, imu: Path | None = None,
                     board: str | None = None, radar_cfg: Path | None = None):
-    """Open a trace for the CLI: DCA1000 capture folders take ``imu``/``board``/``radar_cfg``/``calib``; other
-    kinds go through :func:`unrio.datasets.registry.open_trace` (``calib`` as the reader's calibration), and a
-    ``time_offset_s`` in the calibration YAML is applied with :class:`TimeShiftedTrace`."""
-    from unrio.datasets.dca1000 import Dca1000Trace, looks_like_capture
+    """Open a trace for the CLI with :func:`unrio.datasets.registry.open_trace`. DCA1000 capture folders take
+    ``imu``/``board``/``radar_cfg``/``calib`` (the reader applies the YAML's ``time_offset_s``); for the other
+    kinds ``calib`` is the reader's calibration, and a ``time_offset_s`` in a calibration YAML is applied with
+    :class:`~unrio.odometry.calibration.TimeShiftedTrace`."""
     from unrio.datasets.registry import guess_kind, open_trace
     from unrio.errors import ConfigError
     from unrio.odometry.calibration import TimeShiftedTrace, read_time_offset
 
-    k = (kind or "").lower() or None
-    if k == "dca1000" or (k is None and guess_kind(path) in (None, "dca1000") and looks_like_capture(path)):
-        return Dca1000Trace(path, config=radar_cfg, board=board, imu=imu, calib=calib)
+    k = (kind or guess_kind(path) or "").lower()
+    if k in ("dca1000", "ti"):
+        return open_trace(path, kind="dca1000", config=radar_cfg, board=board, imu=imu, calib=calib)
     if imu is not None or board is not None or radar_cfg is not None:
-        raise ConfigError(f"{path}: --imu/--board/--radar-cfg apply to DCA1000 capture folders only")
+        raise ConfigError(f"{path}: --imu/--board/--radar-cfg apply to DCA1000 capture folders only (this is a "
+                          f"{k or 'unknown'} trace)")
     kw = {}
     if calib is not None:
-        kk = (k or guess_kind(path) or "").lower()
-        kw = {"calib_dir": calib} if kk == "coloradar" else {"calib_yaml": calib}
-    tr = open_trace(path, kind=k, **kw)
+        kw = {"calib_dir": calib} if k == "coloradar" else {"calib_yaml": calib}
+    tr = open_trace(path, kind=kind, **kw)
     if calib is not None and calib.is_file() and calib.suffix in (".yaml", ".yml"):
         off = read_time_offset(calib)
         if off:

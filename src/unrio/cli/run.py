@@ -80,9 +80,12 @@ def register(app: typer.Typer) -> None:
         calib: Path = typer.Option(None, "--calib",
                                    help="Calibration: a RIO-style YAML for ROS bags (topics, body→radar "
                                         "extrinsic), or the ColoRadar calib/ folder."),
+        imu: Path = typer.Option(None, "--imu", help="DCA1000 capture: IMU CSV (t, ax, ay, az, gx, gy, gz) or ROS bag."),
+        board: str = typer.Option(None, "--board", help="DCA1000 capture: board layout (awr1843boost, iwr6843aop, …)."),
+        radar_cfg: Path = typer.Option(None, "--radar-cfg", help="DCA1000 capture: SDK .cfg or Studio *_LogFile.txt."),
     ) -> None:
         """Run odometry METHODs on TRACEs; print APE/RPE per method and where the run directories are."""
-        from unrio.datasets.registry import guess_kind, open_trace
+        from unrio.cli.calibrate import open_user_trace
         from unrio.eval.runs import run_and_evaluate
         from unrio.runner.config import load_run_config
         from unrio.runner.methods import label
@@ -91,11 +94,7 @@ def register(app: typer.Typer) -> None:
                                                     max_frames=max_frames, seed=seed, threads=threads))
         estimators: dict = {}
         for path in traces:
-            kw = {}
-            if calib is not None:
-                k = (kind or guess_kind(path) or "").lower()
-                kw = {"calib_dir": calib} if k == "coloradar" else {"calib_yaml": calib}
-            tr = open_trace(path, kind=kind, **kw)
+            tr = open_user_trace(path, kind=kind, calib=calib, imu=imu, board=board, radar_cfg=radar_cfg)
             ev = run_and_evaluate(tr, cfg, out, progress=progress, estimators=estimators)
             for name in ev.metrics:
                 m = ev.metrics[name].get(cfg.mode) or {}

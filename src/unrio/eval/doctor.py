@@ -158,6 +158,9 @@ def run_doctor(trace, *, max_frames: int = 300, velocities: tuple[np.ndarray, np
                             f"{t_i[-1]:.3f}] s overlap on {100 * overlap:.0f} % of the radar span",
                             "put radar and IMU on one clock (trigger/timestamp side file, or t0_s), then run "
                             "unrio calibrate for the residual offset", {"overlap": overlap}))
+    elif not t_i.size:
+        checks.append(Check("timestamps", "warn", "radar timestamps only (no IMU to compare clocks with)",
+                            "pair the radar with an IMU"))
     elif nonmono:
         checks.append(Check("timestamps", "warn", f"records dropped while reading: {nonmono}",
                             "non-increasing or NaN stamps were dropped; check the recorder's clock", nonmono))
@@ -203,8 +206,9 @@ def run_doctor(trace, *, max_frames: int = 300, velocities: tuple[np.ndarray, np
                                 "" if st == "pass" else "check accelerometer scale/units and the static window",
                                 {"g_meas": g_meas, "gyro_max": gyro_max}))
     st = "pass" if T_static >= 1.0 else "warn" if T_static >= 0.3 else "fail"
-    if unit_i:
-        checks.append(Check("static start", "warn", "not checked (IMU timestamps not in seconds)"))
+    if unit_i or len(imu) < 10:
+        checks.append(Check("static start", "warn", "not checked (" + ("IMU timestamps not in seconds)" if unit_i
+                            else "no IMU)")))
     else:
         checks.append(Check("static start", st, f"{T_static:.1f} s at rest at the start",
                             "" if st == "pass" else "start each recording with 1–2 s at rest (gravity alignment and "

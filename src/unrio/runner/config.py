@@ -78,6 +78,8 @@ class RunnerSettings(_Strict):
     max_frames: int | None = Field(None, ge=1, description="stop after N frames per trace")
     skip_invalid: bool = Field(True, description="skip frames with dropped packets (counted)")
     divergence_m: float = Field(1e4, gt=0, description="|p| beyond which a method counts as diverged (m)")
+    time_offset_s: float = Field(0.0, description="t_imu − t_radar added to the radar times before radar and IMU "
+                                 "are matched (unrio calibrate); on top of an offset the reader took from --calib")
 
 
 class MethodOverride(_Strict):

@@ -27,6 +27,7 @@ from unrio.datasets.registry import open_trace
 from unrio.datasets.sync import Synchronizer
 from unrio.datasets.trace import Trace
 from unrio.odometry.backend import Backend, make_backend
+from unrio.odometry.calibration import TimeShiftedTrace
 from unrio.odometry.imu import imu_params
 from unrio.odometry.state import BackendCounters, EstimatedTrajectory, State
 from unrio.runner.config import RunConfig
@@ -187,6 +188,8 @@ def run_trace(trace: Trace | str | Path, config: RunConfig, *, progress: bool = 
     """
     if not isinstance(trace, Trace):
         trace = open_trace(trace)
+    if config.runner.time_offset_s:
+        trace = TimeShiftedTrace(trace, config.runner.time_offset_s)
     cfg = config
     if cfg.frontends.network.num_threads:
         from unrio.velocity.network import set_torch_threads  # torch boundary
