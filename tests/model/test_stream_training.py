@@ -108,3 +108,11 @@ def test_every_branch_trains_on_the_stream(tmp_path, stage, branch):
     assert meta["branch"] == branch and meta["compute"]["run"]["frames_seen"] == 4
     if stage == 3:
         assert "calibration" in meta and {"ood_sigma_ratio_zeros", "nll"} <= set(res.val)
+
+
+def test_loss_sequence_does_not_depend_on_the_worker_count(tmp_path):
+    runs = [train(_cfg(max_steps=3, eval_every=3, workers=w), tmp_path / f"w{w}", stream=STREAM,
+                  cache_root=tmp_path / "c", progress=False) for w in (0, 2)]
+    assert runs[0].losses == runs[1].losses and len(runs[0].losses) == 3
+    rec = json.loads((tmp_path / "w2" / "log.jsonl").read_text().splitlines()[-1])
+    assert rec["frames_seen"] == 6 and rec["cpu_hours"] > 0

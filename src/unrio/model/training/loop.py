@@ -457,7 +457,8 @@ def _train_traces(cfg, out, d, model, init_meta, entries, val_entries, init, res
         epoch += 1
         if d.main:
             val = evaluate(model, cfg, _val_loader(val_set), d.device, probes) if len(val_set) else {}
-            rec = {"epoch": epoch, "step": step, "train_loss": run_loss / max(run_n, 1),
+            rec = {"epoch": epoch, "step": step, "frames_seen": step * cfg.batch * d.world,
+                   "cpu_hours": compute_now()["total"]["cpu_hours"], "train_loss": run_loss / max(run_n, 1),
                    "elapsed_s": time.monotonic() - t0, "val": val}
             history.append(rec)
             with open(out / "log.jsonl", "a") as f:
@@ -564,6 +565,7 @@ def _train_stream(cfg, out, d, model, init_meta, stream_cfg, val_entries, init, 
         if evaluated:
             val = evaluate(model, cfg, val_batches, d.device, probes)
             rec = {"step": step, "frames_seen": step * cfg.batch * d.world, "elapsed_s": time.monotonic() - t0,
+                   "cpu_hours": compute_now()["total"]["cpu_hours"],
                    "train_loss": float(np.mean(window)) if window else None, "val": val}
             history.append(rec)
             with open(out / "log.jsonl", "a") as f:
