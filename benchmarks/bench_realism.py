@@ -229,6 +229,32 @@ def figures(real: dict, sim: dict, docs: Path) -> list[str]:
     return names
 
 
+def pc_rpe(work: Path, n: int, duration_s: float) -> list[dict]:
+    """The point-cloud baseline (``pc``: CFAR + RANSAC/LSQ + pose graph) on ``n`` regenerated test traces each
+    of indoor-forward / indoor-lateral / indoor-mixed (a check next to the paper's real 0.34–1.91 m, not a
+    tuning target): RPE over 10 m (2-D, m) and the velocity RMSE."""
+    from unrio.cli.run import cli_overrides
+    from unrio.eval.runs import run_and_evaluate
+    from unrio.runner.config import load_run_config
+    from unrio.sim.suites import simulate_trace, trace_name
+
+    cfg = load_run_config(None, cli_overrides(methods=["pc"], mode="2d", seed=0, threads=1))
+    rows = []
+    for suite in ("indoor-forward", "indoor-lateral", "indoor-mixed"):
+        for i in range(n):
+            p = work / suite / "test" / trace_name(suite, "test", i)
+            if not (p / "_sim" / "complete.json").is_file():
+                p = simulate_trace(work, suite, split="test", index=i, seed=0, duration_s=duration_s, force=True)
+            ev = run_and_evaluate(p, cfg, progress=False)
+            m = ev.metrics["pc"]
+            d2 = m.get("2d") or {}
+            rows.append({"trace": p.name, "status": ev.status("pc"), "rpe_m": d2.get("rpe_rmse_m", float("nan")),
+                         "ape_m": d2.get("ape_rmse_m", float("nan")), "length_m": m.get("distance_m") or 0.0,
+                         "vel_rmse": float((m.get("velocity") or {}).get("rmse_norm", float("nan")))})
+            print(rows[-1], flush=True)
+    return rows
+
+
 def _fmt(x: float, nd: int = 1) -> str:
     return "—" if x is None or not np.isfinite(x) else f"{x:.{nd}f}"
 
@@ -317,8 +343,22 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--work", type=Path, default=None, help="keep the simulated traces here (default: temp)")
     ap.add_argument("--docs", type=Path, default=ROOT / "docs")
+    ap.add_argument("--rpe", type=int, default=0, metavar="N",
+                    help="only the PC-baseline RPE check on N test traces per indoor suite (24 s each)")
     args = ap.parse_args()
     t0 = time.time()
+    if args.rpe:
+        with tempfile.TemporaryDirectory() as tmp:
+            rows = pc_rpe(args.work or Path(tmp), args.rpe, 24.0)
+        ok = [r for r in rows if r["status"] == "ok" and np.isfinite(r["rpe_m"])]
+        print("| trace | path (m) | PC RPE(10 m) (m) | APE (m) | velocity RMSE norm (m/s) | status |\n|---|---:|---:|---:|---:|---|")
+        for r in rows:
+            print(f"| {r['trace']} | {r['length_m']:.1f} | {r['rpe_m']:.3f} | {r['ape_m']:.3f} | "
+                  f"{r['vel_rmse']:.3f} | {r['status']} |")
+        if ok:
+            print(f"median RPE(10 m) {np.median([r['rpe_m'] for r in ok]):.3f} m over {len(ok)} traces "
+                  f"({time.time() - t0:.0f} s)")
+        return
     real = real_stats()
     with tempfile.TemporaryDirectory() as tmp:
         work = args.work or Path(tmp)
