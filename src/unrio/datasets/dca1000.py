@@ -517,6 +517,7 @@ class Dca1000Trace(Trace):
         self._t = np.asarray(t, dtype=np.float64) + self.time_offset_s
         self._gt = None
         gt_path = Path(groundtruth) if groundtruth else _first(folder, ("*.tum", "groundtruth.txt", "gt_tum.txt"))
+        self.T_body_radar = np.asarray(self.T_body_radar, dtype=np.float64)
         if gt_path is not None:
             self._gt = self._make_gt(gt_path, gt_frame)
         self.meta = TraceMeta(kind="dca1000", name=folder.name, extra={
@@ -609,6 +610,55 @@ class Dca1000Trace(Trace):
 
     def ground_truth(self) -> GroundTruth | None:
         return self._gt
+
+
+def sdk_cfg_text(radar: RadarConfig, iq_order: str = "qi", tx_enabled: tuple[int, ...] | None = None) -> str:
+    """A mmWave SDK ``.cfg`` (frame mode, TDM) that :func:`unrio.radar.ticonfig.parse_sdk_cfg` reads back to
+    ``radar``'s waveform; ``tx_enabled``: the device TX of each antenna-array TX (default 0..n_tx−1)."""
+    tx_en = tuple(range(radar.n_tx)) if tx_enabled is None else tuple(tx_enabled)
+    tx_mask = sum(1 << t for t in tx_en)
+    lines = ["% written by unrio (datasets.dca1000.sdk_cfg_text)", "sensorStop", "flushCfg", "dfeDataOutputMode 1",
+             f"channelCfg {(1 << radar.n_rx) - 1} {tx_mask} 0", "adcCfg 2 1",
+             f"adcbufCfg -1 0 {1 if iq_order == 'qi' else 0} 1 1",
+             f"profileCfg 0 {radar.start_frequency_hz / 1e9:.9g} {radar.idle_time_s * 1e6:.9g} "
+             f"{radar.adc_start_time_s * 1e6:.9g} {radar.ramp_end_time_s * 1e6:.9g} 0 0 "
+             f"{radar.frequency_slope_hz_per_s / 1e12:.9g} 1 {radar.samples_per_chirp} "
+             f"{radar.adc_sample_rate_hz / 1e3:.9g} 0 0 30"]
+    for s_, a in enumerate(radar.tx_order):
+        lines.append(f"chirpCfg {s_} {s_} 0 0 0 0 0 {1 << tx_en[a]}")
+    lines += [f"frameCfg 0 {radar.n_tx - 1} {radar.chirp_loops} 0 {radar.frame_period_s * 1e3:.9g} 1 0", "lowPower 0 0",
+              "sensorStart"]
+    return "\n".join(lines) + "\n"
+
+
+def export_capture(trace: Trace, out_dir: str | Path, *, family: str = "xwr16", iq_order: str = "qi",
+                   max_frames: int | None = None) -> Path:
+    """Write ``trace`` as a DCA1000 capture folder the way a user's recording looks: ``radar.cfg`` (SDK),
+    ``adc_data.bin`` (``family`` layout), ``timestamps.txt`` (the trace's radar times), ``imu.csv``,
+    ``groundtruth.tum`` (body poses, when the trace has ground truth) and ``calibration.yaml``
+    (``T_body_radar``). For examples and tests: simulated traces become "your own radar" recordings."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    radar = trace.radar
+    if radar is None:
+        raise DatasetError(f"{trace.path}: export_capture needs raw IQ (this trace has point clouds only)")
+    n = trace.n_frames if max_frames is None else min(trace.n_frames, int(max_frames))
+    (out / "radar.cfg").write_text(sdk_cfg_text(radar, iq_order))
+    with (out / "adc_data.bin").open("wb") as f:
+        for i in range(n):
+            f.write(encode_frame(trace.iq(i), family, iq_order, tx_order=radar.tx_order).tobytes())
+    np.savetxt(out / "timestamps.txt", np.asarray(trace.radar_t_s[:n]), fmt="%.9f")
+    write_imu_csv(out / "imu.csv", trace.imu())
+    T = np.asarray(trace.T_body_radar, dtype=float)
+    gt = trace.ground_truth()
+    if gt is not None and len(gt):
+        R_wb = gt.R_world_radar @ T[:3, :3].T
+        p_wb = gt.p_world_radar - np.einsum("nij,j->ni", R_wb, T[:3, 3])
+        q = Rotation.from_matrix(R_wb).as_quat()
+        np.savetxt(out / "groundtruth.tum", np.column_stack([gt.t_s, p_wb, q]), fmt="%.9f",
+                   header="t x y z qx qy qz qw (body = IMU frame, world)")
+    (out / "calibration.yaml").write_text(yaml.safe_dump({"T_body_radar": T.tolist(), "time_offset_s": 0.0}))
+    return out
 
 
 def write_imu_csv(path: str | Path, imu: ImuSamples) -> Path:

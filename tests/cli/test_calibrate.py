@@ -1,0 +1,64 @@
+""""Use your own radar" end to end on a simulated recording written as a DCA1000 capture folder
+(``export_capture``: SDK .cfg + adc_data.bin + imu.csv + groundtruth.tum + timestamps.txt): ``unrio doctor``,
+``unrio calibrate`` (with an injected IMU time offset) and ``unrio run CAPTURE --imu --board --calib``."""
+
+import numpy as np
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from unrio.cli.app import app
+from unrio.datasets.dca1000 import Dca1000Trace, export_capture, write_imu_csv
+from unrio.datasets.registry import open_trace
+from unrio.sim.suites import load_suite, simulate_trace
+from unrio.types import ImuSamples
+
+
+@pytest.fixture(scope="module")
+def capture(tmp_path_factory):
+    cfg = load_suite("indoor-mixed").model_copy(update={"name": "ti-cli", "trajectory_kinds": ("mixed",),
+                                                        "dynamic_fraction": 0.0, "speed_scale": 0.6})
+    sim = open_trace(simulate_trace(tmp_path_factory.mktemp("sim"), cfg, split="test", index=1, duration_s=8.0))
+    out = export_capture(sim, tmp_path_factory.mktemp("cap") / "my_capture")
+    (out / "calibration.yaml").unlink()  # a user's first recording: no calibration yet
+    imu = sim.imu()
+    write_imu_csv(out / "imu.csv", ImuSamples(imu.t_s + 0.060, imu.acc, imu.gyro))  # IMU clock 60 ms ahead
+    return sim, out
+
+
+def test_export_round_trip(capture):
+    sim, out = capture
+    tr = Dca1000Trace(out, board="awr1843boost")
+    assert tr.n_frames == sim.n_frames and tr.radar.iq_shape == sim.radar.iq_shape
+    np.testing.assert_array_equal(tr.iq(7), sim.iq(7))
+    np.testing.assert_allclose(tr.radar_t_s, sim.radar_t_s, atol=1e-9)
+    assert tr.radar.max_velocity_mps == pytest.approx(sim.radar.max_velocity_mps)
+
+
+def test_doctor_then_calibrate_then_run(capture, tmp_path):
+    _, out = capture
+    r = CliRunner()
+    res = r.invoke(app, ["doctor", str(out), "--board", "awr1843boost", "--no-progress", "--json",
+                         str(tmp_path / "doctor.json")])
+    line = [x for x in res.output.splitlines() if "time offset" in x][0]
+    assert line.startswith("FAIL") and 55 < float(line.split("=")[1].split("ms")[0]) < 65, res.output
+    cal = tmp_path / "calib.yaml"
+    res = r.invoke(app, ["calibrate", str(out), "--board", "awr1843boost", "-o", str(cal), "--no-progress"])
+    assert res.exit_code == 0, res.output
+    d = yaml.safe_load(cal.read_text())
+    assert d["time_offset_s"] == pytest.approx(0.060, abs=0.005)
+    res = r.invoke(app, ["doctor", str(out), "--board", "awr1843boost", "--calib", str(cal), "--no-progress"])
+    line = [x for x in res.output.splitlines() if "time offset" in x][0]
+    assert line.startswith("PASS"), res.output
+    res = r.invoke(app, ["run", str(out), "--imu", str(out / "imu.csv"), "--board", "awr1843boost", "--calib",
+                         str(cal), "-m", "pc", "--out", str(tmp_path / "runs"), "--no-progress"])
+    assert res.exit_code == 0, res.output
+    assert "APE" in res.output
+    traj = np.loadtxt(tmp_path / "runs" / "my_capture" / "pc" / "latest" / "trajectory.tum")
+    assert traj.shape[0] > 100
+
+
+def test_board_option_on_a_non_capture_is_an_error(capture):
+    sim, _ = capture
+    res = CliRunner().invoke(app, ["doctor", str(sim.path), "--board", "awr1843boost", "--no-progress"])
+    assert res.exit_code != 0 and "DCA1000 capture folders only" in str(res.exception or res.output)
