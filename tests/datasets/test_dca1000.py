@@ -271,3 +271,15 @@ def test_real_awr1243_capture_range_profile():
     assert 0.4 < rng_m[pk] < 1.2
     static = np.abs(S.mean(0)).mean((0, 1)) ** 2
     assert int(np.argmax(static)) > 64
+
+
+BAG = REAL.parent / "rio" / "ti_mmwave_rospkg_demo.bag"
+
+
+@pytest.mark.skipif(not (REAL / "realTimeData.bin").is_file() or not BAG.is_file(), reason="real data not present")
+def test_imu_from_a_ros_bag():
+    tr = Dca1000Trace(REAL, imu=BAG)
+    imu = tr.imu()
+    assert len(imu) == 8270 and np.all(np.diff(imu.t_s) > 0)
+    assert 9.0 < np.linalg.norm(imu.acc[:50].mean(0)) < 10.5
+    assert tr.radar_t_s[0] >= imu.t_s[0]  # aligned to the IMU clock's start
