@@ -45,12 +45,6 @@ ALLOWED_LOCAL: dict[tuple[str, str], str] = {
     ("unrio.eval.doctor", "unrio.velocity.pointcloud"): "to hoist: TI (issue 14)",
     ("unrio.odometry.calibration", "tqdm"): "to hoist: TI (issue 14)",
     ("unrio.odometry.calibration", "unrio.velocity.pointcloud"): "to hoist: TI (issue 14)",
-    ("unrio.sim.preview", "unrio.radar.config"): "to hoist: SIM (issue 11)",
-    ("unrio.sim.preview", "unrio.radar.iq"): "to hoist: SIM (issue 11)",
-    ("unrio.sim.preview", "unrio.radar.spectrum"): "to hoist: SIM (issue 11)",
-    ("unrio.sim.preview", "unrio.sim.suites"): "to hoist: SIM (issue 11)",
-    ("unrio.sim.suites", "scipy.spatial.transform"): "to hoist: SIM (issue 11)",
-    ("unrio.sim.suites", "tqdm.auto"): "to hoist: SIM (issue 11)",
 }
 
 

@@ -7,8 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
-from unrio.radar.config import RadarConfig
+from unrio.radar.config import RadarConfig, preset
+from unrio.radar.iq import decode_iiqq
+from unrio.radar.spectrum import SpectrumConfig, doppler_bins_mps, range_bins_m, range_doppler_power
 from unrio.sim.radar import RadarSimConfig, RadarSimulator, SimPhysics, radar_pose
+from unrio.sim.suites import build_trace_world, trace_physics
 from unrio.sim.trajectory import Trajectory
 from unrio.sim.world import Scene
 
@@ -28,8 +31,6 @@ def preview_png(out_png: str | Path, scene: Scene, traj: Trajectory, radar: Rada
     import matplotlib.pyplot as plt
     from matplotlib.patches import Circle, Polygon, Rectangle
 
-    from unrio.radar.iq import decode_iiqq
-    from unrio.radar.spectrum import SpectrumConfig, doppler_bins_mps, range_bins_m, range_doppler_power
 
     t_frame = float(t_frame if t_frame is not None else min(traj.duration_s, traj.stationary_s + 0.5 *
                                                              (traj.duration_s - traj.stationary_s)))
@@ -139,9 +140,6 @@ def preview_png(out_png: str | Path, scene: Scene, traj: Trajectory, radar: Rada
 def preview_trace(out_png: str | Path, suite, *, split: str = "train", index: int = 0, seed: int = 0,
                   duration_s: float | None = None, t_frame: float | None = None) -> Path:
     """Preview the trace that :func:`unrio.sim.suites.simulate_trace` would write with these arguments."""
-    from unrio.radar.config import preset
-    from unrio.sim.suites import build_trace_world, trace_physics
-
     cfg, scene, traj, info = build_trace_world(suite, split=split, index=index, seed=seed, duration_s=duration_s)
     title = (f"{cfg.name} {split}#{index}: {scene.kind}/{scene.layout}, {info['trajectory_kind']}"
              f"{', dynamic' if info['dynamic'] else ''}")

@@ -29,6 +29,8 @@ from typing import Any
 import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from scipy.spatial.transform import Rotation
+from tqdm.auto import tqdm
 
 from unrio.datasets.roverd.channels import ChannelSpec, SensorWriter, write_pose_npz
 from unrio.datasets.roverd.writer import TraceWriter
@@ -88,8 +90,6 @@ class SuiteConfig(BaseModel):
     radar_sim: RadarSimConfig = Field(default_factory=RadarSimConfig)
 
     def T_body_radar(self) -> np.ndarray:
-        from scipy.spatial.transform import Rotation
-
         T = np.eye(4)
         T[:3, :3] = Rotation.from_euler("xyz", self.rpy_body_radar_deg, degrees=True).as_matrix()
         T[:3, 3] = self.p_body_radar
@@ -220,8 +220,6 @@ def simulate_trace(out_dir: str | Path, suite: str | SuiteConfig, *, split: str 
         noise = imu_preset(cfg.imu_preset)
         imu, truth = simulate_imu(traj, rate_hz=cfg.imu_rate_hz, noise=noise, seed=_h("imu", tseed), t_end=dur,
                                   jitter_s=cfg.imu_jitter_s)
-        from scipy.spatial.transform import Rotation
-
         eul = Rotation.from_matrix(traj.rotation(truth["t_true"])).as_euler("XYZ")
         with SensorWriter(path / "imu", {
                 "acc": ChannelSpec(type="f4", shape=(3,), desc="specific force m/s², gravity included, IMU frame"),
@@ -330,8 +328,6 @@ def generate_suite(name: str | SuiteConfig, out_dir: str | Path, *, split: str =
                            f"refusing to overwrite them (pass force=True, or --force on the command line)")
     bar = None
     if progress:
-        from tqdm.auto import tqdm
-
         bar = tqdm(total=len(jobs), desc=f"simulate {cfg.name}", unit="trace")
     paths: list[Path] = []
     try:
@@ -340,8 +336,6 @@ def generate_suite(name: str | SuiteConfig, out_dir: str | Path, *, split: str =
                 out_dir, c, sp, i, sd, dur, div, frc = job
                 fbar = None
                 if bar is not None:
-                    from tqdm.auto import tqdm
-
                     fbar = tqdm(desc=trace_name(c.name, sp, i), unit="frame", leave=False)
 
                 def cb(done: int, total: int, fbar=fbar) -> None:
