@@ -70,7 +70,7 @@ class RadarSimConfig(BaseModel):
     amplitude_scale: float = Field(4000.0, gt=0, description="counts for σ = 1 m² at 1 m on boresight")
     noise_std_counts: float = Field(22.0, ge=0, description="thermal noise at near range, per I and per Q")
     noise_floor_slope_db: float = Field(2.2, description="IF/ADC noise floor, far minus near range (dB)")
-    max_scatterers: int = Field(900, ge=1, description="strongest visible scatterers kept per frame")
+    max_scatterers: int = Field(800, ge=1, description="strongest visible scatterers kept per frame")
     preselect_factor: float = Field(1.6, ge=1)
     min_range_m: float = 0.15
     max_range_fraction: float = Field(0.95, gt=0, le=1, description="IF low-pass: drop beyond this × r_max")
@@ -85,7 +85,7 @@ class RadarSimConfig(BaseModel):
                                   "the one-Γ model × 1.6 gives ≈ the real outlier share; unmodelled glass / metal)")
     n_ghosts: int = Field(200, ge=0, description="strongest static scatterers that get multipath images")
     max_mirrors: int = Field(10, ge=0, description="nearest mirror planes used per frame")
-    max_ghost_paths: int = Field(300, ge=0, description="strongest multipath paths synthesised per frame")
+    max_ghost_paths: int = Field(250, ge=0, description="strongest multipath paths synthesised per frame")
     transmission: bool = Field(True, description="walls pass a share of the power (rooms behind them return)")
     occlusion: bool = True
     channel_gain_error_db: float = Field(0.9, ge=0, description="1σ fixed per-(tx, rx) gain error")

@@ -95,20 +95,22 @@ class Primitives:
 
     def _box_slabs(self, o: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Slab entry / exit distances ``(B, R)`` of rays ``o (R,3) + t·dirs (R,3)`` for every box."""
-        c, s = np.cos(self.box_yaw), np.sin(self.box_yaw)
-        rel = o[None, :, :] - self.box_c[:, None, :]  # (B,R,3)
+        # float32: millimetre-level distances are plenty here and halve the memory traffic of (B, R) arrays
+        c, s = np.cos(self.box_yaw).astype(np.float32), np.sin(self.box_yaw).astype(np.float32)
+        o, dirs = o.astype(np.float32), np.asarray(dirs, np.float32)
+        rel = o[None, :, :] - self.box_c.astype(np.float32)[:, None, :]  # (B,R,3)
         ox = c[:, None] * rel[..., 0] + s[:, None] * rel[..., 1]
         oy = -s[:, None] * rel[..., 0] + c[:, None] * rel[..., 1]
         dx = c[:, None] * dirs[None, :, 0] + s[:, None] * dirs[None, :, 1]
         dy = -s[:, None] * dirs[None, :, 0] + c[:, None] * dirs[None, :, 1]
         dz = np.broadcast_to(dirs[None, :, 2], dx.shape)
         oz = rel[..., 2]
-        tmin = np.full(dx.shape, -np.inf)
-        tmax = np.full(dx.shape, np.inf)
+        tmin = np.full(dx.shape, -np.inf, np.float32)
+        tmax = np.full(dx.shape, np.inf, np.float32)
         with np.errstate(divide="ignore", invalid="ignore"):
-            for oo, dd, hh in ((ox, dx, self.box_h[:, 0:1]), (oy, dy, self.box_h[:, 1:2]),
-                               (oz, dz, self.box_h[:, 2:3])):
-                inv = 1.0 / dd
+            h32 = self.box_h.astype(np.float32)
+            for oo, dd, hh in ((ox, dx, h32[:, 0:1]), (oy, dy, h32[:, 1:2]), (oz, dz, h32[:, 2:3])):
+                inv = np.float32(1.0) / dd
                 t1 = (-hh - oo) * inv
                 t2 = (hh - oo) * inv
                 par = np.abs(dd) < 1e-12
