@@ -18,7 +18,7 @@ from unrio.types import ImuSamples
 def capture(tmp_path_factory):
     cfg = load_suite("indoor-mixed").model_copy(update={"name": "ti-cli", "trajectory_kinds": ("mixed",),
                                                         "dynamic_fraction": 0.0, "speed_scale": 0.6})
-    sim = open_trace(simulate_trace(tmp_path_factory.mktemp("sim"), cfg, split="test", index=1, duration_s=8.0))
+    sim = open_trace(simulate_trace(tmp_path_factory.mktemp("sim"), cfg, split="test", index=1, duration_s=6.0))
     out = export_capture(sim, tmp_path_factory.mktemp("cap") / "my_capture")
     (out / "calibration.yaml").unlink()  # a user's first recording: no calibration yet
     imu = sim.imu()

@@ -69,7 +69,7 @@ class Faulty(Trace):
 def clean(tmp_path_factory):
     cfg = load_suite("indoor-mixed").model_copy(update={"name": "ti-doctor", "trajectory_kinds": ("mixed",),
                                                         "dynamic_fraction": 0.0, "speed_scale": 0.6})
-    p = simulate_trace(tmp_path_factory.mktemp("doctor"), cfg, split="test", index=0, duration_s=12.0)
+    p = simulate_trace(tmp_path_factory.mktemp("doctor"), cfg, split="test", index=0, duration_s=9.0)
     tr = open_trace(p)
     (t, v, s), _ = _pc_velocities(tr, 10**6, False)
     return tr, (t, v, s)
