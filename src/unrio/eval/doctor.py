@@ -284,9 +284,12 @@ def run_doctor(trace, *, max_frames: int = 300, velocities: tuple[np.ndarray, np
                             "threshold, check the antenna is not covered and the scene has static structure",
                             {"median_points": med_pts}))
     ok_methods, why = _methods(trace, checks)
-    checks.append(Check("methods", "pass" if ok_methods else "fail", "expected to work: " + (", ".join(ok_methods) or
-                        "none") + (f"; not: {'; '.join(why)}" if why else ""),
-                        "" if ok_methods else "fix the failures above first", {"ok": ok_methods}))
+    calib_bad = {c.name for c in checks if c.status == "fail"} & {"time offset", "extrinsic"}
+    st = "fail" if not ok_methods else "warn" if calib_bad else "pass"
+    checks.append(Check("methods", st, "expected to work: " + (", ".join(ok_methods) or "none")
+                        + (" (once the calibration is fixed)" if calib_bad and ok_methods else "")
+                        + (f"; not: {'; '.join(why)}" if why else ""),
+                        "fix the failures above first" if st != "pass" else "", {"ok": ok_methods}))
     return DoctorReport(trace=str(trace.path), checks=checks, calibration=cal, methods_ok=ok_methods)
 
 
