@@ -245,8 +245,8 @@ def beat_signal(cfg: RadarConfig, ranges_m: np.ndarray, dirs: np.ndarray, amps: 
     slope = cfg.frequency_slope_hz_per_s
     tau = np.ascontiguousarray(tau.transpose(1, 2, 0))  # (T, N, L): column-major order of the spreading matrix
     nu = slope * tau / cfg.adc_sample_rate_hz  # cycles per sample
-    # phase of sample s = s' + S/2:  f0 τ + S τ adc_start + ν S/2 + ν s'
-    cyc = cfg.start_frequency_hz * tau + slope * tau * cfg.adc_start_time_s + nu * (S // 2)
+    # phase of sample s = s' + S/2:  f0 τ + S τ adc_start + ν S/2 + ν s'  (one product: all terms ∝ τ)
+    cyc = tau * (cfg.start_frequency_hz + slope * cfg.adc_start_time_s + slope / cfg.adc_sample_rate_hz * (S // 2))
     if phase_cycles is not None:
         cyc = cyc + np.asarray(phase_cycles).transpose(1, 2, 0)
     slow = _cis(cyc)  # (T, N, L)
