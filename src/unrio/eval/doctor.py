@@ -371,7 +371,9 @@ def _calibration_checks(trace, tv, vv, sv, imu, checks):
         checks.append(Check("extrinsic", "fail", f"T_body_radar rotation is not a rotation (det {np.linalg.det(R0):.3f})",
                             "fix the calibration file (orthonormal, det +1)"))
     else:
-        st = "pass" if d_deg < max(3.0, 3 * cal.rotation_sigma_deg) else "warn" if d_deg < 10 else "fail"
+        # 5°: the CFAR/RANSAC velocities themselves read 1–3° rotated on simulated traces (2-row elevation
+        # aperture), so a smaller difference is not evidence of a wrong extrinsic; unrio calibrate refines it
+        st = "pass" if d_deg < max(5.0, 3 * cal.rotation_sigma_deg) else "warn" if d_deg < 10 else "fail"
         if lever > 1.0:
             st = "warn" if st == "pass" else st
         checks.append(Check("extrinsic", st, f"fit differs from the given T_body_radar by {d_deg:.1f}° "
