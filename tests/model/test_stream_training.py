@@ -116,3 +116,13 @@ def test_loss_sequence_does_not_depend_on_the_worker_count(tmp_path):
     assert runs[0].losses == runs[1].losses and len(runs[0].losses) == 3
     rec = json.loads((tmp_path / "w2" / "log.jsonl").read_text().splitlines()[-1])
     assert rec["frames_seen"] == 6 and rec["cpu_hours"] > 0
+
+
+def test_pool_training_keeps_the_best_held_out_checkpoint_and_resumes(tmp_path):
+    cfg = _cfg(pool_frames=8, epochs=3, max_steps=None, val_fraction=0.0)
+    r = train(cfg, tmp_path / "p", stream=STREAM, cache_root=tmp_path / "c", progress=False)
+    assert r.steps == 12 and r.best is not None and len(r.history) == 3
+    meta = read_metadata(r.best)
+    best = meta["best_val"]["vel_rmse_mps"]
+    assert best == min(h["val"]["vel_rmse_mps"] for h in r.history)
+    assert "stream" in read_metadata(r.checkpoint)["data"]  # a pool run can be resumed from its folder

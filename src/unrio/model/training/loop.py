@@ -416,6 +416,7 @@ def _train_traces(cfg, out, d, model, init_meta, entries, val_entries, init, res
         bar = tqdm(total=total, initial=step, desc=f"stage {cfg.stage} {cfg.branch}", unit="step", dynamic_ncols=True)
     val: dict = history[-1]["val"] if history else {}
     done = step >= total
+    stop_early = False
     epoch = epoch0
     losses: list[float] = []
 
@@ -465,6 +466,13 @@ def _train_traces(cfg, out, d, model, init_meta, entries, val_entries, init, res
                 f.write(json.dumps(rec) + "\n")
             comp = compute_now()
             save_checkpoint(model, out / "last.safetensors", {**meta_base, "history": history, "compute": comp})
+            scores = [h["val"][key] for h in history if key in h.get("val", {})]
+            if key in val and val[key] <= min(scores):
+                save_checkpoint(model, out / "best.safetensors", {**meta_base, "history": history, "compute": comp,
+                                                                   "best_val": {key: val[key]}})
+            if cfg.patience is not None and len(scores) > cfg.patience and \
+                    min(scores[-cfg.patience:]) > min(scores[:-cfg.patience]):
+                stop_early = True
             torch.save({"optimizer": opt.state_dict(), "step": step, "epoch": epoch,
                         "elapsed_s": time.monotonic() - t0, "history": history, "cpu_s": comp["run"]["cpu_hours"] * 3600,
                         "torch_rng": torch.get_rng_state()}, state_path)
@@ -474,6 +482,10 @@ def _train_traces(cfg, out, d, model, init_meta, entries, val_entries, init, res
             if on_epoch_end is not None:
                 on_epoch_end(epoch, rec)
         barrier(d)
+        if all_max(float(stop_early), d) > 0:
+            log.info("%s: early stop at epoch %d (no better held-out %s in %d evaluations)", out, epoch, key,
+                     cfg.patience)
+            break
     if bar is not None:
         bar.close()
     minutes = (time.monotonic() - t0) / 60
@@ -489,7 +501,8 @@ def _train_traces(cfg, out, d, model, init_meta, entries, val_entries, init, res
             meta["calibration"] = calibrate(model, _val_loader(ds), cfg.branch, d.device)
         save_checkpoint(model, ckpt, meta)
     barrier(d)
-    return TrainResult(out, ckpt, step, minutes, val, history, model, losses, comp)
+    best = out / "best.safetensors"
+    return TrainResult(out, ckpt, step, minutes, val, history, model, losses, comp, best if best.is_file() else None)
 
 
 def _train_stream(cfg, out, d, model, init_meta, stream_cfg, val_entries, init, resume, cache_root, progress,

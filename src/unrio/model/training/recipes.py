@@ -113,7 +113,8 @@ class TrainConfig(BaseModel):
     log_every: int = 10
     #: stream data: steps between held-out evaluations / checkpoints (an "epoch" of the stream)
     eval_every: int = Field(200, ge=1)
-    #: stream data: stop after this many evaluations without a better held-out ``val_metric`` (None: never)
+    #: stop after this many held-out evaluations (stream: every ``eval_every`` steps; traces/pool: every epoch)
+    #: without a better ``val_metric`` (None: never)
     patience: int | None = None
     #: stream data: train epoch-wise on this many frames of the stream's train split, simulated once and
     #: cached (the faster feed on few cores: see benchmarks/RESULTS_model.md) instead of fresh frames per step
