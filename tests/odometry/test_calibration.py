@@ -6,6 +6,8 @@ so a 30 s handheld trace costs a second; ``experiments/ti_calibration_accuracy.p
 full ``simulate_trace`` traces with the CFAR/RANSAC front end.
 """
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import yaml
@@ -124,3 +126,22 @@ def test_time_shifted_trace(tmp_path):
     assert isinstance(s, Trace)
     np.testing.assert_allclose(s.radar_t_s, [1.05, 2.05])
     assert s.meta.extra["time_offset_s"] == 0.05 and len(s.imu()) == 2
+
+
+RIO = Path(__file__).resolve().parents[2] / ".." / "shared" / "realdata" / "rio"
+
+
+@pytest.mark.skipif(not (RIO / "ti_mmwave_rospkg_demo.bag").is_file(), reason="real RIO bag not in ../shared/realdata")
+def test_real_rio_bag_offset_and_round_trip(tmp_path):
+    """The RIO demo bag (IWR6843AOP point clouds + ADIS16448): the trigger-stamped scans lag the IMU by
+    ~87 ms (a clear cost minimum, σ ≈ 2 ms); the written YAML reads back through the bag reader."""
+    from unrio.datasets.rosbag import RosbagTrace
+    from unrio.odometry.calibration import calibrate_trace
+
+    tr = RosbagTrace(RIO / "ti_mmwave_rospkg_demo.bag", calib_yaml=RIO / "calib_ti_mmwave_rospkg_dataset.yaml")
+    res = calibrate_trace(tr, source="pc")
+    assert -0.100 < res.time_offset_s < -0.070 and res.time_offset_sigma_s < 0.005
+    p = write_calibration_yaml(tmp_path / "rio.yaml", res, tr)
+    back = RosbagTrace(RIO / "ti_mmwave_rospkg_demo.bag", calib_yaml=p)
+    np.testing.assert_allclose(back.T_body_radar[:3, :3], res.R_body_radar, atol=1e-9)
+    assert back.meta.extra["trigger_topic"] == tr.meta.extra["trigger_topic"]
