@@ -13,9 +13,10 @@ come from the true path lengths of every chirp, not from a formula.
 Synthesis (:func:`beat_signal`) is EXACT per chirp and TX slot: each chirp's fast-time signal is a sum of
 complex tones ``exp(j2π ν s)`` with ``ν = S τ / fs`` (cycles per sample), evaluated as a type-1 non-uniform FFT
 (exponential-of-semicircle kernel of width 5 on a 2× oversampled grid, deconvolved after one FFT per chirp
-and channel; ≤ 3e-4 relative error). The tones are spread onto the grid through one sparse matrix per TX
-(``(loops · grid, N) @ (N, rx)``), so the cost is O(N · chirps · tx · (rx + kernel)) plus the FFTs, and there
-are no range-migration blocks (the block model put Doppler sidebands ≈ −30 dB below every moving return).
+and channel; ≤ 3e-4 relative error). The tones are spread onto the grid by one real sparse matrix,
+block-diagonal over (TX, loop), whose right-hand side carries the slow-time phases and channel weights, so the
+cost is O(N · chirps · tx · kernel · rx) multiply-adds plus the FFTs, and there are no range-migration blocks
+(the block model put Doppler sidebands ≈ −30 dB below every moving return).
 
 Amplitude (radar equation): ``A = K · √(σ · ρ(incidence)) · G(θ, φ) / r²`` with the one-way power pattern
 ``G = cos(θ)^{q_az} · cos(φ)^{q_el}`` (−3 dB at ±``az_half_power_deg`` / ±``el_half_power_deg``).
@@ -30,7 +31,8 @@ with images ``p'`` (radar) and ``q'`` (scatterer),
 * radar → mirror → q → mirror → radar: the image ``q'`` at ``|q' − p|`` (static-world consistent).
 
 Amplitudes carry the material's specular reflection factor (:func:`~unrio.sim.world.specular_amplitude`:
-``|Γ|`` from the power reflection coefficient, reduced by surface roughness).
+``|Γ|`` from the power reflection coefficient, reduced by surface roughness), the scatterer's bistatic response
+(corners retro-reflect; surfaces keep their diffuse part) and ``multipath_gain``.
 
 Receiver (per trace, :class:`SimPhysics`): thermal noise with an IF-filter/ADC floor rising with range,
 static TX→RX coupling tone + ADC DC offsets, per-channel gain/phase errors, per-channel I/Q imbalance,
@@ -51,6 +53,7 @@ import scipy.sparse as sparse
 from pydantic import BaseModel, ConfigDict, Field
 from scipy.signal import lfilter
 
+from unrio.errors import ConfigError
 from unrio.radar.config import C_MPS, RadarConfig
 from unrio.radar.iq import encode_iiqq
 from unrio.sim.trajectory import Trajectory
@@ -420,7 +423,8 @@ class RadarSimulator:
     def select(self, t_mid: float) -> dict[str, np.ndarray]:
         """Paths of the frame centred at ``t_mid`` along the trajectory (see :meth:`select_at`)."""
         if self.traj is None:
-            raise ValueError("RadarSimulator.select: no trajectory (use select_at / frame_at_pose)")
+            raise ConfigError("RadarSimulator.select: this simulator has no trajectory (traj=None); use "
+                              "select_at / frame_at_pose with a given pose")
         tc = chirp_times(self.cfg, self.frame_start(t_mid))
         p_c = radar_positions(self.traj, self.T_body_radar, tc.ravel())
         pose_m = radar_pose(self.traj, self.T_body_radar, np.array([t_mid]))
