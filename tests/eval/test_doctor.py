@@ -9,6 +9,7 @@ Fault table (check → injected fault):
     invalid frames  20 % of frames flagged (lost packets)
     gaps            1.5 s of radar frames missing
     Doppler sign    velocity negated (with ground truth; and without it, via the IMU fit)
+    Doppler frame   y axis mirrored (azimuth sign), without ground truth
     time offset     IMU clock 120 ms ahead
     extrinsic       stated T_body_radar rotated by 25° in yaw
     aliasing        a radar config with v_max below the speed
@@ -149,6 +150,11 @@ def test_doppler_sign_flip_with_and_without_ground_truth(clean):
     tr, (t, v, s) = clean
     _fails(_doc(tr, (t, -v, s), calibrate_fit=False), "Doppler sign/frame", "sign flipped")
     _fails(_doc(Faulty(tr, gt=False), (t, -v, s)), "Doppler sign/frame", "sign flipped")
+
+
+def test_mirrored_azimuth_without_ground_truth(clean):
+    tr, (t, v, s) = clean
+    _fails(_doc(Faulty(tr, gt=False), (t, v * np.array([1.0, -1.0, 1.0]), s)), "Doppler sign/frame", "mirrored")
 
 
 def test_time_offset(clean):
