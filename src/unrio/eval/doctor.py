@@ -348,7 +348,7 @@ def _calibration_checks(trace, tv, vv, sv, imu, checks):
     rms = {k: f.residual_rms_mps for k, f in fits.items()}
     best = min(rms, key=rms.get)
     if best != "as is" and rms[best] < 0.6 * rms["as is"]:
-        what = "Doppler sign flipped" if best == "negated" else "azimuth/y axis mirrored (FRD vs FLU or board sign)"
+        what = "Doppler sign flipped" if best == "negated" else "azimuth/y axis mirrored (left/right swapped: the board's azimuth sign or a left-handed frame)"
         sign = Check("Doppler sign/frame", "fail", f"radar velocity fits the IMU {rms['as is'] / rms[best]:.1f}× "
                      f"better {best} (residual {rms['as is']:.3f} vs {rms[best]:.3f} m/s): {what}",
                      "positive Doppler must mean range increasing and axes FLU: flip the sign (doppler_sign=-1) "
