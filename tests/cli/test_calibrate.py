@@ -50,6 +50,10 @@ def test_doctor_then_calibrate_then_run(capture, tmp_path):
     res = r.invoke(app, ["doctor", str(out), "--board", "awr1843boost", "--calib", str(cal), "--no-progress"])
     line = [x for x in res.output.splitlines() if "time offset" in x][0]
     assert line.startswith("PASS"), res.output
+    # calibrating again on top of the first calibration refines it: the YAML keeps the total offset
+    res = r.invoke(app, ["calibrate", str(out), "--board", "awr1843boost", "--calib", str(cal), "-o",
+                         str(tmp_path / "again.yaml"), "--no-progress"])
+    assert yaml.safe_load((tmp_path / "again.yaml").read_text())["time_offset_s"] == pytest.approx(0.060, abs=0.005)
     res = r.invoke(app, ["run", str(out), "--imu", str(out / "imu.csv"), "--board", "awr1843boost", "--calib",
                          str(cal), "-m", "pc", "--out", str(tmp_path / "runs"), "--no-progress"])
     assert res.exit_code == 0, res.output

@@ -364,11 +364,19 @@ def measure_velocities(trace, source: str = "pc", max_frames: int | None = None,
 
 def calibrate_trace(trace, source: str = "pc", max_frames: int | None = None, progress: bool = False,
                     **kwargs) -> CalibrationResult:
-    """:func:`measure_velocities` + :func:`calibrate` with the trace's ``T_body_radar`` as the prior."""
+    """:func:`measure_velocities` + :func:`calibrate` with the trace's ``T_body_radar`` as the prior. The
+    returned ``time_offset_s`` is the total: the fit plus any offset the trace already applied (a calibration
+    YAML read by the DCA1000 reader, or :class:`TimeShiftedTrace`), so re-calibrating refines it."""
     t, v, s = measure_velocities(trace, source, max_frames, progress)
     T = np.asarray(trace.T_body_radar, dtype=float)
-    return calibrate(t, v, trace.imu(), R_body_radar0=T[:3, :3], p_body_radar0=T[:3, 3],
-                     sigma_v_mps=np.where(np.isfinite(s), np.maximum(s, 0.02), np.nan), source=source, **kwargs)
+    res = calibrate(t, v, trace.imu(), R_body_radar0=T[:3, :3], p_body_radar0=T[:3, 3],
+                    sigma_v_mps=np.where(np.isfinite(s), np.maximum(s, 0.02), np.nan), source=source, **kwargs)
+    applied = float(getattr(trace, "time_offset_s", 0.0) or 0.0)  # already added to the radar times
+    if applied:
+        res.time_offset_s += applied
+        res.cost_curve = (res.cost_curve[0] + applied, res.cost_curve[1])
+        res.notes.append(f"includes the {applied * 1e3:+.1f} ms the trace's calibration already applied")
+    return res
 
 
 def write_calibration_yaml(path: str | Path, result: CalibrationResult, trace=None) -> Path:
