@@ -362,7 +362,10 @@ def _calibration_checks(trace, tv, vv, sv, imu, checks):
     off, sd = cal.time_offset_s, cal.time_offset_sigma_s
     sd_ok = np.isfinite(sd)
     st_off = "pass" if abs(off) < 0.010 or (sd_ok and abs(off) < 2 * sd) else "warn" if abs(off) < 0.050 else "fail"
-    checks.append(Check("time offset", st_off, f"estimated t_imu − t_radar = {off * 1e3:+.1f} ms (σ {sd * 1e3:.1f} ms)",
+    applied = float(getattr(trace, "time_offset_s", 0.0) or 0.0)
+    note = f", on top of the {applied * 1e3:+.1f} ms the calibration applied" if applied else ""
+    checks.append(Check("time offset", st_off, f"estimated t_imu − t_radar = {off * 1e3:+.1f} ms (σ {sd * 1e3:.1f} ms"
+                        f"{note})",
                         "" if st_off == "pass" else "write it with unrio calibrate TRACE -o calib.yaml and run with "
                         "--calib calib.yaml (or fix the trigger/clock)", {"time_offset_s": off, "sigma_s": sd}))
     det_ok = abs(np.linalg.det(R0) - 1.0) < 1e-3 and np.allclose(R0.T @ R0, np.eye(3), atol=1e-3)
