@@ -53,3 +53,9 @@ def test_methods_table_is_the_one_source_of_names_labels_colours_and_order():
     assert len({color(m) for m in METHODS}) == len(METHODS)
     assert color("pc@x") == color("pc@x") and sort_methods(["gt-velocity", "zzz", "pc"]) == ["pc", "gt-velocity", "zzz"]
     assert [m.name for m in RunConfig().resolved_methods()] == list(METHODS)
+
+
+def test_resolved_config_survives_json(tmp_path):
+    """What run directories and worker processes carry (JSON) validates back to the same tree."""
+    cfg = load_run_config("smoke")
+    assert RunConfig.model_validate_json(cfg.model_dump_json()) == cfg

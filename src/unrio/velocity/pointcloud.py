@@ -43,7 +43,7 @@ class RansacConfig(BaseModel):
 
     min_range_m: float = 0.25
     max_range_m: float = 100.0
-    min_snr_db: float = -math.inf  #: points below are dropped (driver intensity for ROS clouds)
+    min_snr_db: float | None = None  #: points below are dropped (driver intensity for ROS clouds); None = no gate
     max_azimuth_deg: float = 60.0
     max_elevation_deg: float = 60.0
     min_points: int = Field(5, ge=3)  #: fewer valid points → 'too_few_points'
@@ -105,7 +105,7 @@ class PointCloudVelocityEstimator:
             az = np.degrees(np.arctan2(u[:, 1], u[:, 0]))
             el = np.degrees(np.arcsin(np.clip(u[:, 2], -1.0, 1.0)))
         keep = (finite & (r > cfg.min_range_m) & (r < cfg.max_range_m) & (np.abs(az) < cfg.max_azimuth_deg)
-                & (np.abs(el) < cfg.max_elevation_deg) & ~(snr < cfg.min_snr_db))
+                & (np.abs(el) < cfg.max_elevation_deg) & ~(snr < (-math.inf if cfg.min_snr_db is None else cfg.min_snr_db)))
         if keep.sum() < cfg.min_points:
             return np.zeros((0, 3)), np.zeros(0), "too_few_points"
         return -u[keep], dop[keep], None
