@@ -105,6 +105,7 @@ def test_yaml_round_trips_through_both_readers(motion, tmp_path):
     assert d["topic_radar_trigger"] == "/trig" and "T_body_radar" not in d
     Rz90 = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
     np.testing.assert_allclose(read_calib_yaml(pb)["T_body_radar"][:3, :3] @ Rz90, res.R_body_radar, atol=1e-9)
+    np.testing.assert_allclose(read_calibration(pb)["T_body_radar"][:3, :3], res.R_body_radar, atol=1e-9)
 
 
 def test_time_shifted_trace(tmp_path):

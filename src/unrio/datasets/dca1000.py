@@ -367,8 +367,9 @@ def read_calibration(path: str | Path) -> dict:
     """A calibration YAML → ``{T_body_radar (4×4) | None, time_offset_s (float, default 0), raw}``.
 
     Keys: ``T_body_radar`` (4×4 nested list, unrio's radar frame), else RIO-style ``l_b_r_{x,y,z}`` /
-    ``q_b_r_{x,y,z,w}`` (read in the radar frame of the points, as written by ``unrio calibrate`` for
-    non-bag traces); ``time_offset_s`` = ``t_imu − t_radar`` of one instant.
+    ``q_b_r_{x,y,z,w}`` (in the radar frame of the points, as ``unrio calibrate`` writes them for non-bag
+    traces; ``radar_frame: reve`` marks the RIO/REVE frame, rotated back by R_z(+90°) as the bag reader does);
+    ``time_offset_s`` = ``t_imu − t_radar`` of one instant.
     """
     path = Path(path)
     if not path.is_file():
@@ -388,6 +389,8 @@ def read_calibration(path: str | Path) -> dict:
         T = np.eye(4)
         T[:3, :3] = Rotation.from_quat([float(d[k]) for k in ("q_b_r_x", "q_b_r_y", "q_b_r_z", "q_b_r_w")]).as_matrix()
         T[:3, 3] = [float(d.get(k, 0.0)) for k in ("l_b_r_x", "l_b_r_y", "l_b_r_z")]
+        if d.get("radar_frame") == "reve":  # RIO/REVE radar frame: −90° yaw from the points' frame
+            T[:3, :3] = T[:3, :3] @ np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
     try:
         off = float(d.get("time_offset_s", 0.0))
     except (TypeError, ValueError) as exc:
