@@ -64,12 +64,10 @@ else
   L2=(--max-steps "$STEPS2"); L3=(--max-steps "$STEPS3")
 fi
 # stage 2 of both branches and of the GRT baseline on the same stream, in parallel (one core each)
-run stream-s2-velocity --stage 2 --branch velocity --init "$W/unrio-velocity-iq1m.safetensors" "${S[@]}" "${L2[@]}" \
-  --lr 1e-4 &
-run stream-s2-doppler --stage 2 --branch doppler --init "$W/unrio-doppler-iq1m.safetensors" "${S[@]}" "${L2[@]}" \
-  --lr 1e-4 &
+run stream-s2-velocity --stage 2 --branch velocity --init "$W/unrio-velocity-iq1m.safetensors" "${S[@]}" "${L2[@]}" &
+run stream-s2-doppler --stage 2 --branch doppler --init "$W/unrio-doppler-iq1m.safetensors" "${S[@]}" "${L2[@]}" &
 wait
-run stream-s2-grt --stage 2 --branch grt --init "$W/grt-iq1m.safetensors" "${S[@]}" "${L2[@]}" --lr 1e-4 &
+run stream-s2-grt --stage 2 --branch grt --init "$W/grt-iq1m.safetensors" "${S[@]}" "${L2[@]}" &
 # stage 3 (uncertainty with out-of-distribution negatives) from the best held-out stage-2 checkpoints
 run stream-s3-velocity --stage 3 --branch velocity --init "$RUNS/stream-s2-velocity/best.safetensors" "${S[@]}" \
   "${L3[@]}" &
@@ -80,9 +78,9 @@ if [[ "${COLORADAR:-1}" == 1 ]]; then  # the ColoRadar preset (its own input sha
   C=(--stream configs/train/stream-coloradar.yaml --batch 16 --val-frames 256)
   if [[ "$MODE" == pool ]]; then pools configs/train/stream-coloradar.yaml "$((POOL / 2))"; C+=(--pool "$((POOL / 2))"); else C+=(--eval-every 500 --workers 1); fi
   run stream-col-s2-velocity --stage 2 --branch velocity --init "$W/unrio-velocity-coloradar.safetensors" "${C[@]}" \
-    "${L2[@]}" --lr 1e-4 &
+    "${L2[@]}" &
   run stream-col-s2-doppler --stage 2 --branch doppler --init "$W/unrio-doppler-coloradar.safetensors" "${C[@]}" \
-    "${L2[@]}" --lr 1e-4 &
+    "${L2[@]}" &
   wait
   run stream-col-s3-velocity --stage 3 --branch velocity --init "$RUNS/stream-col-s2-velocity/best.safetensors" \
     "${C[@]}" "${L3[@]}" &
