@@ -225,6 +225,64 @@ def stream_test(n_frames: int, weights_dir: Path | None, cache: Path, stream_yam
     return out
 
 
+def figures(results: list[dict], out: Path, tag: str = "") -> list[Path]:
+    """Reliability diagram (observed vs nominal per-axis coverage, IQ1M held-out suites pooled) and the per-axis
+    velocity error over time of the first held-out indoor-lateral trace."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from scipy.stats import norm
+
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    levels = np.linspace(0.05, 0.99, 30)
+    fig, ax = plt.subplots(figsize=(5, 5))
+    for name in ("unrio-velocity", "unrio-doppler", "unrio-doppler-unc", "grt"):
+        rows = [r for r in results if name in r["methods"] and r["radar"].startswith("iq1m")]
+        if not rows:
+            continue
+        v = np.concatenate([np.asarray(r["methods"][name]["v"]) for r in rows])
+        cov = np.concatenate([np.asarray(r["methods"][name]["cov"]) for r in rows])
+        gt = np.concatenate([np.asarray(r["v_gt"]) for r in rows])
+        ok = np.isfinite(v).all(1)
+        z = np.abs(v[ok] - gt[ok]) / np.sqrt(np.clip(np.diagonal(cov[ok], axis1=1, axis2=2), 1e-12, None))
+        ax.plot(levels, [np.mean(z < norm.ppf(0.5 + p / 2)) for p in levels], label=name)
+    ax.plot([0, 1], [0, 1], "k:", lw=1)
+    ax.set_xlabel("nominal coverage (Gaussian, per axis)")
+    ax.set_ylabel("observed share of errors inside")
+    ax.set_title(f"reliability, held-out IQ1M suites{tag}")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    paths.append(out / f"model-reliability{tag.replace(' ', '-')}.png")
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+    lat = sorted((r for r in results if "/indoor-lateral/test/" in r["trace"]), key=lambda r: r["trace"])
+    if lat:
+        r = lat[0]
+        gt = np.asarray(r["v_gt"])
+        fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+        for name, m in r["methods"].items():
+            e = np.asarray(m["v"]) - gt
+            for i in range(3):
+                axes[i].plot(e[:, i], label=name, lw=1)
+                if name == "unrio-velocity":
+                    sig = np.sqrt(np.clip(np.asarray(m["cov"])[:, i, i], 0, None))
+                    axes[i].fill_between(np.arange(len(e)), -2 * sig, 2 * sig, color="C0", alpha=0.15, lw=0)
+        for i, a in enumerate("xyz"):
+            axes[i].set_ylabel(f"error {a} (m/s)")
+            axes[i].grid(alpha=0.3)
+        axes[0].set_title(f"{Path(r['trace']).name}: velocity error (band: UNRIO-velocity ±2σ){tag}")
+        axes[-1].set_xlabel("frame")
+        axes[0].legend(fontsize=7, ncol=3)
+        fig.tight_layout()
+        paths.append(out / f"model-lateral-error{tag.replace(' ', '-')}.png")
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
+    return paths
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", type=Path, default=Path("data/sim"))
@@ -242,6 +300,9 @@ def main() -> None:
                     "(IQ1M family), per preset, speed regime and motion kind")
     ap.add_argument("--stream", default=None, help="with --stream-test: stream YAML (default configs/train/stream.yaml)")
     ap.add_argument("--cache", type=Path, default=Path("cache/spectra"))
+    ap.add_argument("--figures", type=Path, default=None, help="also write the reliability diagram and the "
+                    "lateral-trace error figure (PNG) into this folder")
+    ap.add_argument("--tag", default="", help="with --figures: suffix of the figure names/titles")
     args = ap.parse_args()
     import torch
 
@@ -268,6 +329,9 @@ def main() -> None:
         results.append(run_trace(p, args.weights_dir, stride=args.stride, methods=args.methods, raw_dir=raw))
         print(f"{p.name}: {results[-1]['n']} frames, {time.perf_counter() - t0:.0f} s", flush=True)
     table = summarise(results)
+    if args.figures is not None:
+        for f in figures(results, args.figures, f" {args.tag}" if args.tag else ""):
+            print(f"wrote {f}")
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "eval_velocity.json").write_text(json.dumps({"table": table, "traces": [r["trace"] for r in results]},
                                                             indent=1))
