@@ -50,7 +50,7 @@ from unrio.model.config import load_model_config
 from unrio.model.data import stream_pool
 sc, mc = load_stream_config(sys.argv[1]), load_model_config("cpu")
 for cfg, n in ((sc, int(sys.argv[2])), (sc.for_split("val").model_copy(update={"ood_fraction": 0.0}), 256)):
-    e = stream_pool(cfg, mc, n, "cache/spectra")
+    e = stream_pool(cfg, mc, n, "cache/spectra", workers=2)
     print(sys.argv[1], cfg.split, [(x.meta["radar_preset"], x.n) for x in e], flush=True)
 PYEOF
 }

@@ -126,3 +126,20 @@ def test_pool_training_keeps_the_best_held_out_checkpoint_and_resumes(tmp_path):
     best = meta["best_val"]["vel_rmse_mps"]
     assert best == min(h["val"]["vel_rmse_mps"] for h in r.history)
     assert "stream" in read_metadata(r.checkpoint)["data"]  # a pool run can be resumed from its folder
+
+
+def test_pool_written_by_two_processes_equals_the_single_process_pool(tmp_path):
+    import numpy as np
+
+    from unrio.model.config import load_model_config
+    from unrio.model.data import stream_pool
+
+    mc = load_model_config("tiny")
+    sc = STREAM.model_copy(update={"presets": {"iq1m-indoor": 0.5, "iq1m-outdoor": 0.5}})
+    one = stream_pool(sc, mc, 10, tmp_path / "a", batch=4, progress=False)
+    two = stream_pool(sc, mc, 10, tmp_path / "b", batch=4, progress=False, workers=2)
+    assert [e.meta["radar_preset"] for e in one] == [e.meta["radar_preset"] for e in two]
+    assert sum(e.n for e in one) == 10
+    for a, b in zip(one, two, strict=True):
+        assert np.array_equal(a.spectra(), b.spectra()) and np.array_equal(a.labels["v_radar"], b.labels["v_radar"])
+        assert np.array_equal(a.labels["frame_index"], np.sort(a.labels["frame_index"]))

@@ -20,6 +20,7 @@ import hashlib
 import json
 import logging
 import math
+import multiprocessing as mp
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -322,11 +323,13 @@ def nll_gaussian_np(err: np.ndarray, sigma: np.ndarray) -> float:
 
 # ---- pools of stream frames ---------------------------------------------------------------------------------
 def stream_pool(stream_cfg, cfg: ModelConfig, n_frames: int, cache_root: str | Path, batch: int = 16,
-                progress: bool = True) -> list[CacheEntry]:
+                progress: bool = True, workers: int = 1) -> list[CacheEntry]:
     """The first ``n_frames`` frames of ``stream_cfg`` (a :class:`unrio.sim.stream.StreamConfig`) simulated
     once and cached like traces (one entry per radar preset, keyed by the stream config, frame count and
     model input settings), so :class:`SpectrumDataset` serves them: the held-out validation pool of stream
-    training, and the pre-generated alternative to on-the-fly frames. Labels add ``ood`` and ``scene_seed``."""
+    training, and the pre-generated alternative to on-the-fly frames. Labels add ``ood`` and ``scene_seed``.
+    Spectra are written straight into float16 memmaps (memory stays small for large pools); ``workers > 1``
+    simulates batches in that many forked processes (same content)."""
     spec = {p: cfg.spectrum_config(RadarConfig(**_preset_json(p))).model_dump(mode="json") for p in stream_cfg.presets}
     blob = json.dumps({"v": CACHE_VERSION, "stream": stream_cfg.model_dump(mode="json"), "n": n_frames,
                        "spec": spec, "grid": list(cfg.output_grid), "batch": batch}, sort_keys=True, default=str)
@@ -336,30 +339,37 @@ def stream_pool(stream_cfg, cfg: ModelConfig, n_frames: int, cache_root: str | P
         return [load_cache_entry(root / p) for p in json.loads(done.read_text())["presets"]]
     stream = stream_for_model(stream_cfg, cfg.spectrum_config, cfg.geometry, batch)
     names = list(stream_cfg.presets)
-    rows: dict[str, list[dict]] = {p: [] for p in names}
+    fps = stream_cfg.frames_per_scene
+    preset_of = [stream.preset_of_scene(k // fps) for k in range(n_frames)]
+    slot, counts = [], dict.fromkeys(names, 0)
+    for p in preset_of:
+        slot.append(counts[p])
+        counts[p] += 1
+    for p in names:
+        if counts[p]:
+            (root / p).mkdir(parents=True, exist_ok=True)
+            shape = (counts[p],) + cfg.geometry(RadarConfig(**_preset_json(p))).cube_shape + (2,)
+            mm = np.lib.format.open_memmap(root / p / "spectrum.npy", mode="w+", dtype=np.float16, shape=shape)
+            del mm  # allocated on disk; the jobs write into it
     n_b = -(-n_frames // batch)
-    it = range(n_b)
-    if progress:
-        it = tqdm(it, desc=f"stream pool {stream_cfg.split}", unit="batch", leave=False)
-    parts: dict[str, list[np.ndarray]] = {p: [] for p in names}
-    for b in it:
-        x = stream.make_batch(b)
-        for i in range(x["v_radar"].shape[0]):
-            if b * batch + i >= n_frames:
-                break
-            p = names[int(x["preset"][i])]
-            stored, _ = cube_to_storage(torch.view_as_complex(x["spectrum"][i].contiguous()).numpy()[None])
-            parts[p].append(stored[0])
-            rows[p].append({k: x[k][i].numpy() for k in ("v_radar", "depth_m", "doppler_true_mps", "ood",
-                                                           "scene_seed")} | {"k": b * batch + i})
+    job = _PoolJob(stream, root, names, preset_of, slot, n_frames, batch)
+    if workers > 1:
+        with mp.get_context("fork").Pool(workers) as pool:
+            it = pool.imap(job, range(n_b))
+            if progress:
+                it = tqdm(it, total=n_b, desc=f"stream pool {stream_cfg.split}", unit="batch", leave=False)
+            rows = [r for part in it for r in part]
+    else:
+        it = range(n_b)
+        if progress:
+            it = tqdm(it, desc=f"stream pool {stream_cfg.split}", unit="batch", leave=False)
+        rows = [r for b in it for r in job(b)]
     out = []
     for p in names:
-        if not rows[p]:
+        r = sorted((x for x in rows if x["preset"] == p), key=lambda x: x["slot"])
+        if not r:
             continue
         folder = root / p
-        folder.mkdir(parents=True, exist_ok=True)
-        np.save(folder / "spectrum.npy", np.stack(parts[p]))
-        r = rows[p]
         np.savez(folder / "labels.npz", frame_index=np.array([x["k"] for x in r], np.int64),
                  t_s=np.zeros(len(r)), v_radar=np.stack([x["v_radar"] for x in r]).astype(np.float32),
                  depth_m=np.stack([x["depth_m"] for x in r]), doppler_true_mps=np.stack([x["doppler_true_mps"] for x in r]),
@@ -368,7 +378,7 @@ def stream_pool(stream_cfg, cfg: ModelConfig, n_frames: int, cache_root: str | P
         meta = {"version": CACHE_VERSION, "trace": f"stream:{stream_cfg.split}:seed{stream_cfg.seed}:{root.name}",
                 "trace_kind": "sim-stream", "radar_preset": p, "radar": radar.model_dump(mode="json"),
                 "spectrum": spec[p], "output_grid": list(cfg.output_grid), "geometry": cfg.geometry(radar).__dict__,
-                "n_frames": len(r), "n_f16_clipped": 0,
+                "n_frames": len(r), "n_f16_clipped": int(sum(x["clipped"] for x in r)),
                 "sim": {"split": stream_cfg.split, "seed": stream_cfg.seed, "stream": stream_cfg.model_dump(mode="json"),
                         "scene_seeds": [int(min(x["scene_seed"] for x in r)), int(max(x["scene_seed"] for x in r))]},
                 "complete": True}
@@ -376,6 +386,42 @@ def stream_pool(stream_cfg, cfg: ModelConfig, n_frames: int, cache_root: str | P
         out.append(load_cache_entry(folder))
     done.write_text(json.dumps({"presets": [e.meta["radar_preset"] for e in out], "n_frames": n_frames}))
     return out
+
+
+@dataclass
+class _PoolJob:
+    """Simulate batch ``b`` of a pool and write its spectra into the per-preset memmaps; returns label rows."""
+
+    stream: object
+    root: Path
+    names: list
+    preset_of: list
+    slot: list
+    n_frames: int
+    batch: int
+
+    def __call__(self, b: int) -> list[dict]:
+        torch.set_num_threads(1)
+        x = self.stream.make_batch(b)
+        mms: dict[str, np.ndarray] = {}
+        rows = []
+        for i in range(x["v_radar"].shape[0]):
+            k = b * self.batch + i
+            if k >= self.n_frames:
+                break
+            p = self.names[int(x["preset"][i])]
+            if p != self.preset_of[k]:
+                raise DatasetError(f"{self.root}: stream pool: frame {k} has preset {p}, expected {self.preset_of[k]}")
+            if p not in mms:
+                mms[p] = np.load(self.root / p / "spectrum.npy", mmap_mode="r+")
+            stored, n_clip = cube_to_storage(torch.view_as_complex(x["spectrum"][i].contiguous()).numpy()[None])
+            mms[p][self.slot[k]] = stored[0]
+            rows.append({**{key: x[key][i].numpy() for key in ("v_radar", "depth_m", "doppler_true_mps", "ood",
+                                                               "scene_seed")},
+                         "k": k, "preset": p, "slot": self.slot[k], "clipped": n_clip})
+        for mm in mms.values():
+            mm.flush()
+        return rows
 
 
 def _preset_json(name: str) -> dict:

@@ -278,13 +278,22 @@ class SimStream(torch.utils.data.IterableDataset):
         return self._front[p]
 
     # ---- scenes and frames ---------------------------------------------------------------------------
+    @staticmethod
+    def _scene_rng(s_seed: int) -> np.random.Generator:
+        return np.random.default_rng([s_seed & 0xFFFFFFFF, s_seed >> 32, 11])
+
+    def preset_of_scene(self, j: int) -> str:
+        """Radar preset of scene ``j`` without building it (the scene's first draw)."""
+        rng = self._scene_rng(scene_seed(self.cfg.split, j, self.cfg.seed))
+        return self._names[int(rng.choice(len(self._names), p=self._p_preset))]
+
     def scene(self, j: int) -> dict:
         """Scene ``j`` of this split: radar, scene, simulator and the per-frame poses/motions (cached)."""
         if j in self._scene_cache:
             return self._scene_cache[j]
         cfg = self.cfg
         s_seed = scene_seed(cfg.split, j, cfg.seed)
-        rng = np.random.default_rng([s_seed & 0xFFFFFFFF, s_seed >> 32, 11])
+        rng = self._scene_rng(s_seed)
         name = self._names[int(rng.choice(len(self._names), p=self._p_preset))]
         radar = radar_preset(name)
         kinds = cfg.kinds()[name]
