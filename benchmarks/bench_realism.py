@@ -28,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import realism_stats as rs  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
+NOTES_MARKER = "<!-- notes: kept by bench_realism.py -->"
 
 
 def real_stats() -> dict:
@@ -368,8 +369,10 @@ def main() -> None:
     text = report(real, sim, sb, figs, args, time.time() - t0)
     print(text)
     print(f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}, load average {os.getloadavg()[0]:.1f}")
-    if args.out:
-        args.out.write_text(text)
+    if args.out:  # hand-written notes below the marker survive a rerun
+        old = args.out.read_text() if args.out.is_file() else ""
+        keep = old[old.index(NOTES_MARKER):] if NOTES_MARKER in old else ""
+        args.out.write_text(text + ("\n" + keep if keep else ""))
 
 
 if __name__ == "__main__":
