@@ -4,6 +4,9 @@
 from __future__ import annotations
 
 import importlib
+import os
+import sys
+import traceback
 from importlib.metadata import PackageNotFoundError, version
 
 import typer
@@ -50,12 +53,35 @@ for _name in COMMAND_MODULES:
     _mod.register(app)
 
 
-def main() -> None:
+#: exit codes: 2 bad input (UnrioError, a file that cannot be read or written, a bad value), 130 Ctrl-C
+EXIT_USER_ERROR, EXIT_INTERRUPTED = 2, 130
+
+
+def _debug_wanted(argv: list[str]) -> bool:
+    return os.environ.get("UNRIO_DEBUG", "") not in ("", "0") or "--debug" in argv
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point: every error on user input is one clear line and exit code 2, Ctrl-C exits 130;
+    ``--debug`` (anywhere on the command line) or ``UNRIO_DEBUG=1`` prints the traceback as well."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    debug = _debug_wanted(args)
+    args = [a for a in args if a != "--debug"]
     try:
-        app()
-    except UnrioError as exc:  # user-facing errors: message, no traceback
-        typer.secho(f"error: {exc}", fg=typer.colors.RED, err=True)
-        raise SystemExit(2) from None
+        app(args=args, standalone_mode=True)
+    except (UnrioError, OSError, ValueError) as exc:  # user-facing errors: message, no traceback
+        if debug:
+            traceback.print_exc()
+        what = "" if isinstance(exc, UnrioError) else f"{type(exc).__name__}: "
+        typer.secho(f"error: {what}{exc}", fg=typer.colors.RED, err=True)
+        if not debug:
+            typer.secho("(run with --debug or UNRIO_DEBUG=1 for the traceback)", err=True)
+        raise SystemExit(EXIT_USER_ERROR) from None
+    except KeyboardInterrupt:
+        if debug:
+            traceback.print_exc()
+        typer.secho("interrupted", fg=typer.colors.YELLOW, err=True)
+        raise SystemExit(EXIT_INTERRUPTED) from None
 
 
 if __name__ == "__main__":

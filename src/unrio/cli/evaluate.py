@@ -23,12 +23,17 @@ def register(app: typer.Typer) -> None:
         figures: bool = typer.Option(True, "--figures/--no-figures"),
     ) -> None:
         """Print the APE/RPE table (best **bold**, second _italic_), wins, medians and velocity metrics."""
-        from unrio.errors import ConfigError
+        from unrio.errors import ConfigError, DatasetError
         from unrio.eval.report import evaluate_runs, write_report
 
         if mode not in ("2d", "3d"):
             raise ConfigError(f"--mode: expected 2d or 3d, found {mode!r}")
-        out = out or (rundirs[0] / "eval")
+        from unrio.runner.rundir import ensure_writable
+
+        for p in rundirs:
+            if not p.exists():
+                raise DatasetError(f"{p}: not found (expected a run directory or a folder holding them)")
+        out = ensure_writable(out or (rundirs[0] / "eval"))
         ev = evaluate_runs(rundirs, out, mode=mode, title=title, recompute=recompute, figures=figures)
         rep = write_report(ev, out / "report.md", title=title or "unrio evaluation")
         typer.echo(ev.markdown())

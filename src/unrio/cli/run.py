@@ -84,25 +84,57 @@ def register(app: typer.Typer) -> None:
         board: str = typer.Option(None, "--board", help="DCA1000 capture: board layout (awr1843boost, iwr6843aop, …)."),
         radar_cfg: Path = typer.Option(None, "--radar-cfg", help="DCA1000 capture: SDK .cfg or Studio *_LogFile.txt."),
     ) -> None:
-        """Run odometry METHODs on TRACEs; print APE/RPE per method and where the run directories are."""
+        """Run odometry METHODs on TRACEs; print APE/RPE per method and where the run directories are.
+
+        Exit code 0 when at least one method produced a result, 1 when every method on every trace failed,
+        2 on bad input, 130 when interrupted (Ctrl-C; what was done is written and marked interrupted)."""
         from unrio.cli.calibrate import open_user_trace
+        from unrio.errors import UnrioError
         from unrio.eval.runs import run_and_evaluate
         from unrio.runner.config import load_run_config
         from unrio.runner.methods import label
+        from unrio.runner.rundir import ensure_writable
 
         cfg = load_run_config(config, cli_overrides(methods=method, mode=mode, weights=weights,
                                                     max_frames=max_frames, seed=seed, threads=threads))
+        ensure_writable(out)
         estimators: dict = {}
+        n_results, bad_traces = 0, []
         for path in traces:
-            tr = open_user_trace(path, kind=kind, calib=calib, imu=imu, board=board, radar_cfg=radar_cfg)
-            ev = run_and_evaluate(tr, cfg, out, progress=progress, estimators=estimators)
+            try:
+                tr = open_user_trace(path, kind=kind, calib=calib, imu=imu, board=board, radar_cfg=radar_cfg)
+                ev = run_and_evaluate(tr, cfg, out, progress=progress, estimators=estimators)
+            except (UnrioError, OSError, ValueError) as exc:  # one bad trace: reported, the batch goes on
+                bad_traces.append(str(path))
+                typer.secho(f"{path}: failed: {exc}", fg=typer.colors.RED, err=True)
+                continue
+            for f in ev.run.findings:
+                if f.severity != "info":
+                    typer.secho(f"  warning: {f}", fg=typer.colors.YELLOW, err=True)
+                elif f.field == "mode":
+                    typer.echo(f"  note: {f.message}")
+            run_mode = ev.run.config.mode
             for name in ev.metrics:
-                m = ev.metrics[name].get(cfg.mode) or {}
+                m = ev.metrics[name].get(run_mode) or {}
                 where = ev.run_dirs.get(name)
-                if ev.status(name) == "ok" and m:
+                status = ev.status(name)
+                n_results += status in ("ok", "degraded", "interrupted")
+                if status in ("ok", "degraded") and m:
+                    flag = f"  [degraded: {ev.error(name)}]" if status == "degraded" else ""
                     typer.echo(f"  {label(name):<18} APE {m['ape_rmse_m']:.3f} m  RPE {m['rpe_rmse_m']:.3f} m  "
-                               f"({m['n_matched']} poses, {m['n_rpe_pairs']} RPE pairs)  → {where}")
+                               f"({m['n_matched']} poses, {m['n_rpe_pairs']} RPE pairs)  → {where}{flag}")
                 else:
-                    typer.secho(f"  {label(name):<18} {ev.status(name)}: {ev.error(name)}  → {where}",
-                                fg=typer.colors.YELLOW if ev.status(name) == "ok" else typer.colors.RED)
+                    why = ev.error(name) or ev.metrics[name].get("trajectory_error") or "not scored"
+                    typer.secho(f"  {label(name):<18} {status}: {why}  → {where}",
+                                fg=typer.colors.YELLOW if status != "failed" else typer.colors.RED)
+            if ev.run.interrupted:
+                typer.secho(f"interrupted: partial results written under {out}/ (marked interrupted in "
+                            f"metrics.json)", fg=typer.colors.YELLOW, err=True)
+                raise typer.Exit(130)
         typer.echo(f"run directories under {out}/ ; compare with: unrio evaluate {out}")
+        if bad_traces:
+            typer.secho(f"{len(bad_traces)} of {len(traces)} trace(s) could not be run: {', '.join(bad_traces)}",
+                        fg=typer.colors.RED, err=True)
+        if n_results == 0:
+            typer.secho("every method failed (see the messages above)", fg=typer.colors.RED, err=True)
+            raise typer.Exit(1)

@@ -145,8 +145,10 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Draw range–Doppler and range–azimuth images of one raw radar frame."""
         from unrio.errors import UnrioError
+        from unrio.runner.rundir import ensure_writable
 
         try:
+            ensure_writable(out.parent if str(out.parent) else Path("."), "--out")
             if example:
                 from unrio.radar.config import preset
                 from unrio.radar.synth import example_targets, point_targets_iq

@@ -41,14 +41,46 @@ def _group(rec) -> str:
     return str(sim.get("suite") or rec.config.get("trace", {}).get("kind", ""))
 
 
+#: fewer matched poses than this and APE/RPE mean nothing (a 2-pose trajectory aligns to APE 0.000)
+MIN_MATCHED_POSES = 10
+
+
+def run_flags(rec) -> list[str]:
+    """Why a run directory's result must be shown but not ranked: interrupted, degraded, a ``--max-frames``
+    rerun (partial), a missing ``trajectory.tum``, metrics older than the trajectory (stale)."""
+    m = rec.metrics
+    out = []
+    st = m.get("status")
+    if st in ("interrupted", "degraded"):
+        out.append(st)
+    n, n_trace = m.get("n_frames"), m.get("n_frames_trace") or (rec.config.get("trace") or {}).get("n_frames")
+    if m.get("max_frames") or (n is not None and n_trace and n < 0.95 * n_trace):
+        out.append(f"partial ({n} of {n_trace} frames)")
+    traj, met = rec.path / "trajectory.tum", rec.path / "metrics.json"
+    if st in ("ok", "degraded", "interrupted") and not traj.is_file():
+        out.append("trajectory.tum missing")
+    elif traj.is_file() and met.is_file() and traj.stat().st_mtime > met.stat().st_mtime + 1.0:
+        out.append("stale metrics (trajectory.tum is newer)")
+    return out
+
+
 def _cell(rec, mode: str) -> Cell:
     m = rec.metrics
-    if m.get("status") != "ok":
-        return Cell.failure(m.get("error") or "failed")
+    st = m.get("status")
+    if st not in ("ok", "degraded", "interrupted"):
+        return Cell.failure(m.get("error") or st or "failed")
     tm = m.get(mode)
+    flags = run_flags(rec)
     if not tm:
+        if flags:
+            return Cell(flag=", ".join(flags))
         return Cell.failure(f"no {mode} metrics")
-    return Cell.from_metrics(tm)
+    cell = Cell.from_metrics(tm)
+    if cell.n_matched is not None and cell.n_matched < MIN_MATCHED_POSES:
+        flags.insert(0, f"too short ({cell.n_matched} poses)")
+        cell.ape = cell.rpe = None
+    cell.flag = ", ".join(flags) or None
+    return cell
 
 
 def build_table(records, *, mode: str = "2d", title: str = "", recompute: bool = False) -> ResultTable:
@@ -59,8 +91,12 @@ def build_table(records, *, mode: str = "2d", title: str = "", recompute: bool =
     for r in records:
         cell = _cell(r, mode)
         if recompute and r.ok:
+            est, gt = r.trajectory(), r.groundtruth()
+            if est is None or gt is None:
+                missing = "trajectory.tum" if est is None else "groundtruth.tum"
+                raise DatasetError(f"{r.path / missing}: missing (needed by --recompute)")
             try:
-                cell = Cell.from_metrics(evaluate_trajectory(r.trajectory(), r.groundtruth(), mode=mode))
+                cell = Cell.from_metrics(evaluate_trajectory(est, gt, mode=mode))
             except EstimationError as exc:
                 cell = Cell.failure(exc)
         by_trace.setdefault(r.trace, {})[r.method] = cell

@@ -10,13 +10,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from unrio.datasets.registry import open_trace
 from unrio.datasets.trace import Trace
 from unrio.errors import EstimationError
 from unrio.eval.metrics import evaluate_trajectory, evaluate_velocity, path_length_m
 from unrio.runner.config import RunConfig
 from unrio.runner.frontends import EstimatorCache
 from unrio.runner.loop import MethodRun, TraceRun, run_trace
-from unrio.runner.rundir import write_trace_run
+from unrio.runner.rundir import RunStream, write_trace_run
 
 
 def method_metrics(run: TraceRun, mr: MethodRun) -> dict:
@@ -24,7 +25,9 @@ def method_metrics(run: TraceRun, mr: MethodRun) -> dict:
     ms = mr.measurements
     out: dict = {"velocity": evaluate_velocity(ms.v_radar, run.v_gt, ms.cov).to_dict(),
                  "distance_m": None if run.groundtruth is None else path_length_m(run.groundtruth.p)}
-    if not mr.ok or run.groundtruth is None or mr.trajectory is None:
+    if mr.status == "failed" or run.groundtruth is None or mr.trajectory is None:
+        if run.groundtruth is None and mr.status != "failed":
+            out["trajectory_error"] = "not scored: the trace has no ground truth"
         return out
     mode = run.config.mode
     out["eval_mode"] = mode
@@ -35,7 +38,8 @@ def method_metrics(run: TraceRun, mr: MethodRun) -> dict:
             out[md] = None
             if md == mode:
                 out["trajectory_error"] = f"evaluation: {exc}"
-                out["status"], out["error"] = "failed", out["trajectory_error"]
+                if mr.status != "interrupted":
+                    out["status"], out["error"] = "failed", out["trajectory_error"]
     return out
 
 
@@ -61,8 +65,17 @@ class EvaluatedRun:
 
 def run_and_evaluate(trace: Trace | str | Path, config: RunConfig, out_dir: str | Path | None = None, *,
                      progress: bool = True, estimators: EstimatorCache | None = None) -> EvaluatedRun:
-    """Run ``config`` on ``trace``, score every method, write run directories under ``out_dir`` (if given)."""
-    run = run_trace(trace, config, progress=progress, estimators=estimators)
+    """Run ``config`` on ``trace``, score every method, write run directories under ``out_dir`` (if given;
+    states and measurements stream there during the pass, :class:`~unrio.runner.rundir.RunStream`)."""
+    if out_dir is None:
+        run = run_trace(trace, config, progress=progress, estimators=estimators)
+        return EvaluatedRun(run, evaluate_trace_run(run), {})
+    if not isinstance(trace, Trace):
+        trace = open_trace(trace)
+    stream = RunStream(out_dir, trace, config)
+    try:
+        run = run_trace(trace, config, progress=progress, estimators=estimators, sink=stream)
+    finally:
+        stream.close()
     metrics = evaluate_trace_run(run)
-    dirs = write_trace_run(out_dir, run, metrics) if out_dir is not None else {}
-    return EvaluatedRun(run, metrics, dirs)
+    return EvaluatedRun(run, metrics, write_trace_run(out_dir, run, metrics, stream.dirs))

@@ -31,8 +31,17 @@ class Cell:
     rpe: float | None = None
     failed: bool = False
     error: str | None = None
+    n_matched: int | None = None
+    #: why a result is shown but not ranked (``too short``, ``partial``, ``interrupted``, ``degraded``, …)
+    flag: str | None = None
 
     def value(self, metric: str) -> float | None:
+        """The rankable value (None when failed, flagged or undefined)."""
+        if self.flag:
+            return None
+        return self.shown(metric)
+
+    def shown(self, metric: str) -> float | None:
         if self.failed:
             return None
         v = getattr(self, metric)
@@ -42,7 +51,8 @@ class Cell:
     def from_metrics(cls, m) -> Cell:
         """From a :class:`unrio.eval.metrics.TrajectoryMetrics` (or its dict)."""
         d = m if isinstance(m, dict) else m.to_dict()
-        return cls(ape=d.get("ape_rmse_m"), rpe=d.get("rpe_rmse_m"))
+        n = d.get("n_matched")
+        return cls(ape=d.get("ape_rmse_m"), rpe=d.get("rpe_rmse_m"), n_matched=None if n is None else int(n))
 
     @classmethod
     def failure(cls, error: str | BaseException) -> Cell:
@@ -115,8 +125,11 @@ class ResultTable:
             return ""
         if cell.failed:
             return "fail"
-        v = cell.value(metric)
-        return "—" if v is None else f"{v:.{digits}f}"
+        v = cell.shown(metric)
+        s = "—" if v is None else f"{v:.{digits}f}"
+        if metric == "ape" and cell.n_matched is not None:
+            s += f" ({cell.n_matched})"
+        return s + (f" ⚑ {cell.flag}" if cell.flag else "")
 
     def to_markdown(self, digits: int = 3, summary: bool = True) -> str:
         """GitHub Markdown: **best**, _second best_; ``fail`` for failed runs, ``—`` for undefined metrics."""
@@ -138,7 +151,9 @@ class ResultTable:
                     cells.append(s)
             lines.append("| " + " | ".join(cells) + " |")
         lines += ["", "APE / RPE (10 m) translation RMSE in m. **bold** = best, _italic_ = second best; "
-                  "`fail` = the method failed on the trace; `—` = undefined (path shorter than one RPE segment)."
+                  "`fail` = the method failed on the trace; `—` = undefined (path shorter than one RPE segment); "
+                  "(n) = poses matched with ground truth; ⚑ = shown but not ranked (too short, partial, "
+                  "interrupted, degraded, incomplete or stale run)."
                   + (" " + ", ".join(label(m) for m in self.methods if m not in self.ranked_methods)
                      + " is a reference (not ranked)." if len(self.ranked_methods) < len(self.methods) else "")]
         fails = self.failure_reasons()

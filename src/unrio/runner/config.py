@@ -25,6 +25,9 @@ from unrio.runner.methods import METHODS, Method, Readout, method
 from unrio.velocity.pointcloud import RansacConfig
 
 Mode = Literal["2d", "3d"]
+#: ``auto``: 3-D on a trace marked ``planar: false`` or whose IMU shows non-planar motion, else 2-D (per trace,
+#: :func:`unrio.runner.loop.resolve_mode`)
+RunMode = Literal["2d", "3d", "auto"]
 
 
 class _Strict(BaseModel):
@@ -80,6 +83,18 @@ class RunnerSettings(_Strict):
     divergence_m: float = Field(1e4, gt=0, description="|p| beyond which a method counts as diverged (m)")
     time_offset_s: float = Field(0.0, description="t_imu − t_radar added to the radar times before radar and IMU "
                                  "are matched (unrio calibrate); on top of an offset the reader took from --calib")
+    input_gate: bool = Field(True, description="reject all-zero, saturated, clipped and structure-less radar "
+                             "frames before the IQ front ends (unrio.velocity.sanity), counted")
+    max_rejected_fraction: float = Field(0.5, ge=0, le=1, description="a method whose radar measurements are "
+                                         "rejected on more than this share of frames is 'degraded'")
+    max_speed_mps: float = Field(40.0, gt=0, description="estimated speed beyond which a method has diverged "
+                                 "(m/s; no platform unrio targets moves faster)")
+    max_accel_mps2: float = Field(100.0, gt=0, description="estimated acceleration (state to state) beyond which "
+                                  "a method has diverged (m/s², ~10 g)")
+    max_recoveries_per_min: float = Field(6.0, ge=0, description="back-end recoveries per minute beyond which a "
+                                          "method is 'degraded'")
+    max_gated_fraction: float = Field(0.5, ge=0, le=1, description="share of measurements the back end refused "
+                                      "(innovation gate / guards) beyond which a method is 'degraded'")
 
 
 class MethodOverride(_Strict):
@@ -108,7 +123,7 @@ class RunConfig(_Strict):
     """Everything a run depends on. ``methods``: table names, ``'all'`` or derived methods."""
 
     methods: list[str | MethodOverride] = Field(default_factory=lambda: ["all"])
-    mode: Mode = "2d"
+    mode: RunMode = "auto"
     frontends: FrontEndsConfig = FrontEndsConfig()
     backends: BackendsConfig = BackendsConfig()
     runner: RunnerSettings = RunnerSettings()
@@ -116,14 +131,25 @@ class RunConfig(_Strict):
     @model_validator(mode="after")
     def _one_mode(self) -> RunConfig:
         for key, cfg in (("pgo", self.backends.pgo), ("ekf", self.backends.ekf)):
-            if "mode" in cfg.model_fields_set and cfg.mode != self.mode:
+            if self.mode != "auto" and "mode" in cfg.model_fields_set and cfg.mode != self.mode:
                 raise ValueError(f"backends.{key}.mode = {cfg.mode!r} contradicts mode = {self.mode!r} "
                                  f"(set mode once, at the top)")
+        if self.mode == "auto":  # resolved per trace (with_mode); the back ends' own mode is not used before
+            self.resolved_methods()
+            return self
         self.backends = self.backends.model_copy(update={
             "pgo": self.backends.pgo.model_copy(update={"mode": self.mode}),
             "ekf": self.backends.ekf.model_copy(update={"mode": self.mode})})
         self.resolved_methods()  # unknown names fail here, not mid-run
         return self
+
+    def with_mode(self, mode: Mode) -> RunConfig:
+        """This config with ``mode`` set (and copied into both back ends)."""
+        data = self.model_dump(mode="json")
+        data["mode"] = mode
+        for key in ("pgo", "ekf"):
+            data["backends"][key].pop("mode", None)
+        return RunConfig.model_validate(data)
 
     def resolved_methods(self) -> list[Method]:
         """The methods to run, in the order given (``'all'`` = the table), without duplicates."""

@@ -3,7 +3,9 @@
 
 Methods with the same ``frontend_id`` share one instance (``pc`` and ``ekf-rio`` share the CFAR/RANSAC
 front end); network front ends of one branch share one :class:`NetworkVelocityEstimator` and therefore one
-network pass per frame; a constant-covariance arm wraps the front end it overrides.
+network pass per frame; a constant-covariance arm wraps the front end it overrides. IQ front ends (CFAR,
+network) sit behind the input-sanity gate (:class:`unrio.velocity.sanity.SanityGate`) unless
+``runner.input_gate`` is off.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from unrio.runner.methods import Method
 from unrio.velocity.groundtruth import GroundTruthFrontEnd
 from unrio.velocity.measurement import ConstantCovariance, FrontEnd
 from unrio.velocity.pointcloud import CfarFrontEnd
+from unrio.velocity.sanity import SanityGate
 
 if TYPE_CHECKING:
     from unrio.velocity.network import NetworkVelocityEstimator
@@ -71,10 +74,14 @@ def build_frontend(m: Method, trace: Trace, cfg: RunConfig, built: dict[tuple, F
     elif m.frontend == "cfar":
         c = cfg.frontends.cfar
         fe = CfarFrontEnd(trace.radar if trace.has_iq else None, c.cfar, c.ransac)
+        if trace.has_iq and cfg.runner.input_gate:
+            fe = SanityGate(fe)
     elif m.frontend.startswith("net:"):
         from unrio.velocity.network import NetworkFrontEnd  # torch boundary
 
         fe = NetworkFrontEnd(network_estimator(m.frontend.split(":", 1)[1], trace, cfg, cache), m.readout)
+        if cfg.runner.input_gate:
+            fe = SanityGate(fe)
     elif m.frontend in FRONTENDS:
         fe = FRONTENDS[m.frontend](trace, cfg)
     else:

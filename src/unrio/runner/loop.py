@@ -17,7 +17,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Literal
+from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -25,17 +25,27 @@ from tqdm.auto import tqdm
 
 from unrio.datasets.registry import open_trace
 from unrio.datasets.sync import Synchronizer
-from unrio.datasets.trace import Trace
+from unrio.datasets.trace import Finding, Trace
 from unrio.odometry.backend import Backend, make_backend
 from unrio.odometry.calibration import TimeShiftedTrace
 from unrio.odometry.imu import imu_params
 from unrio.odometry.state import BackendCounters, EstimatedTrajectory, State
-from unrio.runner.config import RunConfig
+from unrio.runner.config import Mode, RunConfig
 from unrio.runner.frontends import EstimatorCache, build_frontends
 from unrio.runner.methods import Method
 from unrio.velocity.measurement import Frame, FrontEnd, Measurement, Rejection, VelocityMeasurement
 
 log = logging.getLogger(__name__)
+
+
+@runtime_checkable
+class RunSink(Protocol):
+    """Receives a pass's results as they are made (:class:`unrio.runner.rundir.RunStream` appends them to the
+    run directories): every body state a method keeps and every measurement it was fed."""
+
+    def state(self, method: str, state: State) -> None: ...
+
+    def measurement(self, method: str, m: Measurement) -> None: ...
 
 
 @dataclass
@@ -71,7 +81,7 @@ class MethodRun:
     world = the estimator's gravity-aligned start frame) and body poses (``trajectory_body``)."""
 
     method: Method
-    status: Literal["ok", "failed"]
+    status: Literal["ok", "degraded", "failed", "interrupted"]
     error: str | None
     trajectory: EstimatedTrajectory | None
     trajectory_body: EstimatedTrajectory | None
@@ -82,10 +92,12 @@ class MethodRun:
     timings: dict
     failed_at_s: float | None = None
     traceback: str | None = None
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
-        return self.status == "ok"
+        """True when the method produced a trajectory worth scoring (``ok`` or ``degraded``)."""
+        return self.status in ("ok", "degraded")
 
     def summary(self, trace_name: str) -> dict:
         """Status and counts (the evaluation-free part of ``metrics.json``)."""
@@ -96,6 +108,7 @@ class MethodRun:
                "rejections": dict(Counter(str(r) for r, o in zip(ms.reason, ms.valid, strict=True) if not o))}
         if self.failed_at_s is not None:
             out["failed_at_s"] = self.failed_at_s
+        out["warnings"] = list(self.warnings)
         out["backend_counters"] = None if self.counters is None else self.counters.to_dict()
         return out
 
@@ -114,6 +127,9 @@ class TraceRun:
     methods: dict[str, MethodRun]
     wall_s: float
     created_utc: str
+    findings: list[Finding] = field(default_factory=list)
+    interrupted: bool = False
+    n_frames_total: int = 0
 
 
 @dataclass
@@ -127,6 +143,7 @@ class _MethodState:
     failed: str | None = None
     failed_at: float | None = None
     traceback: str | None = None
+    interrupted: str | None = None
     states: list[State] = field(default_factory=list)
     meas: list[Measurement | None] = field(default_factory=list)
     backend_s: list[float] = field(default_factory=list)
@@ -140,7 +157,8 @@ class _FrontEndState:
     """Run state of one distinct front-end instance: per-frame outputs, costs and error counts."""
 
     fe: FrontEnd
-    out: list[Measurement] = field(default_factory=list)
+    last: Measurement | None = None
+    first_error: str = ""
     cost_s: list[float] = field(default_factory=list)
     errors: Counter[str] = field(default_factory=Counter)
 
@@ -178,101 +196,193 @@ def _stats_ms(xs: list[float]) -> dict:
             "p99_ms": float(np.percentile(a, 99)), "total_s": float(a.sum() / 1e3)}
 
 
+#: roll/pitch rate RMS (rad/s) and tilt of the smoothed specific force (rad) beyond which the IMU shows
+#: non-planar motion (a cart or robot on a floor stays well below both)
+NONPLANAR_GYRO_RMS_RADPS = np.radians(5.0)
+NONPLANAR_TILT_RAD = np.radians(20.0)
+
+
+def trace_planarity(trace: Trace) -> tuple[bool | None, str]:
+    """``(planar, why)``: the trace's ``planar`` mark (simulator metadata) if it has one, else what its IMU
+    shows (roll/pitch rate RMS, tilt of the 2-s mean specific force against the first); ``None`` if unknown."""
+    extra = trace.meta.extra or {}
+    for src in (extra.get("sim") or {}, extra):
+        if isinstance(src, dict) and "planar" in src:
+            return bool(src["planar"]), f"the trace is marked planar: {str(bool(src['planar'])).lower()}"
+    try:
+        imu = trace.imu()
+    except Exception:  # noqa: BLE001 - no IMU: validate() reports it
+        return None, "no IMU to tell"
+    if len(imu) < 10 or not np.isfinite(imu.gyro).all():
+        return None, "no IMU to tell"
+    rms = float(np.sqrt(np.mean(imu.gyro[:, :2] ** 2)))
+    t, a = imu.t_s, imu.acc
+    edges = np.arange(t[0], t[-1], 2.0)
+    means = np.array([a[(t >= e) & (t < e + 2.0)].mean(0) for e in edges if ((t >= e) & (t < e + 2.0)).sum() > 3])
+    tilt = 0.0
+    if len(means) > 1:
+        u = means / np.linalg.norm(means, axis=1, keepdims=True)
+        tilt = float(np.arccos(np.clip(u @ u[0], -1, 1)).max())
+    if rms > NONPLANAR_GYRO_RMS_RADPS or tilt > NONPLANAR_TILT_RAD:
+        return False, (f"its IMU shows non-planar motion (roll/pitch rate RMS {np.degrees(rms):.1f}°/s, tilt "
+                       f"{np.degrees(tilt):.0f}°)")
+    return True, "its IMU shows planar motion"
+
+
+def resolve_mode(trace: Trace, cfg: RunConfig) -> tuple[RunConfig, list[Finding]]:
+    """``cfg`` with a concrete mode for ``trace`` (``auto``: 3-D on a non-planar trace, else 2-D), and a
+    warning when a planar (2-D) back end was asked for on a trace that is not planar."""
+    planar, why = trace_planarity(trace)
+    if cfg.mode == "auto":
+        mode: Mode = "3d" if planar is False else "2d"
+        notes = [Finding("info", "mode", f"{trace.path}: mode auto → 3d because {why}")] if planar is False else []
+        return cfg.with_mode(mode), notes
+    if cfg.mode == "2d" and planar is False:
+        return cfg, [Finding("warn", "mode", f"{trace.path}: planar (2-D) back ends requested but {why}: the "
+                             f"estimate will hold z, roll and pitch and may diverge", "use --mode 3d (or auto)")]
+    return cfg, []
+
+
+def trace_findings(trace: Trace) -> list[Finding]:
+    """:meth:`Trace.validate`, never raising (a validator that crashes is itself an error finding)."""
+    try:
+        return list(trace.validate())
+    except Exception as exc:  # noqa: BLE001 - reported, not raised
+        return [Finding("error", "trace", f"{trace.path}: could not be checked: {type(exc).__name__}: {exc}")]
+
+
 def run_trace(trace: Trace | str | Path, config: RunConfig, *, progress: bool = True,
-              estimators: EstimatorCache | None = None) -> TraceRun:
+              estimators: EstimatorCache | None = None, sink: RunSink | None = None) -> TraceRun:
     """Run ``config.methods`` on ``trace`` in one pass over its frames.
 
     ``trace``: a :class:`~unrio.datasets.trace.Trace` or a path (opened with ``open_trace``). ``estimators``:
-    a cache of network estimators to reuse across traces of the same radar. A failing method never raises
-    here; it is returned with ``status='failed'`` and the reason.
+    a cache of network estimators to reuse across traces of the same radar. ``sink``: receives every state
+    and measurement as the pass goes (the run directory streams them to disk). A failing method never raises
+    here; it is returned with ``status='failed'`` and the reason. The trace is checked first
+    (:meth:`Trace.validate`): an ``error`` finding fails every method with it; the findings are returned in
+    :attr:`TraceRun.findings`. Ctrl-C (``KeyboardInterrupt``) ends the pass: what was done is returned with
+    ``status='interrupted'`` and :attr:`TraceRun.interrupted` set.
     """
     if not isinstance(trace, Trace):
         trace = open_trace(trace)
+    findings = trace_findings(trace)
+    cfg, notes = resolve_mode(trace, config)
+    findings += notes
+    unusable = [f for f in findings if f.severity == "error"]
     if config.runner.time_offset_s:
         trace = TimeShiftedTrace(trace, config.runner.time_offset_s)
-    cfg = config
     if cfg.frontends.network.num_threads:
         from unrio.velocity.network import set_torch_threads  # torch boundary
 
         set_torch_threads(cfg.frontends.network.num_threads)
     methods = cfg.resolved_methods()
     name = trace_name(trace)
-    fes, fe_err = build_frontends(methods, trace, cfg, estimators)
     ms: dict[str, _MethodState] = {}
-    for m in methods:
-        st = ms[m.name] = _MethodState(m, fes.get(m.name))
-        if m.name in fe_err:
-            st.fail(f"front end {m.frontend} unavailable: {fe_err[m.name]}")
-            continue
-        try:
-            st.backend, st.backend_cfg = _backend_for(m, trace, cfg)
-        except Exception as exc:  # noqa: BLE001 - recorded, the other methods go on
-            st.fail(f"{type(exc).__name__}: {exc}", tb=traceback.format_exc())
+    if unusable:
+        why = "trace unusable: " + "; ".join(f"{f.field}: {f.message}" for f in unusable)
+        for m in methods:
+            ms[m.name] = _MethodState(m)
+            ms[m.name].fail(why)
+        fes: dict[str, FrontEnd] = {}
+    else:
+        fes, fe_err = build_frontends(methods, trace, cfg, estimators)
+        for m in methods:
+            st = ms[m.name] = _MethodState(m, fes.get(m.name))
+            if m.name in fe_err:
+                st.fail(f"front end {m.frontend} unavailable: {fe_err[m.name]}")
+                continue
+            try:
+                st.backend, st.backend_cfg = _backend_for(m, trace, cfg)
+            except Exception as exc:  # noqa: BLE001 - recorded, the other methods go on
+                st.fail(f"{type(exc).__name__}: {exc}", tb=traceback.format_exc())
     distinct: dict[int, _FrontEndState] = {}
     for st in ms.values():
         if st.frontend is not None:
             distinct.setdefault(id(st.frontend), _FrontEndState(st.frontend))
 
-    sync = Synchronizer(trace, skip_invalid=cfg.runner.skip_invalid)
-    n_total = len(sync) if cfg.runner.max_frames is None else min(len(sync), cfg.runner.max_frames)
-    needs_iq = bool(trace.has_iq) and any(m.frontend != "gt" for m in methods)
     t_rows: list[float] = []
-    gt_rows: list[dict | None] = []
+    gt_rows: list[tuple[np.ndarray, np.ndarray, np.ndarray] | None] = []
     io_s: list[float] = []
+    interrupted = False
+    n_total = 0
     wall0 = time.perf_counter()
-    with tqdm(total=n_total, desc=name, unit="frame", disable=not progress, leave=True, dynamic_ncols=True) as bar:
-        for k, b in enumerate(sync):
-            if k >= n_total:
-                break
-            frame = Frame(trace, b)
-            t_rows.append(b.t_s)
-            gt_rows.append(b.gt)
-            alive = [st for st in ms.values() if not st.failed]
-            if needs_iq and any(st.method.frontend != "gt" for st in alive):
-                frame.iq()  # read + decode once, timed as I/O, before any front end's clock starts
-            live_fe = {id(st.frontend) for st in alive}
-            for key, fs in distinct.items():
-                if key not in live_fe:
-                    continue
-                try:
-                    o, cost = frame.timed_call(fs.fe)
-                except Exception as exc:  # noqa: BLE001 - one bad frame is a rejection, counted
-                    o, cost = Rejection(b.t_s, f"error:{type(exc).__name__}: {exc}", fs.fe.name), 0.0
-                    fs.errors[type(exc).__name__] += 1
-                if not (isinstance(o, Rejection) or (isinstance(o, VelocityMeasurement) and o.is_valid())):
-                    o = Rejection(b.t_s, f"invalid_measurement:{type(o).__name__}", fs.fe.name)
-                fs.out.append(o)
-                fs.cost_s.append(cost)
-            io_s.append(frame.io_s)
-            for st in alive:
-                _step(st, distinct[id(st.frontend)].out[-1], b, k, cfg)
-            bar.update(1)
-            if k % 20 == 0:
-                bad = [n for n, s in ms.items() if s.failed]
-                bar.set_postfix_str(f"{len(ms) - len(bad)}/{len(ms)} methods ok"
-                                    + (f" (failed: {', '.join(bad)})" if bad else ""), refresh=False)
+    if not unusable:
+        sync = Synchronizer(trace, skip_invalid=cfg.runner.skip_invalid)
+        n_total = len(sync) if cfg.runner.max_frames is None else min(len(sync), cfg.runner.max_frames)
+        needs_iq = bool(trace.has_iq) and any(m.frontend != "gt" for m in methods)
+        bar = tqdm(total=n_total, desc=name, unit="frame", disable=not progress, leave=True, dynamic_ncols=True)
+        try:
+            for k, b in enumerate(sync):
+                if k >= n_total:
+                    break
+                alive = [st for st in ms.values() if not st.failed]
+                if not alive:
+                    break
+                frame = Frame(trace, b)
+                t_rows.append(b.t_s)
+                gt_rows.append(None if b.gt is None else (np.asarray(b.gt["v_radar"], float),
+                                                          np.asarray(b.gt["p_world_radar"], float),
+                                                          np.asarray(b.gt["R_world_radar"], float)))
+                if needs_iq and any(st.method.frontend != "gt" for st in alive):
+                    frame.iq()  # read + decode once, timed as I/O, before any front end's clock starts
+                live_fe = {id(st.frontend) for st in alive}
+                for key, fs in distinct.items():
+                    if key not in live_fe:
+                        continue
+                    try:
+                        o, cost = frame.timed_call(fs.fe)
+                    except Exception as exc:  # noqa: BLE001 - one bad frame is a rejection, counted
+                        o, cost = Rejection(b.t_s, f"error:{type(exc).__name__}: {exc}", fs.fe.name), 0.0
+                        fs.errors[type(exc).__name__] += 1
+                        fs.first_error = fs.first_error or o.reason
+                    if not (isinstance(o, Rejection) or (isinstance(o, VelocityMeasurement) and o.is_valid())):
+                        o = Rejection(b.t_s, f"invalid_measurement:{type(o).__name__}", fs.fe.name)
+                    if isinstance(o, VelocityMeasurement) and o.info:  # keep per-frame memory flat
+                        o = VelocityMeasurement(o.t_s, o.v_radar, o.cov, o.source)
+                    fs.last = o
+                    fs.cost_s.append(cost)
+                io_s.append(frame.io_s)
+                for st in alive:
+                    _step(st, distinct[id(st.frontend)].last, b, k, cfg, sink, trace)
+                bar.update(1)
+                if k % 20 == 0:
+                    bad = [n for n, s in ms.items() if s.failed]
+                    bar.set_postfix_str(f"{len(ms) - len(bad)}/{len(ms)} methods ok"
+                                        + (f" (failed: {', '.join(bad)})" if bad else ""), refresh=False)
+        except KeyboardInterrupt:
+            interrupted = True
+            for st in ms.values():
+                if not st.failed:
+                    st.interrupted = (f"interrupted (Ctrl-C) after {len(t_rows)} of {n_total} frames; the "
+                                      f"results up to there are kept")
+        finally:
+            bar.close()
     wall_s = time.perf_counter() - wall0
     for fs in distinct.values():
         n_err = sum(fs.errors.values())
         if n_err and n_err >= 0.5 * max(len(fs.cost_s), 1):
-            first = next((m.reason for m in fs.out if isinstance(m, Rejection) and m.reason.startswith("error:")), "")
             for st in ms.values():
                 if st.frontend is fs.fe and not st.failed:
-                    st.fail(f"front end {fs.fe.name} raised on {n_err} of {len(fs.cost_s)} frames; first: {first[6:]}")
+                    st.fail(f"front end {fs.fe.name} raised on {n_err} of {len(fs.cost_s)} frames; first: "
+                            f"{fs.first_error[6:]}")
 
     t_arr = np.asarray(t_rows, float)
-    v_gt = np.array([g["v_radar"] if g is not None else np.full(3, np.nan) for g in gt_rows], float).reshape(-1, 3)
+    v_gt = np.array([g[0] if g is not None else np.full(3, np.nan) for g in gt_rows], float).reshape(-1, 3)
     gt_traj = _gt_trajectory(t_arr, gt_rows)
     runs = {}
     for st in ms.values():
         fs = distinct.get(id(st.frontend)) if st.frontend is not None else None
-        runs[st.method.name] = _finish(st, fs, ms, trace, t_arr, io_s, wall_s, n_total)
-    return TraceRun(trace, name, cfg, t_arr, v_gt, gt_traj, runs, wall_s, datetime.now(UTC).strftime("%Y%m%d-%H%M%S"))
+        runs[st.method.name] = _finish(st, fs, ms, trace, t_arr, io_s, wall_s, n_total, cfg, findings)
+    return TraceRun(trace, name, cfg, t_arr, v_gt, gt_traj, runs, wall_s,
+                    datetime.now(UTC).strftime("%Y%m%d-%H%M%S"), findings, interrupted, n_total)
 
 
-def _step(st: _MethodState, m: Measurement, b, k: int, cfg: RunConfig) -> None:
+def _step(st: _MethodState, m: Measurement, b, k: int, cfg: RunConfig, sink: RunSink | None = None,
+          trace: Trace | None = None) -> None:
     """Feed one frame's measurement to one method's back end and keep the state if it is new and sane."""
     st.meas.append(m)
+    if sink is not None:
+        sink.measurement(st.method.name, m)
     t0 = time.perf_counter()
     try:
         state = st.backend.step(b.imu, m if isinstance(m, VelocityMeasurement) else None, b.t_s)
@@ -285,34 +395,105 @@ def _step(st: _MethodState, m: Measurement, b, k: int, cfg: RunConfig) -> None:
     if st.states and state.t_s <= st.states[-1].t_s:
         return  # the back end refused this step and returned its last state
     p = np.asarray(state.p_world_body, float)
-    if not (np.isfinite(p).all() and np.isfinite(state.R_world_body).all()):
+    v = np.asarray(state.v_world, float)
+    if not (np.isfinite(p).all() and np.isfinite(state.R_world_body).all() and np.isfinite(v).all()):
         st.fail(f"diverged: non-finite state at t={b.t_s:.3f} s", b.t_s)
         return
     if np.linalg.norm(p) > cfg.runner.divergence_m:
         st.fail(f"diverged: |p| = {np.linalg.norm(p):.3g} m > {cfg.runner.divergence_m:g} m at t={b.t_s:.3f} s", b.t_s)
         return
+    speed = float(np.linalg.norm(v))
+    if speed > cfg.runner.max_speed_mps:
+        st.fail(f"diverged: speed {speed:.3g} m/s > runner.max_speed_mps = {cfg.runner.max_speed_mps:g} at "
+                f"t={b.t_s:.3f} s", b.t_s)
+        return
+    if st.states:
+        prev = st.states[-1]
+        acc = float(np.linalg.norm(v - prev.v_world) / max(state.t_s - prev.t_s, 1e-3))
+        if acc > cfg.runner.max_accel_mps2:
+            st.fail(f"diverged: acceleration {acc:.3g} m/s² > runner.max_accel_mps2 = {cfg.runner.max_accel_mps2:g}"
+                    f" at t={b.t_s:.3f} s", b.t_s)
+            return
+    # a light copy (no covariance): per-frame memory stays small over long traces
+    state = State(float(state.t_s), p.copy(), np.array(state.R_world_body, float), v.copy(),
+                  np.asarray(state.acc_bias, float).copy(), np.asarray(state.gyro_bias, float).copy())
     st.states.append(state)
+    if sink is not None:
+        sink.state(st.method.name, state)
 
 
-def _gt_trajectory(t_s: np.ndarray, gt_rows: list[dict | None]) -> EstimatedTrajectory | None:
-    idx = [i for i, g in enumerate(gt_rows) if g is not None and np.isfinite(g["p_world_radar"]).all()]
+def _gt_trajectory(t_s: np.ndarray, gt_rows: list) -> EstimatedTrajectory | None:
+    idx = [i for i, g in enumerate(gt_rows) if g is not None and np.isfinite(g[1]).all() and np.isfinite(g[2]).all()]
     if not idx:
         return None
-    p = np.array([gt_rows[i]["p_world_radar"] for i in idx], float)
-    q = Rotation.from_matrix(np.array([gt_rows[i]["R_world_radar"] for i in idx], float)).as_quat()
+    p = np.array([gt_rows[i][1] for i in idx], float)
+    q = Rotation.from_matrix(np.array([gt_rows[i][2] for i in idx], float)).as_quat()
     return EstimatedTrajectory(t_s[idx], p, np.roll(q, 1, axis=1), "radar")
 
 
+def _no_states_reason(st: _MethodState, n_total: int, t_s: np.ndarray, findings: list[Finding]) -> str:
+    """Why a method ended with fewer than 2 states, in the user's terms."""
+    units = [f.message for f in findings if f.severity != "info" and ("unit" in f.message or "/ts" in f.field)]
+    hint = f" ({units[0]})" if units else ""
+    if n_total == 0:
+        return ("no radar frame could be matched with IMU samples (all frames invalid, or radar and IMU "
+                f"timestamps do not overlap){hint}")
+    c = st.backend.counters if st.backend is not None else None
+    if c is not None and c.n_init_frames >= c.n_steps:
+        return (f"the back end never initialised in {n_total} frames (it needs a static start with IMU "
+                f"samples between frames){hint}")
+    return f"the back end produced fewer than 2 states in {n_total} frames{hint}"
+
+
+def _reason_key(reason: str) -> str:
+    """``input:clipped`` stays whole; ``error:ValueError: …`` and other reasons keep their first word."""
+    parts = reason.split(":")
+    return ":".join(parts[:2]) if parts[0] == "input" else parts[0]
+
+
+def _quality(st: _MethodState, n_total: int, t_s: np.ndarray, cfg: RunConfig) -> list[str]:
+    """Reasons a finished method is ``degraded``: radar measurements mostly rejected, frequent back-end
+    recoveries, most measurements refused by the back end's gate."""
+    out: list[str] = []
+    r = cfg.runner
+    n = len(st.meas)
+    if n and st.method.frontend != "gt":
+        rej = Counter(_reason_key(m.reason) for m in st.meas if isinstance(m, Rejection))
+        n_rej = sum(rej.values())
+        if n_rej > r.max_rejected_fraction * n:
+            top = ", ".join(f"{k} {v}" for k, v in rej.most_common(3))
+            out.append(f"radar measurements rejected on {n_rej} of {n} frames ({top}); the estimate is mostly "
+                       f"IMU dead reckoning")
+    c = st.backend.counters if st.backend is not None else None
+    dur_min = (float(t_s[-1] - t_s[0]) / 60.0) if len(t_s) > 1 else 0.0
+    if c is not None and dur_min > 0 and c.n_recovered / dur_min > r.max_recoveries_per_min and c.n_recovered > 1:
+        out.append(f"the back end recovered from numerical failure {c.n_recovered} times "
+                   f"({c.n_recovered / dur_min:.1f}/min > runner.max_recoveries_per_min = "
+                   f"{r.max_recoveries_per_min:g})")
+    if c is not None:
+        fed = c.n_measurements + c.n_rejected
+        if fed >= 10 and c.n_rejected > r.max_gated_fraction * fed:
+            out.append(f"the back end refused {c.n_rejected} of {fed} measurements (innovation gate / guards: "
+                       f"{dict(c.rejections)})")
+    return out
+
+
 def _finish(st: _MethodState, fs: _FrontEndState | None, ms: dict[str, _MethodState], trace: Trace,
-            t_s: np.ndarray, io_s: list[float], wall_s: float, n_total: int) -> MethodRun:
+            t_s: np.ndarray, io_s: list[float], wall_s: float, n_total: int, cfg: RunConfig,
+            findings: list[Finding]) -> MethodRun:
     traj = traj_body = None
     if st.states:
         traj_body = EstimatedTrajectory.from_states(st.states)
         traj = traj_body.transformed(np.asarray(trace.T_body_radar, float))
         traj.frame = "radar"
+    warnings = [str(f) for f in findings if f.severity == "warn"]
     status, error = ("failed", st.failed) if st.failed else ("ok", None)
-    if status == "ok" and (traj is None or len(traj.t_s) < 2):
-        status, error = "failed", "back end produced fewer than 2 states"
+    if status == "ok" and st.interrupted:
+        status, error = "interrupted", st.interrupted
+    elif status == "ok" and (traj is None or len(traj.t_s) < 2):
+        status, error = "failed", _no_states_reason(st, len(t_s), t_s, findings)
+    elif status == "ok" and (q := _quality(st, n_total, t_s, cfg)):
+        status, error = "degraded", "; ".join(q)
     fe_t = fs.cost_s if fs is not None else []
     shared = [o.method.name for o in ms.values() if o is not st and o.frontend is not None and o.frontend is st.frontend]
     timings = {
@@ -321,13 +502,13 @@ def _finish(st: _MethodState, fs: _FrontEndState | None, ms: dict[str, _MethodSt
         "io": _stats_ms(io_s),
         "total_per_frame": _stats_ms([a + b for a, b in zip(fe_t, st.backend_s, strict=False)]),
         "frame_period_ms": None if trace.radar is None else 1e3 * trace.radar.frame_period_s,
-        "pass_wall_s": wall_s, "n_frames": n_total, "frontend_shared_with": shared,
+        "pass_wall_s": wall_s, "n_frames": len(t_s), "frontend_shared_with": shared,
         "frontend_errors": dict(fs.errors) if fs is not None else {},
     }
     return MethodRun(st.method, status, error, traj, traj_body, MeasurementLog.of(t_s, st.meas),
                      None if st.backend is None else st.backend.counters,
                      None if st.frontend is None else st.frontend.describe(), st.backend_cfg, timings,
-                     st.failed_at, st.traceback)
+                     st.failed_at, st.traceback, warnings)
 
 
 @dataclass
