@@ -84,7 +84,10 @@ def register(app: typer.Typer) -> None:
         if out is None:
             p = Path(tr.path)
             out = p / "calibration.yaml" if p.is_dir() else p.with_suffix(".calibration.yaml")
-        write_calibration_yaml(out, res, tr)
+        try:
+            write_calibration_yaml(out, res, tr)
+        except OSError as exc:
+            raise ConfigError(f"{out}: cannot write the calibration YAML ({exc.strerror}); pass -o PATH") from exc
         typer.echo(f"wrote {out}  (use: unrio run {trace} --calib {out})")
         if plot is not None:
             import matplotlib
