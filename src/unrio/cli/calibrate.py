@@ -44,7 +44,8 @@ def register(app: typer.Typer) -> None:
     def calibrate_cmd(
         trace: Path = typer.Argument(..., help="Trace: DCA1000 capture folder, simulated/IQ1M folder, ROS bag, …"),
         out: Path = typer.Option(None, "--out", "-o", help="Calibration YAML to write (default: "
-                                 "<folder>/calibration.yaml, or <bag>.calibration.yaml)."),
+                                 "./<trace>.calibration.yaml; a capture folder's own calibration.yaml is read "
+                                 "automatically)."),
         source: str = typer.Option("pc", "--source", help="Radar velocity: pc (CFAR/RANSAC) or gt (ground truth)."),
         max_offset: float = typer.Option(0.2, "--max-offset", help="Search the time offset over ±this (s)."),
         window: float = typer.Option(5.0, "--window", help="Window length (s) of the batch fit."),
@@ -81,9 +82,8 @@ def register(app: typer.Typer) -> None:
                    f"({'estimated' if res.lever_arm_estimated else 'held at the prior'})")
         for n in res.notes:
             typer.secho(f"  note: {n}", fg=typer.colors.YELLOW)
-        if out is None:
-            p = Path(tr.path)
-            out = p / "calibration.yaml" if p.is_dir() else p.with_suffix(".calibration.yaml")
+        if out is None:  # the working directory, never next to the (possibly read-only) recording
+            out = Path(f"{Path(tr.path).stem or 'trace'}.calibration.yaml")
         try:
             write_calibration_yaml(out, res, tr)
         except OSError as exc:
