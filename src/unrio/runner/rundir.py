@@ -251,7 +251,7 @@ def load_run(path: str | Path) -> RunRecord:
     try:
         cfg = json.loads((p / "config.json").read_text())
         met = (json.loads((p / "metrics.json").read_text()) if (p / "metrics.json").is_file() else
-               {"status": "incomplete", "error": f"{p / 'metrics.json'} missing (the run never finished)"})
+               {"status": "incomplete", "error": f"metrics.json missing (the run never finished): {p}"})
         tim = json.loads((p / "timings.json").read_text()) if (p / "timings.json").is_file() else {}
         return RunRecord(p, cfg["trace"]["name"], cfg["method"]["name"], cfg, met, tim)
     except (OSError, json.JSONDecodeError, KeyError, TypeError) as exc:
