@@ -16,7 +16,8 @@ def register(app: typer.Typer) -> None:
         rundirs: list[Path] = typer.Argument(..., help="Run directories or folders containing them."),
         out: Path = typer.Option(None, "--out", "-o", help="Where to write results.{md,csv,json} and PNGs "
                                                            "(default: <first RUNDIR>/eval)."),
-        mode: str = typer.Option("2d", "--mode", help="2d (planar, as the paper) or 3d."),
+        mode: str = typer.Option("2d", "--mode", help="2d (planar, as the paper), 3d, or auto (each run in the "
+                                                      "mode it ran in)."),
         recompute: bool = typer.Option(False, "--recompute", help="Re-evaluate TUM files with evo instead of "
                                                                   "reading metrics.json."),
         title: str = typer.Option("", "--title"),
@@ -26,8 +27,8 @@ def register(app: typer.Typer) -> None:
         from unrio.errors import ConfigError, DatasetError
         from unrio.eval.report import evaluate_runs, write_report
 
-        if mode not in ("2d", "3d"):
-            raise ConfigError(f"--mode: expected 2d or 3d, found {mode!r}")
+        if mode not in ("2d", "3d", "auto"):
+            raise ConfigError(f"--mode: expected 2d, 3d or auto, found {mode!r}")
         from unrio.runner.rundir import ensure_writable
 
         for p in rundirs:

@@ -7,6 +7,8 @@ with moving people. Sized to finish in under 10 minutes on 2 CPU cores.
 
 from __future__ import annotations
 
+import os
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -14,6 +16,7 @@ from pathlib import Path
 
 from tqdm.auto import tqdm
 
+from unrio.datasets.roverd.writer import is_complete
 from unrio.eval.report import Evaluation, evaluate_runs, write_report
 from unrio.eval.runs import run_and_evaluate
 from unrio.radar.config import preset
@@ -39,6 +42,20 @@ class DemoResult:
     wall_s: dict[str, float] = field(default_factory=dict)
 
 
+def child_threads(n_workers: int) -> int:
+    """Threads per worker process so that the pool's total never exceeds the CPU cores."""
+    return max(1, (os.cpu_count() or 1) // max(n_workers, 1))
+
+
+def limit_threads(n: int) -> None:
+    """Pool initializer: cap BLAS/OpenMP (and torch, if loaded) threads of this worker at ``n``."""
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[var] = str(n)
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        torch.set_num_threads(n)
+
+
 def simulate_traces(jobs, out_dir: Path, *, duration_s: float, seed: int = 0, workers: int = 1,
                     progress: bool = True, split: str = "test") -> list[Path]:
     """Simulate ``jobs`` = [(suite, index)] into ``out_dir``; reuses traces already there (same arguments give
@@ -46,15 +63,16 @@ def simulate_traces(jobs, out_dir: Path, *, duration_s: float, seed: int = 0, wo
     paths, todo = {}, []
     for suite, idx in jobs:
         p = out_dir / suite / split / trace_name(suite, split, idx)
-        if (p / "_sim" / "sim.json").is_file() and (p / "radar" / "meta.json").is_file():
+        if is_complete(p):
             paths[(suite, idx)] = p
         else:
             todo.append((suite, idx))
     if todo and workers > 1:
         with tqdm(total=len(todo), desc="simulate", unit="trace", disable=not progress) as bar, \
-                ProcessPoolExecutor(max_workers=min(workers, len(todo))) as ex:
+                ProcessPoolExecutor(max_workers=min(workers, len(todo)), initializer=limit_threads,
+                                    initargs=(child_threads(min(workers, len(todo))),)) as ex:
             futs = {(s, i): ex.submit(simulate_trace, out_dir, s, split=split, index=i, seed=seed,
-                                      duration_s=duration_s) for s, i in todo}
+                                      duration_s=duration_s, force=True) for s, i in todo}
             for k, f in futs.items():
                 paths[k] = Path(f.result())
                 bar.update(1)
@@ -73,7 +91,7 @@ def simulate_traces(jobs, out_dir: Path, *, duration_s: float, seed: int = 0, wo
                     bar.refresh()
 
                 paths[(s, i)] = Path(simulate_trace(out_dir, s, split=split, index=i, seed=seed,
-                                                    duration_s=duration_s, progress=cb))
+                                                    duration_s=duration_s, progress=cb, force=True))
                 bar.n = base + frames[s]
                 bar.refresh()
     return [paths[j] for j in jobs]
@@ -99,7 +117,7 @@ def run_demo(out_dir: str | Path = "unrio-demo", *, config: RunConfig | None = N
     for tr in traces:
         run_and_evaluate(tr, cfg, out / "runs", progress=progress, estimators=estimators)
     wall["run_s"] = time.perf_counter() - t1
-    echo(f"[3/3] evaluating (evo APE / RPE at 10 m, {cfg.mode.upper()}) and plotting")
+    echo(f"[3/3] evaluating (evo APE / RPE at 10 m, {cfg.mode.upper()}: per trace) and plotting")
     t2 = time.perf_counter()
     ev = evaluate_runs([out / "runs"], out, mode=cfg.mode, title="unrio demo — simulated held-out traces")
     wall["evaluate_s"] = time.perf_counter() - t2

@@ -64,8 +64,14 @@ def run_flags(rec) -> list[str]:
     return out
 
 
+def record_mode(rec, mode: str) -> str:
+    """``mode``, or for ``auto`` the mode the run was evaluated in (``eval_mode``; 2-D if unknown)."""
+    return (rec.metrics.get("eval_mode") or "2d") if mode == "auto" else mode
+
+
 def _cell(rec, mode: str) -> Cell:
     m = rec.metrics
+    mode = record_mode(rec, mode)
     st = m.get("status")
     if st not in ("ok", "degraded", "interrupted"):
         return Cell.failure(m.get("error") or st or "failed")
@@ -96,7 +102,7 @@ def build_table(records, *, mode: str = "2d", title: str = "", recompute: bool =
                 missing = "trajectory.tum" if est is None else "groundtruth.tum"
                 raise DatasetError(f"{r.path / missing}: missing (needed by --recompute)")
             try:
-                cell = Cell.from_metrics(evaluate_trajectory(est, gt, mode=mode))
+                cell = Cell.from_metrics(evaluate_trajectory(est, gt, mode=record_mode(r, mode)))
             except EstimationError as exc:
                 cell = Cell.failure(exc)
         by_trace.setdefault(r.trace, {})[r.method] = cell
@@ -172,7 +178,7 @@ def trajectory_figure(records, path, *, mode: str = "2d", traces: list[str] | No
             continue
         p = TrajectoryPanel(name, gt)
         for r in recs:
-            tm = r.metrics.get(mode)
+            tm = r.metrics.get(record_mode(r, mode))
             est = r.trajectory() if r.ok else None
             if est is None or not tm:
                 p.failed[r.method] = r.metrics.get("error") or "failed"

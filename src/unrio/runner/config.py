@@ -42,7 +42,9 @@ class NetworkSettings(_Strict):
     weights: str | dict[str, str] | None = None
     device: str = "cpu"
     dtype: Literal["fp32", "bf16"] = "fp32"
-    num_threads: int | None = Field(None, ge=1, description="torch CPU threads (None: torch's default)")
+    num_threads: int | None = Field(1, ge=1, description="torch CPU threads for per-frame inference (1: one "
+                                    "frame is too small to split, and a shared CPU makes more threads 25–30× "
+                                    "slower; None: torch's default)")
     random_model: str = "tiny"
     random_seed: int = 0
     wls_ridge: float = Field(1e-6, ge=0, description="conditioning guard of the Doppler WLS")
