@@ -147,6 +147,7 @@ def sim_accuracy(root: Path) -> None:
     from unrio.datasets.registry import open_trace
     from unrio.odometry.ekf_rio import EkfRio, EkfRioConfig
     from unrio.odometry.imu import imu_params
+    from unrio.datasets.roverd.writer import is_complete
     from unrio.sim.suites import load_suite, simulate_trace, trace_name
     from unrio.velocity.measurement import VelocityMeasurement
     from unrio.velocity.pointcloud import CfarVelocityEstimator
@@ -159,9 +160,9 @@ def sim_accuracy(root: Path) -> None:
         suite, idx = spec.split(":")
         cfg = load_suite(suite)
         path = root / suite / "val" / trace_name(suite, "val", int(idx))
-        if not (path / "_sim" / "sim.json").is_file():
+        if not is_complete(path):
             path = simulate_trace(root, cfg, split="val", index=int(idx), seed=0, duration_s=10.0,
-                                  radar_rate_divider=2)
+                                  radar_rate_divider=2, force=True)
         tr = open_trace(path)
         gt = tr.ground_truth()
         est = CfarVelocityEstimator(tr.radar)
