@@ -145,9 +145,9 @@ def sim_accuracy(root: Path) -> None:
     import json
 
     from unrio.datasets.registry import open_trace
+    from unrio.datasets.roverd.writer import is_complete
     from unrio.odometry.ekf_rio import EkfRio, EkfRioConfig
     from unrio.odometry.imu import imu_params
-    from unrio.datasets.roverd.writer import is_complete
     from unrio.sim.suites import load_suite, simulate_trace, trace_name
     from unrio.velocity.measurement import VelocityMeasurement
     from unrio.velocity.pointcloud import CfarVelocityEstimator
