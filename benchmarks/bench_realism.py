@@ -233,23 +233,25 @@ def figures(real: dict, sim: dict, docs: Path) -> list[str]:
 def pc_rpe(work: Path, n: int, duration_s: float) -> list[dict]:
     """The point-cloud baseline (``pc``: CFAR + RANSAC/LSQ + pose graph) on ``n`` regenerated test traces each
     of indoor-forward / indoor-lateral / indoor-mixed (a check next to the paper's real 0.34–1.91 m, not a
-    tuning target): RPE over 10 m (2-D, m) and the velocity RMSE."""
+    tuning target): RPE over 10 m (m; 2-D mode for planar traces, 3-D for the others) and the velocity RMSE."""
     from unrio.cli.run import cli_overrides
     from unrio.eval.runs import run_and_evaluate
     from unrio.runner.config import load_run_config
     from unrio.sim.suites import simulate_trace, trace_name
 
-    cfg = load_run_config(None, cli_overrides(methods=["pc"], mode="2d", seed=0, threads=1))
+    cfgs = {m: load_run_config(None, cli_overrides(methods=["pc"], mode=m, seed=0, threads=1)) for m in ("2d", "3d")}
     rows = []
     for suite in ("indoor-forward", "indoor-lateral", "indoor-mixed"):
         for i in range(n):
             p = work / suite / "test" / trace_name(suite, "test", i)
             if not (p / "_sim" / "complete.json").is_file():
                 p = simulate_trace(work, suite, split="test", index=i, seed=0, duration_s=duration_s, force=True)
-            ev = run_and_evaluate(p, cfg, progress=False)
+            mode = "2d" if json.loads((p / "_sim" / "sim.json").read_text())["planar"] else "3d"
+            ev = run_and_evaluate(p, cfgs[mode], progress=False)
             m = ev.metrics["pc"]
-            d2 = m.get("2d") or {}
-            rows.append({"trace": p.name, "status": ev.status("pc"), "rpe_m": d2.get("rpe_rmse_m", float("nan")),
+            d2 = m.get(mode) or {}
+            rows.append({"trace": f"{p.name} ({mode})", "status": ev.status("pc"),
+                         "rpe_m": d2.get("rpe_rmse_m", float("nan")),
                          "ape_m": d2.get("ape_rmse_m", float("nan")), "length_m": m.get("distance_m") or 0.0,
                          "vel_rmse": float((m.get("velocity") or {}).get("rmse_norm", float("nan")))})
             print(rows[-1], flush=True)
