@@ -114,6 +114,51 @@ def test_no_usable_imu_fails_every_method_naming_the_channel_and_exits_1(tiny_pa
         assert any(f["severity"] == "error" and f["field"] == "imu" for f in met["trace_findings"])
 
 
+def scale_f8(path: Path, factor: float) -> None:
+    """Rewrite a raw float64 channel as ``x · factor`` (timestamps written in another unit)."""
+    (np.fromfile(path, dtype="<f8") * factor).astype("<f8").tofile(path)
+
+
+def edit_pose_times(root: Path, shift_s: float) -> None:
+    """``_radar/pose.npz`` of another recording: the same poses, their times shifted."""
+    path = root / "_radar" / "pose.npz"
+    with np.load(path) as z:
+        d = {k: np.asarray(z[k]) for k in z.files}
+    d["t"] = d["t"] + shift_s
+    np.savez(path, **d)
+
+
+@pytest.mark.parametrize("fault, field, words", [
+    ("imu_ms", "imu", "look like ms"),
+    ("radar_ns", "radar/ts", "look like ns"),
+    ("stale_pose", "_radar/pose.npz", "does not match the radar frames"),
+])
+def test_wrong_units_and_stale_files_fail_with_the_finding(tiny_path, tmp_path, capsys, fault, field, words):
+    root = copy_trace(tiny_path, tmp_path / fault)
+    if fault == "imu_ms":
+        scale_f8(root / "imu" / "ts", 1e3)
+    elif fault == "radar_ns":
+        scale_f8(root / "radar" / "ts", 1e9)
+    else:
+        edit_pose_times(root, 0.5)
+    code, text = cli(["run", str(root), "-m", "gt-velocity", "--out", str(tmp_path / "runs"), "--no-progress"],
+                     capsys)
+    assert code == 1 and "Traceback" not in text, text
+    met = metrics_of(tmp_path / "runs", "gt-velocity")
+    assert met["status"] == "failed" and words in met["error"] and field in met["error"], met["error"]
+    assert any(f["field"] == field and f["severity"] == "error" for f in met["trace_findings"])
+
+
+def test_no_ground_truth_says_so_instead_of_ok_none(tiny_path, tmp_path, capsys, monkeypatch):
+    from unrio.datasets.roverd.trace import RoverdTrace
+
+    monkeypatch.setattr(RoverdTrace, "ground_truth", lambda self: None)
+    code, text = cli(["run", str(tiny_path), "-m", "gt-velocity", "-m", "pc", "--out", str(tmp_path / "runs"),
+                      "--no-progress"], capsys)
+    assert "ok: None" not in text and "Traceback" not in text, text
+    assert "no ground truth" in text
+
+
 def test_mode_auto_picks_3d_on_a_non_planar_trace_and_2d_warns(tiny_path):
     tr = open_trace(tiny_path)
     assert resolve_mode(tr, RunConfig())[0].mode == "2d"

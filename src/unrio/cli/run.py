@@ -110,7 +110,8 @@ def register(app: typer.Typer) -> None:
                 continue
             for f in ev.run.findings:
                 if f.severity != "info":
-                    typer.secho(f"  warning: {f}", fg=typer.colors.YELLOW, err=True)
+                    typer.secho(f"  {'error' if f.severity == 'error' else 'warning'}: {f.message}"
+                                + (f" — {f.hint}" if f.hint else ""), fg=typer.colors.YELLOW, err=True)
                 elif f.field == "mode":
                     typer.echo(f"  note: {f.message}")
             run_mode = ev.run.config.mode
