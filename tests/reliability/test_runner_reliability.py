@@ -149,6 +149,28 @@ def test_wrong_units_and_stale_files_fail_with_the_finding(tiny_path, tmp_path, 
     assert any(f["field"] == field and f["severity"] == "error" for f in met["trace_findings"])
 
 
+def imu_dropout(root: Path, t0_rel_s: float, length_s: float) -> None:
+    """Remove the IMU samples of ``length_s`` seconds starting ``t0_rel_s`` after the first (a dropout)."""
+    t = np.fromfile(root / "imu" / "ts", dtype="<f8")
+    keep = ~((t >= t[0] + t0_rel_s) & (t < t[0] + t0_rel_s + length_s))
+    t[keep].astype("<f8").tofile(root / "imu" / "ts")
+    for ch in ("acc", "avel", "rot"):
+        a = np.fromfile(root / "imu" / ch, dtype="<f4").reshape(-1, 3)
+        a[keep].astype("<f4").tofile(root / "imu" / ch)
+
+
+def test_imu_dropout_reaches_the_user_and_metrics(tiny_path, tmp_path, capsys):
+    root = copy_trace(tiny_path, tmp_path / "gap")
+    imu_dropout(root, 2.5, 0.5)
+    code, text = cli(["run", str(root), "-m", "gt-velocity", "--out", str(tmp_path / "runs"), "--no-progress"],
+                     capsys)
+    assert code == 0 and "Traceback" not in text, text
+    assert text.count("interpolated across a dropout") == 1 and "dropout" in text
+    met = metrics_of(tmp_path / "runs", "gt-velocity")
+    assert any("interpolated across a dropout" in w for w in met["warnings"])
+    assert any(f["field"] == "imu" and f["severity"] == "warn" for f in met["trace_findings"])
+
+
 def test_no_ground_truth_says_so_instead_of_ok_none(tiny_path, tmp_path, capsys, monkeypatch):
     from unrio.datasets.roverd.trace import RoverdTrace
 

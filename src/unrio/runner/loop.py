@@ -357,6 +357,10 @@ def run_trace(trace: Trace | str | Path, config: RunConfig, *, progress: bool = 
                                       f"results up to there are kept")
         finally:
             bar.close()
+        if sync.n_imu_gaps:
+            findings.append(Finding("warn", trace.imu_source, f"{trace.path}: {sync.n_imu_gaps} radar frame(s) "
+                                    f"had their IMU interpolated across a dropout (gap > "
+                                    f"{sync.imu_gap_threshold_s:g} s); the estimate there is unreliable"))
     wall_s = time.perf_counter() - wall0
     for fs in distinct.values():
         n_err = sum(fs.errors.values())
