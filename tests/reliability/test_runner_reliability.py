@@ -85,6 +85,19 @@ def test_sanity_gate_rejects_garbage_and_passes_real_frames(tiny_path):
     assert iq_sanity(nan)[0] == "non_finite"
 
 
+def test_sanity_gate_passes_a_recorded_frame():
+    data = REPO / ".." / "shared" / "realdata" / "OpenRadar" / "doppler_example_1.npy"
+    if not data.is_file():
+        pytest.skip(f"OpenRadar real-data frame not present at {data}")
+    raw = np.load(data)
+
+    def signed(u):
+        return np.where(u > 32767, u - 65536, u)
+    iq = (signed(raw.real) + 1j * signed(raw.imag)).astype(np.complex64).reshape(128, 2, 4, 128)
+    reason, stats = iq_sanity(iq)
+    assert reason is None and stats["structure_db"] > 15 and stats["clipped_fraction"] < 1e-3
+
+
 @pytest.mark.parametrize("kind", ["zero", "saturated", "random"])
 def test_garbage_radar_is_counted_rejections_and_a_degraded_run(tiny_path, tmp_path, kind):
     tr = garbage_iq(open_trace(tiny_path), kind)
