@@ -11,8 +11,10 @@ writes it and :mod:`unrio.eval` scores it.
 from __future__ import annotations
 
 import logging
+import sys
 import time
 import traceback
+from array import array
 from collections import Counter
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -36,6 +38,62 @@ from unrio.runner.methods import Method
 from unrio.velocity.measurement import Frame, FrontEnd, Measurement, Rejection, VelocityMeasurement
 
 log = logging.getLogger(__name__)
+
+
+class Rows:
+    """A growable float64 table ``(n, width)`` (capacity doubles): per-frame results in 8 bytes a value, so a
+    long pass does not keep one Python object per frame and value."""
+
+    def __init__(self, width: int):
+        self._a = np.full((256, width), np.nan)
+        self.n = 0
+
+    def append(self, row) -> None:
+        if self.n == len(self._a):
+            self._a = np.concatenate([self._a, np.full_like(self._a, np.nan)])
+        self._a[self.n] = row
+        self.n += 1
+
+    def __len__(self) -> int:
+        return self.n
+
+    @property
+    def array(self) -> np.ndarray:
+        return self._a[: self.n]
+
+
+class MeasurementRows:
+    """What a method was fed, frame by frame, stored compactly (:class:`MeasurementLog` at the end)."""
+
+    def __init__(self):
+        self.rows = Rows(13)  # valid, v (3), cov (9)
+        self.reasons: list[str] = []  # interned: a handful of distinct strings
+
+    def append(self, m: Measurement | None) -> None:
+        if isinstance(m, VelocityMeasurement):
+            self.rows.append(np.concatenate([[1.0], np.ravel(m.v_radar), np.ravel(m.cov)]))
+            self.reasons.append("")
+        else:
+            self.rows.append(np.zeros(13))
+            self.reasons.append(sys.intern(m.reason[:120]) if isinstance(m, Rejection) else "none")
+
+    def __len__(self) -> int:
+        return len(self.reasons)
+
+    def rejection_reasons(self) -> list[str]:
+        ok = self.rows.array[:, 0] > 0
+        return [r for r, o in zip(self.reasons, ok, strict=True) if not o and r != "none"]
+
+    def log(self, t_s: np.ndarray) -> MeasurementLog:
+        n, k = len(t_s), min(len(self), len(t_s))
+        a = self.rows.array[:k]
+        ok = np.zeros(n, bool)
+        ok[:k] = a[:, 0] > 0
+        v, c = np.full((n, 3), np.nan), np.full((n, 3, 3), np.nan)
+        v[:k][ok[:k]] = a[ok[:k], 1:4]
+        c[:k][ok[:k]] = a[ok[:k], 4:13].reshape(-1, 3, 3)
+        reason = np.array(list(self.reasons[:k]) + [""] * (n - k), dtype=object).astype(str)
+        return MeasurementLog(np.asarray(t_s, float), v, c, ok, reason)
 
 
 @runtime_checkable
@@ -144,9 +202,10 @@ class _MethodState:
     failed_at: float | None = None
     traceback: str | None = None
     interrupted: str | None = None
-    states: list[State] = field(default_factory=list)
-    meas: list[Measurement | None] = field(default_factory=list)
-    backend_s: list[float] = field(default_factory=list)
+    #: kept states, one row each: t_s, p_world_body (3), R_world_body (9, row-major), v_world (3)
+    states: Rows = field(default_factory=lambda: Rows(16))
+    meas: MeasurementRows = field(default_factory=MeasurementRows)
+    backend_s: array = field(default_factory=lambda: array("d"))
 
     def fail(self, why: str, t_s: float | None = None, tb: str | None = None) -> None:
         self.failed, self.failed_at, self.traceback = why, t_s, tb
@@ -159,7 +218,7 @@ class _FrontEndState:
     fe: FrontEnd
     last: Measurement | None = None
     first_error: str = ""
-    cost_s: list[float] = field(default_factory=list)
+    cost_s: array = field(default_factory=lambda: array("d"))
     errors: Counter[str] = field(default_factory=Counter)
 
 
@@ -300,9 +359,9 @@ def run_trace(trace: Trace | str | Path, config: RunConfig, *, progress: bool = 
         if st.frontend is not None:
             distinct.setdefault(id(st.frontend), _FrontEndState(st.frontend))
 
-    t_rows: list[float] = []
-    gt_rows: list[tuple[np.ndarray, np.ndarray, np.ndarray] | None] = []
-    io_s: list[float] = []
+    t_rows = array("d")
+    gt_rows = Rows(15)  # v_radar (3), p_world_radar (3), R_world_radar (9); NaN where unknown
+    io_s = array("d")
     interrupted = False
     n_total = 0
     wall0 = time.perf_counter()
@@ -320,9 +379,8 @@ def run_trace(trace: Trace | str | Path, config: RunConfig, *, progress: bool = 
                     break
                 frame = Frame(trace, b)
                 t_rows.append(b.t_s)
-                gt_rows.append(None if b.gt is None else (np.asarray(b.gt["v_radar"], float),
-                                                          np.asarray(b.gt["p_world_radar"], float),
-                                                          np.asarray(b.gt["R_world_radar"], float)))
+                gt_rows.append(np.full(15, np.nan) if b.gt is None else np.concatenate([
+                    np.ravel(b.gt["v_radar"]), np.ravel(b.gt["p_world_radar"]), np.ravel(b.gt["R_world_radar"])]))
                 if needs_iq and any(st.method.frontend != "gt" for st in alive):
                     frame.iq()  # read + decode once, timed as I/O, before any front end's clock starts
                 live_fe = {id(st.frontend) for st in alive}
@@ -371,8 +429,8 @@ def run_trace(trace: Trace | str | Path, config: RunConfig, *, progress: bool = 
                             f"{fs.first_error[6:]}")
 
     t_arr = np.asarray(t_rows, float)
-    v_gt = np.array([g[0] if g is not None else np.full(3, np.nan) for g in gt_rows], float).reshape(-1, 3)
-    gt_traj = _gt_trajectory(t_arr, gt_rows)
+    v_gt = gt_rows.array[:, :3].copy()
+    gt_traj = _gt_trajectory(t_arr, gt_rows.array)
     runs = {}
     for st in ms.values():
         fs = distinct.get(id(st.frontend)) if st.frontend is not None else None
@@ -396,7 +454,7 @@ def _step(st: _MethodState, m: Measurement, b, k: int, cfg: RunConfig, sink: Run
     st.backend_s.append(time.perf_counter() - t0)
     if state is None or not np.isfinite(state.t_s):
         return  # not initialised yet
-    if st.states and state.t_s <= st.states[-1].t_s:
+    if len(st.states) and state.t_s <= st.states.array[-1, 0]:
         return  # the back end refused this step and returned its last state
     p = np.asarray(state.p_world_body, float)
     v = np.asarray(state.v_world, float)
@@ -411,28 +469,25 @@ def _step(st: _MethodState, m: Measurement, b, k: int, cfg: RunConfig, sink: Run
         st.fail(f"diverged: speed {speed:.3g} m/s > runner.max_speed_mps = {cfg.runner.max_speed_mps:g} at "
                 f"t={b.t_s:.3f} s", b.t_s)
         return
-    if st.states:
-        prev = st.states[-1]
-        acc = float(np.linalg.norm(v - prev.v_world) / max(state.t_s - prev.t_s, 1e-3))
+    if len(st.states):
+        prev = st.states.array[-1]
+        acc = float(np.linalg.norm(v - prev[13:16]) / max(state.t_s - prev[0], 1e-3))
         if acc > cfg.runner.max_accel_mps2:
             st.fail(f"diverged: acceleration {acc:.3g} m/s² > runner.max_accel_mps2 = {cfg.runner.max_accel_mps2:g}"
                     f" at t={b.t_s:.3f} s", b.t_s)
             return
-    # a light copy (no covariance): per-frame memory stays small over long traces
-    state = State(float(state.t_s), p.copy(), np.array(state.R_world_body, float), v.copy(),
-                  np.asarray(state.acc_bias, float).copy(), np.asarray(state.gyro_bias, float).copy())
-    st.states.append(state)
+    st.states.append(np.concatenate([[state.t_s], p, np.ravel(state.R_world_body), v]))
     if sink is not None:
         sink.state(st.method.name, state)
 
 
-def _gt_trajectory(t_s: np.ndarray, gt_rows: list) -> EstimatedTrajectory | None:
-    idx = [i for i, g in enumerate(gt_rows) if g is not None and np.isfinite(g[1]).all() and np.isfinite(g[2]).all()]
-    if not idx:
+def _gt_trajectory(t_s: np.ndarray, gt: np.ndarray) -> EstimatedTrajectory | None:
+    """Ground-truth radar poses from the rows ``(N, 15)`` (v, p, R) where p and R are finite."""
+    idx = np.flatnonzero(np.isfinite(gt[:, 3:15]).all(axis=1)) if len(gt) else np.zeros(0, int)
+    if not idx.size:
         return None
-    p = np.array([gt_rows[i][1] for i in idx], float)
-    q = Rotation.from_matrix(np.array([gt_rows[i][2] for i in idx], float)).as_quat()
-    return EstimatedTrajectory(t_s[idx], p, np.roll(q, 1, axis=1), "radar")
+    q = Rotation.from_matrix(gt[idx, 6:15].reshape(-1, 3, 3)).as_quat()
+    return EstimatedTrajectory(t_s[idx], gt[idx, 3:6].copy(), np.roll(q, 1, axis=1), "radar")
 
 
 def _no_states_reason(st: _MethodState, n_total: int, t_s: np.ndarray, findings: list[Finding]) -> str:
@@ -462,7 +517,7 @@ def _quality(st: _MethodState, n_total: int, t_s: np.ndarray, cfg: RunConfig) ->
     r = cfg.runner
     n = len(st.meas)
     if n and st.method.frontend != "gt":
-        rej = Counter(_reason_key(m.reason) for m in st.meas if isinstance(m, Rejection))
+        rej = Counter(_reason_key(r) for r in st.meas.rejection_reasons())
         n_rej = sum(rej.values())
         if n_rej > r.max_rejected_fraction * n:
             top = ", ".join(f"{k} {v}" for k, v in rej.most_common(3))
@@ -486,8 +541,10 @@ def _finish(st: _MethodState, fs: _FrontEndState | None, ms: dict[str, _MethodSt
             t_s: np.ndarray, io_s: list[float], wall_s: float, n_total: int, cfg: RunConfig,
             findings: list[Finding]) -> MethodRun:
     traj = traj_body = None
-    if st.states:
-        traj_body = EstimatedTrajectory.from_states(st.states)
+    if len(st.states):
+        a = st.states.array
+        q = Rotation.from_matrix(a[:, 4:13].reshape(-1, 3, 3)).as_quat()
+        traj_body = EstimatedTrajectory(a[:, 0].copy(), a[:, 1:4].copy(), np.roll(q, 1, axis=1).reshape(-1, 4))
         traj = traj_body.transformed(np.asarray(trace.T_body_radar, float))
         traj.frame = "radar"
     warnings = [str(f) for f in findings if f.severity == "warn"]
@@ -509,7 +566,7 @@ def _finish(st: _MethodState, fs: _FrontEndState | None, ms: dict[str, _MethodSt
         "pass_wall_s": wall_s, "n_frames": len(t_s), "frontend_shared_with": shared,
         "frontend_errors": dict(fs.errors) if fs is not None else {},
     }
-    return MethodRun(st.method, status, error, traj, traj_body, MeasurementLog.of(t_s, st.meas),
+    return MethodRun(st.method, status, error, traj, traj_body, st.meas.log(t_s),
                      None if st.backend is None else st.backend.counters,
                      None if st.frontend is None else st.frontend.describe(), st.backend_cfg, timings,
                      st.failed_at, st.traceback, warnings)
