@@ -240,6 +240,8 @@ def test_one_bad_trace_does_not_stop_the_batch(tiny_path, tmp_path, capsys):
 def test_debug_shows_the_traceback_only_when_asked(tmp_path, capsys, monkeypatch):
     code, text = cli(["evaluate", str(tmp_path / "nowhere")], capsys)
     assert code == 2 and "nowhere" in text and "Traceback" not in text
+    code, text = cli(["evaluate", str(tmp_path / "nowhere"), "--debug"], capsys)
+    assert code == 2 and "Traceback" in text and "nowhere" in text
     monkeypatch.setenv("UNRIO_DEBUG", "1")
     code, text = cli(["evaluate", str(tmp_path / "nowhere")], capsys)
     assert code == 2 and "Traceback" in text
