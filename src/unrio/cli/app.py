@@ -39,7 +39,9 @@ def _version_callback(value: bool) -> None:
 
 @app.callback()
 def _root(version_: bool = typer.Option(False, "--version", callback=_version_callback, is_eager=True,
-                                        help="Print unrio's version and those of torch, gtsam, numpy.")) -> None:
+                                        help="Print unrio's version and those of torch, gtsam, numpy."),
+          debug: bool = typer.Option(False, "--debug", help="Show the Python traceback of an error (also: "
+                                                            "UNRIO_DEBUG=1; accepted anywhere on the line).")) -> None:
     """Radar-inertial odometry from raw mmWave radar I/Q."""
 
 
