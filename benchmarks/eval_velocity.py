@@ -174,9 +174,11 @@ def generate_missing(data: Path, suites: list[str], n: int, duration_s: float, d
                   f"{time.perf_counter() - t0:.0f} s", flush=True)
 
 
-def stream_test(n_frames: int, weights_dir: Path | None, cache: Path, stream_yaml: str | None) -> dict:
+def stream_test(n_frames: int, weights_dir: Path | None, cache: Path, stream_yaml: str | None,
+                cfar: bool = True) -> dict:
     """Per radar preset × motion kind: every shipped checkpoint on ``n_frames`` frames of the training stream's
-    TEST split (scene seeds and the held-out layout family never trained on; ``unrio.sim.stream``)."""
+    TEST split (scene seeds and the held-out layout family never trained on; ``unrio.sim.stream``), and
+    CFAR/RANSAC on the same frames (their I/Q simulated again, deterministic) unless ``cfar`` is False."""
     import torch
 
     from unrio.cli.train import load_stream_config
@@ -222,6 +224,24 @@ def stream_test(n_frames: int, weights_dir: Path | None, cache: Path, stream_yam
                     continue
                 row = out.setdefault(f"{e.meta['radar_preset']}: {g}", {"n_frames": int(m.sum()), "methods": {}})
                 row["methods"][name] = {"answered": 1.0, **velocity_metrics(err[m], None if sig is None else sig[m])}
+            if branch == "velocity" and cfar:  # the classical baseline on the same frames (I/Q re-simulated)
+                from unrio.radar.config import preset
+                from unrio.velocity.measurement import VelocityMeasurement
+                from unrio.velocity.pointcloud import CfarVelocityEstimator
+
+                est = CfarVelocityEstimator(preset(e.meta["radar_preset"]))
+                v = np.full((e.n, 3), np.nan)
+                for i, k in enumerate(e.labels["frame_index"]):
+                    res = est(0.0, st.sample(int(k) // fps, int(k) % fps)["_iq"])
+                    if isinstance(res, VelocityMeasurement):
+                        v[i] = res.v_radar
+                ok = np.isfinite(v).all(1)
+                e_c = v - e.labels["v_radar"]
+                for g, m in groups.items():
+                    row_key = f"{e.meta['radar_preset']}: {g}"
+                    if row_key in out and (m & ok).sum() >= 3:
+                        out[row_key]["methods"]["cfar-ransac"] = {"answered": float(ok[m].mean()),
+                                                              **velocity_metrics(e_c[m & ok])}
     return out
 
 
