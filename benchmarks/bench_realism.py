@@ -73,6 +73,7 @@ def sim_stats(paths: list[Path]) -> dict:
     from unrio.velocity.pointcloud import CfarVelocityEstimator
 
     cnr, slope, chans, kept, clouds, v_true, est_v, est_t = [], [], [], [], [], [], [], []
+    n_aliased = 0
     per_trace = []
     maps = None
     for path in paths:
@@ -93,20 +94,20 @@ def sim_stats(paths: list[Path]) -> dict:
                 cnr.append(rs.static_cnr_db(p_raw)[0])
                 slope.append(rs.floor_slope_db(p_proc))
                 continue
-            if speed < 0.1:
+            if speed < 0.1 or speed >= rc.max_velocity_mps:  # moving, not aliased (TDM/AoA break down above)
+                n_aliased += speed >= rc.max_velocity_mps
                 continue
             clouds.append(ext(float(t), iq))
             v_true.append(v_r[i])
             ext_ng(float(t), iq)
             kept.append(ext_ng.last.n_detections / ext_ng.last.n_bins)
             chans.append(rs.channel_error(iq, rc))
-            if speed < rc.max_velocity_mps:
-                m = est(float(t), iq)
-                est_v.append(np.asarray(m.v_radar) if isinstance(m, VelocityMeasurement) else None)
-                est_t.append(v_r[i])
+            m = est(float(t), iq)
+            est_v.append(np.asarray(m.v_radar) if isinstance(m, VelocityMeasurement) else None)
+            est_t.append(v_r[i])
             if maps is None and meta["suite"] == "indoor-forward" and 0.5 < speed < 1.1:
                 maps = (rs.range_doppler_map(iq, True), iq, rc, float(t), v_r[i])
-        st = rs.point_stats(clouds[n0:], v_true[n0:])
+        st = rs.point_stats(clouds[n0:], v_true[n0:], rc.max_velocity_mps)
         per_trace.append({"trace": path.name, "layout": meta["scene_layout"], "frames": st.n_frames,
                           "speed": float(np.mean(np.linalg.norm(v_true[n0:], axis=1))) if st.n_frames else 0.0,
                           "points": st.points_per_frame, "outliers": st.outlier_share,
@@ -114,12 +115,13 @@ def sim_stats(paths: list[Path]) -> dict:
                           "through_wall": meta.get("mean_frame_through_wall", 0.0),
                           "noise": meta["physics"]["noise_std_counts"]})
     verr, n_v = rs.velocity_errors(est_v, est_t)
+    v_max = tr.radar.max_velocity_mps  # one preset (iq1m-indoor) for both suites
     ch = np.median(np.array(chans), axis=0)
     return {"cnr_db": float(np.median(cnr)), "cnr_p90_db": float(np.percentile(cnr, 90)),
             "floor_slope_db": float(np.median(slope)), "channel_phase_deg": float(ch[0]),
             "channel_amp_db": float(ch[1]), "kept_share": float(np.mean(kept)),
-            "points": rs.point_stats(clouds, v_true), "velocity_rms": verr, "n_velocity": n_v,
-            "n_velocity_frames": len(est_t), "per_trace": per_trace, "_clouds": clouds, "_v": v_true,
+            "points": rs.point_stats(clouds, v_true, v_max), "velocity_rms": verr, "n_velocity": n_v,
+            "n_velocity_frames": len(est_t), "n_aliased": int(n_aliased), "per_trace": per_trace, "_clouds": clouds, "_v": v_true,
             "_maps": maps}
 
 
@@ -309,8 +311,9 @@ def report(real: dict, sim: dict, sb: dict, figs: list[str], args, elapsed_s: fl
         f"({real['n_scans']} scans, {rp.n_frames} moving, static Doppler from the RANSAC/LSQ fit) for points. "
         f"Simulated: {args.traces} fresh `indoor-forward` + {args.traces} `indoor-lateral` test traces "
         f"({args.duration:g} s, every 2nd frame, per-trace randomised physics), static frames of the 2 s start for "
-        f"CNR / floor, {sp_.n_frames} moving frames for points (static Doppler from the true radar velocity), "
-        f"{sim['n_velocity']} of {sim['n_velocity_frames']} moving non-aliased frames with a CFAR/RANSAC estimate.",
+        f"CNR / floor, {sp_.n_frames} moving frames below v_max for points, channel error and velocity (static Doppler "
+        f"from the true radar velocity; {sim['n_aliased']} frames above v_max left out), {sim['n_velocity']} of "
+        f"{sim['n_velocity_frames']} with a CFAR/RANSAC estimate.",
         "",
         "| statistic | real | sim | target | met |",
         "|---|---|---|---|---|",

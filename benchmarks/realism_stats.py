@@ -159,9 +159,11 @@ def _angles(xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return r, az, el
 
 
-def point_stats(clouds: list[RadarPoints], v_radar: list[np.ndarray | None]) -> PointStats:
+def point_stats(clouds: list[RadarPoints], v_radar: list[np.ndarray | None],
+                v_max_mps: float | None = None) -> PointStats:
     """Pooled statistics over frames; ``v_radar[i]`` is the radar velocity (radar frame) that defines the
-    static-world Doppler ``−u·v`` of frame i (None: the frame is skipped)."""
+    static-world Doppler ``−u·v`` of frame i (None: the frame is skipped). With ``v_max_mps`` the residual is
+    wrapped into [−v_max, v_max) (frames above the unambiguous velocity: the static Doppler aliases)."""
     n_all, n_gate, az_all, res_all, r_all = [], [], [], [], []
     for pts, v in zip(clouds, v_radar, strict=True):
         if v is None:
@@ -171,7 +173,10 @@ def point_stats(clouds: list[RadarPoints], v_radar: list[np.ndarray | None]) -> 
         n_all.append(len(r))
         n_gate.append(int(gate.sum()))
         u = pts.xyz[gate] / r[gate, None]
-        res_all.append(pts.doppler[gate] + u @ np.asarray(v, float))
+        res = pts.doppler[gate] + u @ np.asarray(v, float)
+        if v_max_mps is not None:
+            res = (res + v_max_mps) % (2 * v_max_mps) - v_max_mps
+        res_all.append(res)
         az_all.append(np.abs(az[gate]))
         r_all.append(r[gate])
     if not n_all:

@@ -50,8 +50,8 @@ def test_rio_bag_point_statistics_match_realism_notes():
 
 
 def test_short_fixed_seed_trace_cnr_and_outliers_on_target():
-    """One static frame for CNR and a few moving frames of two fixed test traces (forward in a room, lateral
-    in a corridor) through the project's CFAR: CNR 30–36 dB, static-world outliers 2–8 % (no movers)."""
+    """One static frame for CNR and a few moving frames (below v_max) of two fixed test traces (forward in a room,
+    lateral in a hall) through the project's CFAR: CNR 30–36 dB, static-world outliers 2–8 % (no movers)."""
     from unrio.radar.cfar import PointCloudExtractor
     from unrio.radar.config import preset
     from unrio.radar.iq import decode_iiqq
@@ -59,7 +59,7 @@ def test_short_fixed_seed_trace_cnr_and_outliers_on_target():
     from unrio.sim.suites import build_trace_world, trace_physics
 
     cnr, clouds, v_true = [], [], []
-    for suite, idx in (("indoor-forward", 0), ("indoor-lateral", 1)):
+    for suite, idx in (("indoor-forward", 2), ("indoor-lateral", 1)):
         cfg, scene, traj, _ = build_trace_world(suite, split="test", index=idx, duration_s=8.0)
         rc = preset(cfg.radar_preset)
         T = cfg.T_body_radar()
@@ -74,7 +74,7 @@ def test_short_fixed_seed_trace_cnr_and_outliers_on_target():
         for t, R, v in zip(times, pose.R, pose.v, strict=True):
             clouds.append(ext(float(t), decode_iiqq(sim.frame(float(t), rng)[0], rc.iq_shape)))
             v_true.append(R.T @ v)
-    st = rs.point_stats(clouds, v_true)
+    st = rs.point_stats(clouds, v_true, rc.max_velocity_mps)
     assert 30.0 <= float(np.median(cnr)) <= 36.0
     assert 0.02 <= st.outlier_share <= 0.08
     assert st.points_per_frame >= 30

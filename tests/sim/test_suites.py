@@ -38,6 +38,36 @@ def test_fast_suites_exceed_vmax(name):
     assert np.mean(above) > 0.6
 
 
+@pytest.mark.parametrize("name", ["indoor-forward", "indoor-mixed"])
+def test_indoor_suites_have_frames_above_vmax(name):
+    """Issue 11: ≥ 10 % of the frames of indoor-forward and indoor-mixed above the 1.22 m/s v_max (the suites'
+    trajectory kinds and speed ranges, in free space so the check stays fast)."""
+    from unrio.sim.trajectory import make_trajectory
+
+    cfg = load_suite(name)
+    vmax = preset(cfg.radar_preset).max_velocity_mps
+    speeds = []
+    for i in range(24):
+        kind = cfg.trajectory_kinds[i % len(cfg.trajectory_kinds)]
+        traj = make_trajectory(kind, duration_s=cfg.duration_s, seed=1000 + i, planar=cfg.planar)
+        t = np.arange(0.0, cfg.duration_s, 0.05)  # every frame, the static start included
+        speeds.append(np.linalg.norm(traj.velocity(t), axis=1))
+    v = np.concatenate(speeds)
+    assert np.mean(v > vmax) >= 0.10 and v.max() < 2.1
+
+
+def test_splits_get_different_scenes_and_paths():
+    """Scene seeds of train / val / test differ only above bit 31: every bit must reach the generators (the
+    same index used to give the same scene and trajectory in all three splits)."""
+    worlds = [build_trace_world("indoor-forward", split=sp, index=1, duration_s=6.0) for sp in ("train", "val", "test")]
+    t = np.array([5.0])
+    for a in range(3):
+        for b in range(a + 1, 3):
+            sa, sb = worlds[a][1].scatterers, worlds[b][1].scatterers
+            assert sa.n != sb.n or not np.allclose(sa.pos, sb.pos)
+            assert not np.allclose(worlds[a][2].position(t), worlds[b][2].position(t))
+
+
 def test_dynamic_suite_has_people():
     cfg = load_suite("indoor-dynamic")
     _, scene, _, info = build_trace_world(cfg, split="val", index=2, duration_s=10.0)

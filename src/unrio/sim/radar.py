@@ -91,11 +91,11 @@ class RadarSimConfig(BaseModel):
     max_ghost_paths: int = Field(250, ge=0, description="strongest multipath paths synthesised per frame")
     transmission: bool = Field(True, description="walls pass a share of the power (rooms behind them return)")
     occlusion: bool = True
-    channel_gain_error_db: float = Field(0.9, ge=0, description="1σ fixed per-(tx, rx) gain error")
+    channel_gain_error_db: float = Field(1.1, ge=0, description="1σ fixed per-(tx, rx) gain error")
     channel_phase_error_deg: float = Field(7.0, ge=0, description="1σ fixed per-(tx, rx) phase error")
     iq_gain_imbalance_db: float = Field(0.02, ge=0, description="1σ per-channel I/Q gain imbalance")
     iq_phase_imbalance_deg: float = Field(0.15, ge=0, description="1σ per-channel I/Q phase imbalance")
-    phase_noise_deg: float = Field(1.0, ge=0, description="rms slow-time LO phase jitter seen at 10 m")
+    phase_noise_deg: float = Field(0.5, ge=0, description="rms slow-time LO phase jitter seen at 10 m")
     randomize: bool = Field(True, description="draw each trace's physics around these values (draw_physics)")
 
 
@@ -646,7 +646,7 @@ class RadarSimulator:
         phase = None
         if ph.phase_noise_deg > 0 and sel["amps"].size:
             # LO phase jitter per chirp (low-pass AR(1)), seen ∝ range (range-correlation effect)
-            a = 0.9
+            a = 0.98  # close-in skirt: correlated over ≈ 50 chirps, i.e. within a few Doppler bins of each return
             jit = lfilter([np.sqrt(1 - a * a)], [1.0, -a], rng.standard_normal(L * T))
             r_mid = sel["ranges"][L // 2, 0]
             phase = (np.deg2rad(ph.phase_noise_deg) / (2 * np.pi)) * jit.reshape(L, T)[..., None] * (r_mid / 10.0)

@@ -27,6 +27,7 @@ import numpy as np
 from scipy.interpolate import BSpline, make_interp_spline
 
 from unrio.errors import ConfigError
+from unrio.sim.world.layouts import seed_entropy
 
 KINDS = ("forward", "lateral", "mixed", "handheld", "fast")
 
@@ -292,12 +293,12 @@ def make_trajectory(kind: str, *, duration_s: float, seed: int, scene: FreeSpace
         raise ConfigError(f"trajectory duration_s: expected > 0, found {duration_s}")
     best: Trajectory | None = None
     for attempt in range(max_tries):
-        rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 7919, attempt])
+        rng = np.random.default_rng(seed_entropy(seed, 7919, attempt))
         scale = speed_scale * (0.8 ** max(0, attempt - max_tries // 2))
         traj = _build(kind, rng, duration_s, scene, planar, radar_yaw_rad, stationary_s, height_m,
                       clearance_m, scale, speed_mps)
         if vibration_mps > 0:
-            traj = _vibration(traj, np.random.default_rng([int(seed) & 0xFFFFFFFF, 7920, attempt]), vibration_mps)
+            traj = _vibration(traj, np.random.default_rng(seed_entropy(seed, 7920, attempt)), vibration_mps)
         if scene is None:
             return traj
         tt = np.arange(0.0, duration_s + 1e-9, 0.05)

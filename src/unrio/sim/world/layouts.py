@@ -23,6 +23,17 @@ from unrio.sim.world.scatterers import (
 from unrio.sim.world.scene import Scene
 
 SCENE_KINDS = ("indoor", "outdoor")
+
+
+def seed_entropy(seed: int, *tags: int) -> list[int]:
+    """RNG entropy of a (possibly 64-bit) seed: ``[low 32 bits, *tags]`` plus the high bits when there are any.
+
+    All the bits count, so scene seeds that differ only above bit 31 (the train / val / test offsets of
+    :func:`unrio.sim.suites.scene_seed` and of the training stream) give different scenes; seeds below 2³² keep
+    the entropy they always had."""
+    seed = int(seed)
+    high = seed >> 32
+    return [seed & 0xFFFFFFFF, *tags] + ([high] if high else [])
 INDOOR_LAYOUTS = ("room", "corridor", "hall")
 
 
@@ -308,7 +319,7 @@ def make_scene(kind: str, *, seed: int, layout: str | None = None, extent_m: flo
     """Seeded procedural scene. ``kind``: ``indoor`` (layout ``room`` | ``corridor`` | ``hall``, random by
     default) or ``outdoor`` (a street). ``extent_m`` is a length hint (long corridors / streets for long or
     fast traces). Dynamic objects are added afterwards with :meth:`Scene.add_pedestrians` / ``add_car``."""
-    rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 4241])
+    rng = np.random.default_rng(seed_entropy(seed, 4241))
     if kind == "indoor":
         layout = layout or str(rng.choice(list(INDOOR_LAYOUTS)))
         if layout not in INDOOR_LAYOUTS:
