@@ -1,3 +1,4 @@
+import pytest
 import torch
 
 from unrio.model.config import load_model_config
@@ -58,3 +59,22 @@ def test_overfit_few_samples():
         opt.step()
         losses.append(float(loss.detach()))
     assert losses[-1] < losses[0] / 5, (losses[0], losses[-1])
+
+
+@pytest.mark.parametrize("encoding", ["log_phase", "grt"])
+def test_tokenizer_matmul_patches_equal_the_strided_convolution(encoding):
+    """The tokenizer's fused encode-into-patches + matrix product is the Conv2d patch projection (reference)."""
+    from unrio.model.tokenizer import SpectrumTokenizer, encode_spectrum
+
+    torch.manual_seed(0)
+    in_ch = 2 * 8 * (3 if encoding == "log_phase" else 2)
+    tk = SpectrumTokenizer(in_ch, (8, 16), 32, encoding, 6)
+    x = torch.randn(3, 64, 2, 8, 32, 2)
+    x[1] = 0.0  # an all-zero frame goes through the same floors
+    enc = encode_spectrum(x, encoding)
+    b, d, e, a, r, c = enc.shape
+    ref = tk.proj(enc.permute(0, 2, 3, 5, 1, 4).reshape(b, e * a * c, d, r)).flatten(2).transpose(1, 2)
+    ref = ref + tk.position(*tk.grid(d, r), ref.device)
+    got = tk(x)
+    assert got.shape == (3, 8 * 2 + 1, 32)  # (64 / 8) × (32 / 16) patches + readout
+    assert torch.allclose(got[:, :-1], ref, atol=1e-5, rtol=1e-5)
