@@ -626,7 +626,7 @@ def _train_stream(cfg, out, d, model, init_meta, stream_cfg, val_entries, init, 
             model.train()
             for m in frozen_modules:
                 m.eval()
-            if cfg.patience is not None and since_best >= cfg.patience:
+            if cfg.patience is not None and all_max(float(since_best >= cfg.patience), d) > 0:  # rank 0 decides
                 stopped = "early stop"
             continue
         if max_s is not None and all_max(time.monotonic() - t_call, d) >= max_s and stopped is None:
