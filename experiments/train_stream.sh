@@ -2,9 +2,10 @@
 # Long, resumable training of the learned front ends on the simulation stream (fresh scenes every few frames,
 # held-out validation scenes), starting from the shipped weights. Run from the repository root:
 #
-#   nohup bash experiments/train_stream.sh > runs-train/train_stream.log 2>&1 &
+#   setsid nohup bash experiments/train_stream.sh > runs-train/train_stream.log 2>&1 &
 #
-# Stop it at any time (kill the PID in runs-train/train_stream.pid, or the machine goes away): running it again
+# Stop it at any time — `kill -- -$(cat runs-train/train_stream.pid)` ends the script and every run it started (its
+# process group, when started with setsid), or the machine goes away: running it again
 # continues every run exactly where its last checkpoint left it (`unrio train --resume RUN`: model, optimiser,
 # schedule, stream position, RNG); finished runs are skipped. Each run folder holds last.safetensors (latest),
 # best.safetensors (best held-out metric so far), model.safetensors (when finished), log.jsonl (held-out RMSE,
