@@ -89,7 +89,7 @@ def test_tiny_model_trained_on_the_stream_beats_a_constant_predictor_on_held_out
     v_val = np.concatenate([e.labels["v_radar"] for e in va])
     v_mean = np.concatenate([e.labels["v_radar"] for e in tr]).mean(0)
     constant = float(np.sqrt(((v_val - v_mean) ** 2).sum(1).mean()))
-    # measured here: 0.575 vs 0.669 m/s (the untrained model is at the constant's level, ≈ 0.67–0.70)
+    # measured on the development machine: 0.575 vs 0.669 m/s
     assert val["wls_rmse_mps"] < 0.95 * constant, (val["wls_rmse_mps"], constant)
 
 
