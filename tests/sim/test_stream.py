@@ -66,6 +66,13 @@ def test_held_out_split_never_yields_a_training_scene():
     assert "hall" not in seen_train and "hall" in seen_val
     b = val.make_batch(0)
     assert all(split_of_scene_seed(int(s)) == "val" for s in b["scene_seed"])
+    # not only the seeds: the worlds differ (scene seeds differ only above bit 32 between splits, which the
+    # generators must use — they once kept the low 32 bits and gave every split the same rooms)
+    from unrio.sim.world import make_scene
+
+    for j in range(3):
+        a, c = (make_scene("indoor", seed=scene_seed(sp, j), layout="room").scatterers.pos for sp in ("train", "val"))
+        assert a.shape != c.shape or not np.allclose(a, c)
     with pytest.raises(ConfigError, match="held_out_layouts"):
         StreamConfig(presets={"iq1m-indoor": 1.0}, held_out_layouts=("room", "corridor", "hall"))
 

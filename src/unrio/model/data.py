@@ -39,10 +39,12 @@ from unrio.model.config import InputGeometry, ModelConfig
 from unrio.radar.config import RadarConfig, preset
 from unrio.radar.spectrum_torch import TorchSpectrum
 from unrio.sim.stream import stream_for_model
+from unrio.sim.suites import GENERATOR_VERSION
 
 log = logging.getLogger(__name__)
 
-CACHE_VERSION = 1
+#: 2: stream pools keyed by the simulator's GENERATOR_VERSION (pools made before the full-seed fix are stale)
+CACHE_VERSION = 2
 F16_MAX = 60000.0
 
 
@@ -331,7 +333,8 @@ def stream_pool(stream_cfg, cfg: ModelConfig, n_frames: int, cache_root: str | P
     Spectra are written straight into float16 memmaps (memory stays small for large pools); ``workers > 1``
     simulates batches in that many forked processes (same content)."""
     spec = {p: cfg.spectrum_config(RadarConfig(**_preset_json(p))).model_dump(mode="json") for p in stream_cfg.presets}
-    blob = json.dumps({"v": CACHE_VERSION, "stream": stream_cfg.model_dump(mode="json"), "n": n_frames,
+    blob = json.dumps({"v": CACHE_VERSION, "generator": GENERATOR_VERSION, "stream": stream_cfg.model_dump(mode="json"),
+                       "n": n_frames,
                        "spec": spec, "grid": list(cfg.output_grid), "batch": batch}, sort_keys=True, default=str)
     root = Path(cache_root) / f"stream-{stream_cfg.split}-{hashlib.sha1(blob.encode()).hexdigest()[:12]}"
     done = root / "complete.json"
@@ -376,7 +379,8 @@ def stream_pool(stream_cfg, cfg: ModelConfig, n_frames: int, cache_root: str | P
                  ood=np.array([bool(x["ood"]) for x in r]), scene_seed=np.array([int(x["scene_seed"]) for x in r]))
         radar = RadarConfig(**_preset_json(p))
         meta = {"version": CACHE_VERSION, "trace": f"stream:{stream_cfg.split}:seed{stream_cfg.seed}:{root.name}",
-                "trace_kind": "sim-stream", "radar_preset": p, "radar": radar.model_dump(mode="json"),
+                "trace_kind": "sim-stream", "generator_version": GENERATOR_VERSION, "radar_preset": p,
+                "radar": radar.model_dump(mode="json"),
                 "spectrum": spec[p], "output_grid": list(cfg.output_grid), "geometry": cfg.geometry(radar).__dict__,
                 "n_frames": len(r), "n_f16_clipped": int(sum(x["clipped"] for x in r)),
                 "sim": {"split": stream_cfg.split, "seed": stream_cfg.seed, "stream": stream_cfg.model_dump(mode="json"),
