@@ -330,11 +330,11 @@ def run_trace(trace: Trace | str | Path, config: RunConfig, *, progress: bool = 
     unusable = [f for f in findings if f.severity == "error"]
     if config.runner.time_offset_s:
         trace = TimeShiftedTrace(trace, config.runner.time_offset_s)
-    if cfg.frontends.network.num_threads:
-        from unrio.velocity.network import set_torch_threads  # torch boundary
+    methods = cfg.resolved_methods()
+    if cfg.frontends.network.num_threads and any(m.frontend.startswith("net:") for m in methods):
+        from unrio.velocity.network import set_torch_threads  # torch boundary (only when a network runs)
 
         set_torch_threads(cfg.frontends.network.num_threads)
-    methods = cfg.resolved_methods()
     name = trace_name(trace)
     ms: dict[str, _MethodState] = {}
     if unusable:
