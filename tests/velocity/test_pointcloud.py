@@ -171,7 +171,7 @@ def sim_errors(suite, index=0, times=np.arange(4.0, 8.0, 0.5), **kw):
 
 @pytest.fixture(scope="module")
 def sim_forward():
-    return sim_errors("indoor-forward")
+    return sim_errors("indoor-forward", index=2)  # test #0 cruises above v_max since the split-seed fix
 
 
 @pytest.fixture(scope="module")
