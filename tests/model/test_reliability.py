@@ -32,11 +32,13 @@ def held_out_iq():
     return radar, ordinary, ood
 
 
-@pytest.mark.xfail(strict=True, reason="the shipped weights predate the OOD negatives: measured smallest-axis σ "
-                   "on noise / random-int16 I/Q = 0.1–0.5× typical (velocity), 0.5–0.9× (doppler-unc); a stage-3 run on the stream with OOD negatives gave "
-                   "21–60× (runs-train/s3-velocity-ood) but worse held-out NLL, so it is not shipped yet — ship a "
-                   "stream-trained stage 3 and drop this mark")
-@pytest.mark.parametrize("branch", ["velocity", "doppler-unc"])
+DOPPLER_UNC_XFAIL = pytest.mark.xfail(
+    strict=True, reason="the shipped Doppler weights predate the OOD negatives: measured smallest-axis σ on noise / "
+    "random-int16 I/Q = 0.5–0.9× typical; ship a Doppler stage 3 trained on the stream with OOD negatives "
+    "(experiments/train_stream.sh) and drop this mark")
+
+
+@pytest.mark.parametrize("branch", ["velocity", pytest.param("doppler-unc", marks=DOPPLER_UNC_XFAIL)])
 def test_sigma_grows_tenfold_on_inputs_unlike_training(branch, held_out_iq):
     from unrio.velocity.network import NetworkVelocityEstimator
 
