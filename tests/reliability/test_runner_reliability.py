@@ -282,6 +282,18 @@ def test_evaluate_flags_partial_short_and_incomplete_runs(two_runs, tmp_path, ca
     assert code == 0 and "metrics.json missing" in text
 
 
+def test_a_killed_run_is_shown_as_incomplete_not_its_older_result(two_runs, tmp_path, tiny_path, capsys):
+    from unrio.runner.rundir import RunStream
+
+    out = tmp_path / "runs"
+    shutil.copytree(two_runs, out, symlinks=True)
+    cfg = RunConfig.model_validate({"methods": ["gt-velocity"]})
+    stream = RunStream(out, open_trace(tiny_path), cfg)  # a pass that starts and is killed (never finishes)
+    stream.close()
+    code, text = cli(["evaluate", str(out), "--no-figures"], capsys)
+    assert code == 0 and "has not finished (still running, or killed)" in text
+
+
 def test_evaluate_recompute_names_a_bad_tum_file(two_runs, tmp_path, capsys):
     out = tmp_path / "runs"
     shutil.copytree(two_runs, out, symlinks=True)

@@ -118,7 +118,8 @@ class RunStream:
                 "trace": {"path": str(Path(trace.path).resolve()), "name": name, "kind": trace.meta.kind,
                           "n_frames": int(trace.n_frames)}, "run": config.model_dump(mode="json")}), indent=2))
             (d / "metrics.json").write_text(json.dumps({"status": "running", "trace": name, "method": m.name,
-                                                        "error": "the pass has not finished (or was killed)"}))
+                                                        "error": "the pass has not finished (still running, or killed)"}))
+            _point_latest(d)
             self._files[m.name] = tuple(open(d / f, "w", buffering=1) for f in  # noqa: SIM115 - closed in close()
                                         ("trajectory.tum", "trajectory_body.tum", "measurements.partial.csv"))
             self._files[m.name][2].write("t_s,vx,vy,vz,cov_xx,cov_yy,cov_zz,reason\n")
@@ -190,6 +191,13 @@ def write_method_run(out: str | Path, run: TraceRun, mr: MethodRun, metrics: dic
     (run_dir / "timings.json").write_text(json.dumps(json_clean(mr.timings), indent=2))
     if mr.traceback:
         (run_dir / "error.txt").write_text(mr.traceback)
+    _point_latest(run_dir)
+    return run_dir
+
+
+def _point_latest(run_dir: Path) -> None:
+    """``<method>/latest`` → ``run_dir`` (set when a streamed run starts, so a killed run is what evaluate sees)."""
+    base = run_dir.parent
     link = base / "latest"
     try:
         if link.is_symlink() or link.exists():
@@ -197,7 +205,6 @@ def write_method_run(out: str | Path, run: TraceRun, mr: MethodRun, metrics: dic
         os.symlink(run_dir.name, link, target_is_directory=True)
     except OSError:  # pragma: no cover - filesystems without symlinks
         (base / "latest.txt").write_text(run_dir.name)
-    return run_dir
 
 
 def write_trace_run(out: str | Path, run: TraceRun, metrics: dict[str, dict] | None = None,
