@@ -204,6 +204,23 @@ def test_mode_auto_picks_3d_on_a_non_planar_trace_and_2d_warns(tiny_path):
     assert cfg.mode == "2d" and notes[0].severity == "warn" and "planar: false" in notes[0].message
 
 
+def test_planarity_from_the_imu_when_the_trace_is_unmarked(tiny_path):
+    from unrio.runner.loop import trace_planarity
+    from unrio.types import ImuSamples
+
+    tr = open_trace(tiny_path)
+    tr.meta.extra["sim"].pop("planar")
+    assert trace_planarity(tr)[0] is True
+    imu = tr.imu()
+    t = imu.t_s
+    rocking = imu.gyro.copy()
+    rocking[:, 0] += np.radians(20.0) * np.sin(2 * np.pi * 0.5 * (t - t[0]))  # a hand rolling the rig ±20°/s
+    tr.imu = lambda: ImuSamples(t, imu.acc, rocking)
+    planar, why = trace_planarity(tr)
+    assert planar is False and "roll/pitch rate" in why
+    assert resolve_mode(tr, RunConfig())[0].mode == "3d"
+
+
 def test_divergence_beyond_physical_speed_fails_with_the_reason(tiny_path, tmp_path):
     cfg = RunConfig.model_validate({"methods": ["gt-velocity"], "runner": {"max_speed_mps": 0.05}})
     ev = run_and_evaluate(open_trace(tiny_path), cfg, tmp_path, progress=False)
