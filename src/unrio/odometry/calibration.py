@@ -152,14 +152,17 @@ _EPS_BG = 1e-3  #: gyro-bias step (rad/s) of the finite-difference Jacobian
 
 def _solve(sds: list[_Strapdown], t_r: np.ndarray, v_r: np.ndarray, w_meas: np.ndarray, win: np.ndarray,
            delta: float, R0: np.ndarray, p0: np.ndarray, sig_p: float, sig_g: float, sig_ba: float,
-           sig_bg: float, n_iter: int = 4, huber: float | None = None):
-    """Gauss–Newton at a fixed δ over windows (one free initial world velocity each).
+           sig_bg: float, n_iter: int = 4, huber: float | None = None, sig_g_step: float = 0.005):
+    """Gauss–Newton at a fixed δ over windows (each with a free initial world velocity and gravity vector).
 
     Residual of frame i in window w (start time τ_w):
-    ``R_wb(τ_i) v_b,i − v0_w − [V(τ_i) − V(τ_w)] + [B(τ_i) − B(τ_w)] b_a − g (τ_i − τ_w)``, plus a gyro-bias
+    ``R_wb(τ_i) v_b,i − v0_w − [V(τ_i) − V(τ_w)] + [B(τ_i) − B(τ_w)] b_a − g_w (τ_i − τ_w)``, plus a gyro-bias
     correction ``δb_g`` entering through the strapdown (finite differences over ``sds[1:]``, the strapdowns
-    integrated with the bias stepped by ``_EPS_BG`` along x, y, z). Unknowns
-    ``x = [φ, p, b_a, g, δb_g, v0_1..v0_W]``. Returns ``(cost, R, p, b_a, g, δb_g, residual (N, 3), J, weights)``.
+    integrated with the bias stepped by ``_EPS_BG`` along x, y, z). A gravity vector per window absorbs the
+    strapdown's slow tilt drift (gyro-bias random walk), which otherwise leaks ``g·θ·t`` into the velocity and
+    biased the rotation by up to ~1° on 60 s traces; consecutive windows' gravity vectors are tied by a
+    random-walk prior (σ ``sig_g_step`` m/s² per window) so the drift model costs little information. Unknowns ``x = [φ, p, b_a, δb_g, (v0_w, g_w) per window]``.
+    Returns ``(cost, R, p, b_a, g (W, 3), δb_g, residual (N, 3), J, weights)``.
     """
     tq = t_r + delta
     n_win = int(win.max()) + 1
@@ -169,56 +172,64 @@ def _solve(sds: list[_Strapdown], t_r: np.ndarray, v_r: np.ndarray, w_meas: np.n
     for sd in sds:
         R_w, V, B, w = sd.at(tq)
         Q.append((R_w, V - V[first][win], B - B[first][win], w))
+    g0 = np.array([0.0, 0.0, -GRAVITY_MPS2])
     R, p = R0.copy(), p0.copy()
-    ba, g, dbg = np.zeros(3), np.array([0.0, 0.0, -GRAVITY_MPS2]), np.zeros(3)
+    ba, dbg = np.zeros(3), np.zeros(3)
+    g = np.tile(g0, (n_win, 1))
     R_w, dV, dB, w = Q[0]
 
     def raw(q, R, p, ba, g, v0):
         R_w, dV, dB, w = q
         vb = np.einsum("ij,nj->ni", R, v_r) - np.cross(w, p)
-        return np.einsum("nij,nj->ni", R_w, vb) - v0[win] - dV + np.einsum("nij,j->ni", dB, ba) - g[None, :] * dt
+        return np.einsum("nij,nj->ni", R_w, vb) - v0[win] - dV + np.einsum("nij,j->ni", dB, ba) - g[win] * dt
 
     v0 = np.zeros((n_win, 3))
     r00 = raw(Q[0], R, p, ba, g, v0)
     v0 = np.stack([r00[win == k].mean(0) for k in range(n_win)])
-    N, n_x = t_r.shape[0], 15 + 3 * n_win
+    N, n_x = t_r.shape[0], 12 + 6 * n_win
     wts = np.asarray(w_meas, dtype=float).copy()
     sk_v = np.stack([skew(x) for x in v_r])
     sk_w = np.stack([skew(x) for x in w])
     J = np.zeros((N, 3, n_x))
     for i in range(N):
-        J[i, :, 15 + 3 * win[i]: 18 + 3 * win[i]] = -np.eye(3)
-    g0 = np.array([0.0, 0.0, -GRAVITY_MPS2])
+        c = 12 + 6 * win[i]
+        J[i, :, c: c + 3] = -np.eye(3)
+        J[i, :, c + 3: c + 6] = -np.eye(3) * dt[i, 0]
+    J[:, :, 6:9] = dB
 
     def residual():
         r0 = raw(Q[0], R, p, ba, g, v0)
         Jb = np.stack([(raw(q, R, p, ba, g, v0) - r0) / _EPS_BG for q in Q[1:]], axis=-1) if len(Q) == 4 else None
         return (r0 + Jb @ dbg if Jb is not None else r0), Jb
 
+    gcols = np.concatenate([np.arange(15 + 6 * k, 18 + 6 * k) for k in range(n_win)])
     for _ in range(n_iter):
         r, Jb = residual()
         J[:, :, 0:3] = -np.einsum("nij,jk,nkl->nil", R_w, R, sk_v)  # d(R_w R Exp(φ) v)/dφ
         J[:, :, 3:6] = -np.einsum("nij,njk->nik", R_w, sk_w)  # d(−R_w (ω × p))/dp
-        J[:, :, 6:9] = dB
-        J[:, :, 9:12] = -np.eye(3)[None] * dt[:, :, None]
         if Jb is not None:
-            J[:, :, 12:15] = Jb
+            J[:, :, 9:12] = Jb
         if huber is not None:
             e = np.linalg.norm(r, axis=1) * np.sqrt(w_meas)
             wts = w_meas * np.where(e <= huber, 1.0, huber / np.maximum(e, 1e-12))
         sw = np.sqrt(wts)[:, None, None]
         A = (J * sw).reshape(-1, n_x)
         b = -(r * sw[:, :, 0]).reshape(-1)
-        P = np.zeros((12, n_x))
+        P = np.zeros((9 + 3 * n_win + 3 * (n_win - 1), n_x))
         P[0:3, 3:6] = np.eye(3) / sig_p
         P[3:6, 6:9] = np.eye(3) / sig_ba
-        P[6:9, 9:12] = np.eye(3) / sig_g
-        P[9:12, 12:15] = np.eye(3) / sig_bg
-        pb = -np.concatenate([(p - p0) / sig_p, ba / sig_ba, (g - g0) / sig_g, dbg / sig_bg])
+        P[6:9, 9:12] = np.eye(3) / sig_bg
+        P[np.arange(9, 9 + 3 * n_win), gcols] = 1.0 / sig_g
+        rw = np.arange(9 + 3 * n_win, P.shape[0])  # g_{w+1} − g_w ~ N(0, sig_g_step²)
+        P[rw, gcols[3:]] = 1.0 / sig_g_step
+        P[rw, gcols[:-3]] = -1.0 / sig_g_step
+        pb = -np.concatenate([(p - p0) / sig_p, ba / sig_ba, dbg / sig_bg, ((g - g0) / sig_g).reshape(-1),
+                              (np.diff(g, axis=0) / sig_g_step).reshape(-1)])
         dx = np.linalg.lstsq(np.vstack([A, P]), np.concatenate([b, pb]), rcond=None)[0]
         R = R @ so3_exp(dx[0:3])
-        p, ba, g, dbg = p + dx[3:6], ba + dx[6:9], g + dx[9:12], dbg + dx[12:15]
-        v0 = v0 + dx[15:].reshape(n_win, 3)
+        p, ba, dbg = p + dx[3:6], ba + dx[6:9], dbg + dx[9:12]
+        xw = dx[12:].reshape(n_win, 6)
+        v0, g = v0 + xw[:, :3], g + xw[:, 3:]
     r, _ = residual()
     cost = float(np.sum(wts[:, None] * r**2))
     return cost, R, p, ba, g, dbg, r, J, wts
@@ -300,8 +311,9 @@ def calibrate(t_radar_s: np.ndarray, v_radar: np.ndarray, imu: ImuSamples, *,
     H = A.T @ A
     H[3:6, 3:6] += np.eye(3) / sig_p**2
     H[6:9, 6:9] += np.eye(3) / acc_bias_prior_sigma**2
-    H[9:12, 9:12] += np.eye(3) / gravity_prior_sigma**2
-    H[12:15, 12:15] += np.eye(3) / sig_bg**2
+    H[9:12, 9:12] += np.eye(3) / sig_bg**2
+    for k in range(g.shape[0]):
+        H[15 + 6 * k: 18 + 6 * k, 15 + 6 * k: 18 + 6 * k] += np.eye(3) / gravity_prior_sigma**2
     try:
         C = np.linalg.inv(H) * chi2_per
         rot_sigma = float(np.degrees(np.sqrt(np.max(np.linalg.eigvalsh(C[0:3, 0:3])))))
@@ -314,7 +326,7 @@ def calibrate(t_radar_s: np.ndarray, v_radar: np.ndarray, imu: ImuSamples, *,
     rms = float(np.sqrt(np.mean(np.sum(r**2, axis=1))))
     R_w = sds[0].at(t + d_hat)[0]
     v_pred = v - np.einsum("ji,nkj,nk->ni", R, R_w, r)  # v_r − Rᵀ R_wbᵀ r
-    return CalibrationResult(time_offset_s=d_hat, R_body_radar=R, p_body_radar=p, acc_bias=ba, gravity_world=g,
+    return CalibrationResult(time_offset_s=d_hat, R_body_radar=R, p_body_radar=p, acc_bias=ba, gravity_world=g.mean(axis=0),
                              gyro_bias=bg + dbg, lever_arm_estimated=est_p, n_measurements=int(t.shape[0]),
                              n_windows=int(win.max()) + 1, residual_rms_mps=rms, rotation_sigma_deg=rot_sigma,
                              time_offset_sigma_s=off_sigma, cost_curve=(grid, costs), source=source, notes=notes,
