@@ -25,7 +25,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "unrio"
 
 RANK = {"floor": 0, "radar": 1, "datasets": 2, "sim": 3, "model": 4, "velocity": 5, "odometry": 6, "runner": 7,
         "eval": 8, "cli": 9}
-FLOOR = {"errors", "constants", "types", "geometry", "timing", "resources", "__init__"}
+FLOOR = {"errors", "constants", "types", "geometry", "timing", "resources", "files", "__init__"}
 
 HEAVY_WHERE = {  # third-party root → where it may be imported (package or module prefixes)
     "gtsam": ("unrio.odometry",),
@@ -40,11 +40,6 @@ TORCH_MODULES = ("unrio.model", "unrio.velocity.network", "unrio.radar.spectrum_
 ALLOWED_LOCAL: dict[tuple[str, str], str] = {
     # written while this test was introduced, in modules other engineers were editing: each owner moves the
     # import to the top of the module and deletes the entry (test_allow_list_has_no_stale_entries insists)
-    ("unrio.eval.doctor", "scipy.spatial.transform"): "to hoist: TI (issue 14)",
-    ("unrio.eval.doctor", "tqdm"): "to hoist: TI (issue 14)",
-    ("unrio.eval.doctor", "unrio.velocity.pointcloud"): "to hoist: TI (issue 14)",
-    ("unrio.odometry.calibration", "tqdm"): "to hoist: TI (issue 14)",
-    ("unrio.odometry.calibration", "unrio.velocity.pointcloud"): "to hoist: TI (issue 14)",
 }
 
 

@@ -42,9 +42,11 @@ import numpy as np
 import yaml
 from scipy.spatial.transform import Rotation
 
+from unrio.datasets.rosbag import any_reader
 from unrio.datasets.sync import interpolate_poses
 from unrio.datasets.trace import Trace, TraceMeta, clean_imu
 from unrio.errors import DatasetError, FormatError
+from unrio.files import read_yaml_mapping
 from unrio.radar.boards import apply_phase_flips
 from unrio.radar.config import RadarConfig
 from unrio.radar.ticonfig import TiRadarSetup, load_ti_config
@@ -284,8 +286,7 @@ def read_imu_csv(path: str | Path) -> tuple[ImuSamples, dict[str, int]]:
 
 def read_imu_bag(path: str | Path, topic: str | None = None) -> tuple[ImuSamples, dict[str, int]]:
     """``sensor_msgs/Imu`` from a ROS1/ROS2 bag (header stamps; the only Imu topic unless ``topic``)."""
-    from rosbags.highlevel import AnyReader
-
+    AnyReader = any_reader()
     path = Path(path)
     try:
         reader = AnyReader([path])
@@ -372,14 +373,7 @@ def read_calibration(path: str | Path) -> dict:
     ``time_offset_s`` = ``t_imu − t_radar`` of one instant.
     """
     path = Path(path)
-    if not path.is_file():
-        raise DatasetError(f"{path}: calibration YAML not found")
-    try:
-        d = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise DatasetError(f"{path}: expected YAML, found invalid content ({exc})") from exc
-    if not isinstance(d, dict):
-        raise DatasetError(f"{path}: expected a YAML mapping, found {type(d).__name__}")
+    d = read_yaml_mapping(path, error=DatasetError, what="calibration YAML")
     T = None
     if "T_body_radar" in d:
         T = np.asarray(d["T_body_radar"], dtype=np.float64)

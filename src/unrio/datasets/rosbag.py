@@ -25,11 +25,11 @@ import struct
 from pathlib import Path
 
 import numpy as np
-import yaml
 from scipy.spatial.transform import Rotation
 
 from unrio.datasets.trace import Trace, TraceMeta, clean_imu, increasing_keep
 from unrio.errors import DatasetError
+from unrio.files import read_yaml_mapping
 from unrio.types import ImuSamples, RadarPoints
 
 #: sensor_msgs/PointField datatype codes → numpy base type
@@ -44,15 +44,8 @@ _R_Z90 = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  #: R_z(
 def read_calib_yaml(path: str | Path) -> dict:
     """Parse a RIO-style calibration YAML → ``{topics…, T_body_radar (4×4), radar_frame_ms, radar_rate}``."""
     path = Path(path)
-    if not path.is_file():
-        raise DatasetError(f"{path}: calibration YAML not found (expected topic_imu, topic_radar_scan, "
-                           f"l_b_r_x…, q_b_r_x…)")
-    try:
-        d = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise DatasetError(f"{path}: expected YAML, found invalid content ({exc})") from exc
-    if not isinstance(d, dict):
-        raise DatasetError(f"{path}: expected a YAML mapping, found {type(d).__name__}")
+    d = read_yaml_mapping(path, error=DatasetError,
+                          what="calibration YAML (topic_imu, topic_radar_scan, l_b_r_x…, q_b_r_x…)")
     out: dict = {k: d.get(k) for k in ("topic_imu", "topic_radar_scan", "topic_radar_trigger")}
     T = np.eye(4)
     lk, qk = ["l_b_r_x", "l_b_r_y", "l_b_r_z"], ["q_b_r_x", "q_b_r_y", "q_b_r_z", "q_b_r_w"]
@@ -253,6 +246,15 @@ def _stamp_ns(stamp) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(getattr(stamp, "nanosec", getattr(stamp, "nsec", 0)))
 
 
+def any_reader():
+    """``rosbags.highlevel.AnyReader``, or a DatasetError with the install hint (rosbags is the [rosbag] extra)."""
+    try:
+        from rosbags.highlevel import AnyReader
+    except ImportError as exc:  # pragma: no cover - rosbags is the optional [rosbag] extra
+        raise DatasetError("reading ROS bags needs the optional 'rosbags' package: pip install 'unrio[rosbag]'") from exc
+    return AnyReader
+
+
 class RosbagTrace(Trace):
     """A radar point-cloud + IMU trace from a ROS1 ``.bag`` file or a ROS2 bag folder (module docstring).
 
@@ -271,10 +273,7 @@ class RosbagTrace(Trace):
                  imu_topic: str | None = None, trigger_topic: str | None = None, *,
                  T_body_radar: np.ndarray | None = None, doppler_sign: float = 1.0,
                  calib_radar_frame: str = "reve"):
-        try:
-            from rosbags.highlevel import AnyReader
-        except ImportError as exc:  # pragma: no cover - rosbags is the optional [rosbag] extra
-            raise DatasetError("reading ROS bags needs the optional 'rosbags' package: pip install 'unrio[rosbag]'") from exc
+        AnyReader = any_reader()
 
         self.path = Path(bag_path)
         if not self.path.exists():

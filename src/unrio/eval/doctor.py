@@ -15,11 +15,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial.transform import Rotation
+from tqdm import tqdm
 
 from unrio.constants import GRAVITY_MPS2
 from unrio.errors import UnrioError
 from unrio.odometry.calibration import CalibrationResult, calibrate, static_start_s
 from unrio.resources import weights_dir
+from unrio.velocity.pointcloud import CfarVelocityEstimator
 
 STATUSES = ("pass", "warn", "fail")
 #: complex IQ shapes (chirp, tx, rx, sample) the shipped network weights were trained on
@@ -302,7 +305,6 @@ def _has_points(trace) -> bool:
 
 
 def _pc_velocities(trace, max_frames: int, progress: bool):
-    from unrio.velocity.pointcloud import CfarVelocityEstimator
 
     n = trace.n_frames
     idx = np.unique(np.linspace(0, n - 1, min(n, max_frames)).round().astype(int))
@@ -314,7 +316,6 @@ def _pc_velocities(trace, max_frames: int, progress: bool):
     est = CfarVelocityEstimator(trace.radar)
     it = enumerate(idx)
     if progress:
-        from tqdm import tqdm
 
         it = tqdm(list(it), desc="doctor: CFAR/RANSAC", unit="frame")
     for k, i in it:
@@ -356,7 +357,6 @@ def _calibration_checks(trace, tv, vv, sv, imu, checks):
     else:
         sign = Check("Doppler sign/frame", "pass", f"radar velocity agrees with the IMU (residual {rms['as is']:.3f} m/s; "
                      + ", ".join(f"{k} {v:.3f}" for k, v in rms.items() if k != "as is") + ")", values={"residual_rms": rms})
-    from scipy.spatial.transform import Rotation
 
     d_deg = float(np.degrees(Rotation.from_matrix(R0.T @ cal.R_body_radar).magnitude()))
     off, sd = cal.time_offset_s, cal.time_offset_sigma_s

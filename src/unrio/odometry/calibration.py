@@ -29,13 +29,16 @@ from pathlib import Path
 import numpy as np
 import yaml
 from scipy.spatial.transform import Rotation, Slerp
+from tqdm import tqdm
 
 from unrio.constants import GRAVITY_MPS2
 from unrio.datasets.trace import Trace, TraceMeta
 from unrio.errors import EstimationError
+from unrio.files import read_yaml_mapping
 from unrio.geometry import skew, so3_exp
 from unrio.odometry.imu import rotation_from_gravity, static_init
 from unrio.types import GroundTruth, ImuSamples, RadarPoints
+from unrio.velocity.pointcloud import CfarVelocityEstimator
 
 _R_Z90 = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 
@@ -356,12 +359,10 @@ def measure_velocities(trace, source: str = "pc", max_frames: int | None = None,
         return t, v, s
     if source != "pc":
         raise EstimationError(f"measure_velocities: field 'source': expected 'pc' or 'gt', found {source!r}")
-    from unrio.velocity.pointcloud import CfarVelocityEstimator
 
     est = CfarVelocityEstimator(trace.radar)
     it = range(n)
     if progress:
-        from tqdm import tqdm
 
         it = tqdm(it, desc="radar velocity (pc)", unit="frame")
     for i in it:
@@ -428,9 +429,9 @@ def write_calibration_yaml(path: str | Path, result: CalibrationResult, trace=No
 
 def read_time_offset(path: str | Path) -> float:
     """``time_offset_s`` of a calibration YAML (0 when absent)."""
-    d = yaml.safe_load(Path(path).read_text()) or {}
+    d = read_yaml_mapping(path, error=EstimationError, what="calibration YAML")
     try:
-        return float(d.get("time_offset_s", 0.0)) if isinstance(d, dict) else 0.0
+        return float(d.get("time_offset_s", 0.0))
     except (TypeError, ValueError) as exc:
         raise EstimationError(f"{path}: field 'time_offset_s': expected a number, found {d.get('time_offset_s')!r}") \
             from exc

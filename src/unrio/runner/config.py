@@ -13,10 +13,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from unrio.errors import ConfigError
+from unrio.files import read_yaml_mapping
 from unrio.odometry.ekf_rio import EkfRioConfig
 from unrio.odometry.smoother import PoseGraphConfig
 from unrio.radar.cfar import CfarConfig
@@ -195,12 +195,7 @@ def load_run_config(source: str | Path | None = None, overrides: dict | None = N
             raise ConfigError(f"{source}: field 'config': expected a YAML file or one of the presets "
                               f"{run_config_presets()}, found neither")
         where = str(path)
-        try:
-            data = yaml.safe_load(path.read_text()) or {}
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"{path}: not valid YAML: {exc}") from exc
-        if not isinstance(data, dict):
-            raise ConfigError(f"{path}: expected a mapping at the top level, found {type(data).__name__}")
+        data = read_yaml_mapping(path, error=ConfigError, what="run config")
     data = _merge(data, overrides or {})
     try:
         return RunConfig.model_validate(data)
