@@ -11,6 +11,8 @@ from pathlib import Path
 
 import typer
 
+from unrio.cli import options
+
 
 def open_user_trace(path: Path, *, kind: str | None = None, calib: Path | None = None, imu: Path | None = None,
                     board: str | None = None, radar_cfg: Path | None = None):
@@ -51,11 +53,11 @@ def register(app: typer.Typer) -> None:
         window: float = typer.Option(5.0, "--window", help="Window length (s) of the batch fit."),
         lever_arm: str = typer.Option("auto", "--lever-arm", help="auto | on | off: estimate the lever arm."),
         max_frames: int = typer.Option(None, "--max-frames", help="Use the first N frames."),
-        kind: str = typer.Option(None, "--kind", help="Dataset kind (roverd | coloradar | rosbag | dca1000)."),
+        kind: str = options.KIND,
         calib: Path = typer.Option(None, "--calib", help="Prior calibration (YAML / ColoRadar calib/)."),
-        imu: Path = typer.Option(None, "--imu", help="DCA1000: IMU CSV (t, ax, ay, az, gx, gy, gz) or ROS bag."),
-        board: str = typer.Option(None, "--board", help="DCA1000: board layout (unrio.radar.boards)."),
-        radar_cfg: Path = typer.Option(None, "--radar-cfg", help="DCA1000: SDK .cfg or Studio *_LogFile.txt."),
+        imu: Path = options.IMU,
+        board: str = options.BOARD,
+        radar_cfg: Path = options.RADAR_CFG,
         plot: Path = typer.Option(None, "--plot", help="Write the cost-vs-offset curve as a PNG."),
         progress: bool = typer.Option(True, "--progress/--no-progress"),
     ) -> None:

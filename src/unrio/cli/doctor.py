@@ -6,6 +6,8 @@ from pathlib import Path
 
 import typer
 
+from unrio.cli import options
+
 
 def register(app: typer.Typer) -> None:
     @app.command("doctor")
@@ -15,11 +17,11 @@ def register(app: typer.Typer) -> None:
         calibrate: bool = typer.Option(True, "--calibrate/--no-calibrate",
                                        help="Fit the time offset and extrinsic (Doppler sign and extrinsic checks)."),
         json_out: Path = typer.Option(None, "--json", help="Also write the report as JSON."),
-        kind: str = typer.Option(None, "--kind", help="Dataset kind (roverd | coloradar | rosbag | dca1000)."),
+        kind: str = options.KIND,
         calib: Path = typer.Option(None, "--calib", help="Calibration (YAML / ColoRadar calib/)."),
-        imu: Path = typer.Option(None, "--imu", help="DCA1000: IMU CSV (t, ax, ay, az, gx, gy, gz) or ROS bag."),
-        board: str = typer.Option(None, "--board", help="DCA1000: board layout (unrio.radar.boards)."),
-        radar_cfg: Path = typer.Option(None, "--radar-cfg", help="DCA1000: SDK .cfg or Studio *_LogFile.txt."),
+        imu: Path = options.IMU,
+        board: str = options.BOARD,
+        radar_cfg: Path = options.RADAR_CFG,
         progress: bool = typer.Option(True, "--progress/--no-progress"),
     ) -> None:
         """Check TRACE: rates, timestamps, gaps, invalid frames, gravity, static start, Doppler sign, extrinsic

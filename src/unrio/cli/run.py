@@ -11,6 +11,8 @@ from pathlib import Path
 
 import typer
 
+from unrio.cli import options
+
 #: options shared by run / config / demo / ablate: name → (help)
 _METHOD_HELP = ("Method (repeatable) or 'all': pc, ekf-rio, grt, unrio-doppler, unrio-doppler-unc, "
                 "unrio-velocity, gt-velocity. Default: the config's (all).")
@@ -76,13 +78,13 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(None, "--seed", help="Seed of the gt-velocity noise and of random weights."),
         threads: int = typer.Option(None, "--threads", help="torch CPU threads."),
         progress: bool = typer.Option(True, "--progress/--no-progress"),
-        kind: str = typer.Option(None, "--kind", help="Dataset kind (roverd | coloradar | rosbag); guessed if not given."),
+        kind: str = options.KIND,
         calib: Path = typer.Option(None, "--calib",
                                    help="Calibration: a RIO-style YAML for ROS bags (topics, body→radar "
                                         "extrinsic), or the ColoRadar calib/ folder."),
-        imu: Path = typer.Option(None, "--imu", help="DCA1000 capture: IMU CSV (t, ax, ay, az, gx, gy, gz) or ROS bag."),
-        board: str = typer.Option(None, "--board", help="DCA1000 capture: board layout (awr1843boost, iwr6843aop, …)."),
-        radar_cfg: Path = typer.Option(None, "--radar-cfg", help="DCA1000 capture: SDK .cfg or Studio *_LogFile.txt."),
+        imu: Path = options.IMU,
+        board: str = options.BOARD,
+        radar_cfg: Path = options.RADAR_CFG,
     ) -> None:
         """Run odometry METHODs on TRACEs; print APE/RPE per method and where the run directories are.
 
