@@ -254,23 +254,32 @@ def write_coloradar_fixture(seq: Path, *, n_frames: int = 4, first_index: int = 
 
 
 # ---- ROS2 bag -----------------------------------------------------------------------------------------
+def _ros_types(store):
+    """``(typestore, (Header, PointField, PointCloud2, Imu, Vector3, Quaternion), stamp)`` for a rosbags store;
+    ``stamp(t_s)`` is a ``builtin_interfaces/Time``."""
+    from rosbags.typesys import get_typestore
+
+    ts = get_typestore(store)
+    T = ts.types
+    Time = T["builtin_interfaces/msg/Time"]
+
+    def stamp(t: float):
+        ns = int(round(t * 1e9))
+        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+    return ts, (T["std_msgs/msg/Header"], T["sensor_msgs/msg/PointField"], T["sensor_msgs/msg/PointCloud2"],
+                T["sensor_msgs/msg/Imu"], T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Quaternion"]), stamp
+
+
 def write_ros2_bag(path: Path, *, n_scans: int = 5, points_per_scan: int = 7, imu_rate_hz: float = 200.0,
                    zero_stamps: bool = False, doppler_field: str = "doppler", seed: int = 0) -> dict:
     """A tiny ROS2 (sqlite3) bag: ``/radar/points`` PointCloud2 (x, y, z, snr, <doppler_field>; float32, one
     padding byte block), ``/imu/data`` Imu, and with ``zero_stamps`` the scans have header stamp 0 and a
     ``/radar/trigger`` std_msgs/Header topic carries the scan start times. Returns the truth."""
     from rosbags.rosbag2 import Writer
-    from rosbags.typesys import Stores, get_typestore
+    from rosbags.typesys import Stores
 
-    ts = get_typestore(Stores.ROS2_HUMBLE)
-    T = ts.types
-    Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
-    PF, PC2 = T["sensor_msgs/msg/PointField"], T["sensor_msgs/msg/PointCloud2"]
-    Imu, V3, Q = T["sensor_msgs/msg/Imu"], T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Quaternion"]
-
-    def stamp(t: float):
-        ns = int(round(t * 1e9))
-        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    ts, (Header, PF, PC2, Imu, V3, Q), stamp = _ros_types(Stores.ROS2_HUMBLE)
 
     rng = np.random.default_rng(seed)
     names = ["x", "y", "z", "snr", doppler_field]
@@ -326,17 +335,9 @@ def write_ros1_bag(path: Path, *, n_scans: int = 30, points_per_scan: int = 6, i
     Imu and, ``with_trigger``, ``/radar/trigger`` std_msgs/Header carrying the scan start times 1 ms before
     each scan. Returns the truth."""
     from rosbags.rosbag1 import Writer
-    from rosbags.typesys import Stores, get_typestore
+    from rosbags.typesys import Stores
 
-    ts = get_typestore(Stores.ROS1_NOETIC)
-    T = ts.types
-    Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
-    PF, PC2 = T["sensor_msgs/msg/PointField"], T["sensor_msgs/msg/PointCloud2"]
-    Imu, V3, Q = T["sensor_msgs/msg/Imu"], T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Quaternion"]
-
-    def stamp(t: float):
-        ns = int(round(t * 1e9))
-        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    ts, (Header, PF, PC2, Imu, V3, Q), stamp = _ros_types(Stores.ROS1_NOETIC)
 
     rng = np.random.default_rng(seed)
     names = ["x", "y", "z", "intensity", "velocity"]

@@ -356,6 +356,14 @@ def _compute(init_meta: dict, steps: int, frames: int, cpu_s: float, wall_s: flo
             "init_recorded": bool(prev)}
 
 
+def _show_progress(bar, loss: float, opt, val: dict, key: str) -> None:
+    """Progress-bar postfix: running training loss, current learning rate, last held-out ``val[key]``."""
+    post = {"loss": f"{loss:.4f}", "lr": f"{opt.param_groups[0]['lr']:.1e}"}
+    if key in val:
+        post[f"val_{key}"] = f"{val[key]:.4f}"
+    bar.set_postfix(post)
+
+
 def _train_traces(cfg, out, d, model, init_meta, entries, val_entries, init, resume, progress, on_epoch_end,
                   stream=None):
     for e in entries + list(val_entries or []):
@@ -446,10 +454,7 @@ def _train_traces(cfg, out, d, model, init_meta, entries, val_entries, init, res
             if bar is not None:
                 bar.update(1)
                 if step % cfg.log_every == 0 or step == 1:
-                    post = {"loss": f"{run_loss / run_n:.4f}", "lr": f"{opt.param_groups[0]['lr']:.1e}"}
-                    if key in val:
-                        post[f"val_{key}"] = f"{val[key]:.4f}"
-                    bar.set_postfix(post)
+                    _show_progress(bar, run_loss / run_n, opt, val, key)
             if step >= total:
                 done = True
                 break
@@ -615,10 +620,7 @@ def _train_stream(cfg, out, d, model, init_meta, stream_cfg, val_entries, init, 
         if bar is not None:
             bar.update(1)
             if step % cfg.log_every == 0 or step == 1:
-                post = {"loss": f"{np.mean(window):.4f}", "lr": f"{opt.param_groups[0]['lr']:.1e}"}
-                if key in val:
-                    post[f"val_{key}"] = f"{val[key]:.4f}"
-                bar.set_postfix(post)
+                _show_progress(bar, float(np.mean(window)), opt, val, key)
         if step >= total:
             stopped = "done"
         elif step % cfg.eval_every == 0:
