@@ -19,13 +19,13 @@ from __future__ import annotations
 
 import argparse
 import tempfile
-import time
 import tracemalloc
 from pathlib import Path
 
 import numpy as np
 
 from unrio.datasets.dca1000 import Dca1000Trace, decode_frame
+from unrio.timing import time_calls_ms
 
 CFG = """\
 dfeDataOutputMode 1
@@ -56,12 +56,8 @@ def write_capture(root: Path, n: int, split_bytes: int | None) -> None:
 
 
 def best(fn, repeats: int) -> float:
-    out = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t0)
-    return min(out)
+    """Fastest of ``repeats`` calls (s), no warm-up: the first call's cold read counts."""
+    return float(time_calls_ms(fn, repeats, warmup=0).min()) / 1e3
 
 
 def main() -> None:

@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import sys
 import tempfile
-import time
 import tracemalloc
 from pathlib import Path
 
@@ -26,6 +25,7 @@ from unrio.datasets.roverd.channels import ChannelSpec, SensorWriter
 from unrio.datasets.roverd.trace import RoverdTrace
 from unrio.datasets.sync import Synchronizer
 from unrio.radar.config import preset
+from unrio.timing import time_calls_ms
 
 
 def write_trace(root: Path, n: int) -> None:
@@ -51,12 +51,8 @@ def write_trace(root: Path, n: int) -> None:
 
 
 def best(fn, repeats: int) -> float:
-    out = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t0)
-    return min(out)
+    """Fastest of ``repeats`` calls (s), no warm-up: the first call's cold read counts."""
+    return float(time_calls_ms(fn, repeats, warmup=0).min()) / 1e3
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -19,9 +19,8 @@ import typer
 def load_stream_config(path: str | Path | None):
     """``default`` / None → the defaults; else a YAML of :class:`unrio.sim.stream.StreamConfig` fields (or a
     train YAML with a ``stream:`` section)."""
-    import yaml
-
     from unrio.errors import ConfigError
+    from unrio.files import read_yaml_mapping
     from unrio.sim.stream import StreamConfig
 
     if path is None or str(path) == "default":
@@ -29,8 +28,8 @@ def load_stream_config(path: str | Path | None):
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"{p}: stream config not found (expected a YAML file or 'default')")
-    data = yaml.safe_load(p.read_text()) or {}
-    data = data.get("stream", data) if isinstance(data, dict) else data
+    data = read_yaml_mapping(p, what="stream config")
+    data = data.get("stream", data)
     try:
         return StreamConfig(**data)
     except ConfigError:

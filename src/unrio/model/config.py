@@ -15,10 +15,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from unrio.errors import ConfigError, ModelError
+from unrio.files import read_yaml_mapping
 from unrio.radar.config import RadarConfig
 from unrio.radar.spectrum import SpectrumConfig
 from unrio.resources import configs_dir
@@ -156,7 +156,7 @@ def load_model_config(name_or_path: str | Path, **overrides: object) -> ModelCon
     if not p.is_file():
         avail = sorted(q.stem for q in (configs_dir() / "model").glob("*.yaml"))
         raise ConfigError(f"model preset: expected one of {avail} or a YAML file, found {str(name_or_path)!r}")
-    data = yaml.safe_load(p.read_text()) or {}
+    data = read_yaml_mapping(p, what="model config")
     data.update(overrides)
     try:
         return ModelConfig(**data)
