@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import functools
 import importlib
 import os
 import sys
@@ -58,6 +59,49 @@ for _name in COMMAND_MODULES:
 #: exit codes: 2 bad input (UnrioError, a file that cannot be read or written, a bad value), 130 Ctrl-C
 EXIT_USER_ERROR, EXIT_INTERRUPTED = 2, 130
 
+#: what an interrupted command leaves behind (the one line printed on Ctrl-C after "interrupted: unrio CMD")
+INTERRUPT_NOTES = {
+    "run": "outside the pass (opening a trace, building front ends, scoring or writing); a pass interrupted "
+           "itself keeps its partial results, written and marked interrupted in metrics.json",
+    "demo": "a pass interrupted itself keeps its partial results, marked interrupted",
+    "ablate": "a pass interrupted itself keeps its partial results, marked interrupted",
+    "simulate": "traces already complete are kept; the one being written was discarded (written to a "
+                "temporary folder, renamed into place only when complete)",
+    "evaluate": "the run directories it reads are unchanged; results/figures under --out may be partial, "
+                "run it again",
+    "train": "checkpoints saved before (last/best.safetensors) are kept",
+}
+
+
+class CommandInterrupted(Exception):
+    """Ctrl-C inside command ``name`` (raised by the wrapper every registered command gets)."""
+
+    def __init__(self, name: str):
+        super().__init__(name)
+        self.name = name
+
+    def message(self) -> str:
+        note = INTERRUPT_NOTES.get(self.name, "nothing after this point was done")
+        return f"interrupted: unrio {self.name} (Ctrl-C); {note}"
+
+
+def _interruptible(name: str, fn):
+    """``fn`` with Ctrl-C turned into :class:`CommandInterrupted` (Typer would exit 130 without a word, or
+    Click print "Aborted!" and exit 1); :func:`main` prints one line and exits 130."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except KeyboardInterrupt as exc:
+            raise CommandInterrupted(name) from exc
+
+    return wrapper
+
+
+for _info in app.registered_commands:
+    _info.callback = _interruptible(_info.name or _info.callback.__name__, _info.callback)
+
 
 def _debug_wanted(argv: list[str]) -> bool:
     return os.environ.get("UNRIO_DEBUG", "") not in ("", "0") or "--debug" in argv
@@ -79,10 +123,16 @@ def main(argv: list[str] | None = None) -> None:
         if not debug:
             typer.secho("(run with --debug or UNRIO_DEBUG=1 for the traceback)", err=True)
         raise SystemExit(EXIT_USER_ERROR) from None
-    except KeyboardInterrupt:
+    except CommandInterrupted as exc:
         if debug:
             traceback.print_exc()
-        typer.secho("interrupted", fg=typer.colors.YELLOW, err=True)
+        typer.secho(exc.message(), fg=typer.colors.YELLOW, err=True)
+        raise SystemExit(EXIT_INTERRUPTED) from None
+    except KeyboardInterrupt:  # outside any command body (while the command line is parsed)
+        if debug:
+            traceback.print_exc()
+        typer.secho("interrupted: unrio (Ctrl-C) before a command started; nothing was done", fg=typer.colors.YELLOW,
+                    err=True)
         raise SystemExit(EXIT_INTERRUPTED) from None
 
 
