@@ -2,7 +2,7 @@
 # The 2026-12-18 training campaign (what produced the shipped IQ1M weights of that date): stage 2 of both branches and GRT on
 # the 8,000-frame stream pool (2,000 train-split scenes; pool built as in train_stream.sh), time-capped (M2 minutes, the LR schedule
 # anneals to the cap), then stage 3 of both branches from the best held-out stage-2 checkpoints. Resume: `unrio train --resume RUN`.
-cd /work/main
+cd "$(dirname "$0")/.." || exit 1
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 U=.venv/bin/unrio; W=src/unrio/weights; R=runs-train
 S=(--stream configs/train/stream.yaml --batch 16 --val-frames 256 --pool 8000 --threads 1)
