@@ -33,6 +33,8 @@ GROUPS = {  # table row → suites
     "coloradar longboard": ["coloradar-longboard"],
 }
 METHODS = ("unrio-velocity", "unrio-doppler", "unrio-doppler-unc", "grt", "cfar-ransac")
+#: refined read-outs (unrio.velocity.refine) evaluated side by side with the raw read-out of the same pass
+REFINED = tuple(f"{m}:refined" for m in METHODS[:3])
 
 
 def nll(err: np.ndarray, sigma: np.ndarray) -> float:
@@ -71,13 +73,37 @@ def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int
     res = {"trace": str(path), "radar": tr.radar.name, "n": len(frames), "v_gt": v_gt.tolist(), "methods": {}}
     todo = []
     for name in methods:
-        f = raw_dir / f"{path.name}__{name}__s{stride}.json" if raw_dir else None
+        f = raw_dir / f"{path.name}__{name.replace(':', '_')}__s{stride}.json" if raw_dir else None
         if f is not None and f.is_file():
             res["methods"][name] = json.loads(f.read_text())
         else:
             todo.append(name)
-    ests = make_estimators(tr.radar, weights_dir, todo) if todo else {}
-    for name, est in ests.items():
+    base = sorted({n.split(":")[0] for n in todo})
+    ests = make_estimators(tr.radar, weights_dir, base) if todo else {}
+    for name in [n for n in todo if n.endswith(":refined") and n.split(":")[0] in ests]:
+        est = ests[name.split(":")[0]]
+        v = np.full((len(frames), 3), np.nan)
+        cov = np.full((len(frames), 3, 3), np.nan)
+        t_net = t_ref = 0.0
+        kept = 0
+        for j, (f, _) in enumerate(frames):
+            t0 = time.perf_counter()
+            out = est.infer(tr.iq(f)[None])
+            t1 = time.perf_counter()
+            m = est.measurement(float(tr.radar_t_s[f]), out, 0, "refined")
+            t_ref += time.perf_counter() - t1
+            t_net += t1 - t0
+            if isinstance(m, VelocityMeasurement):
+                v[j], cov[j] = m.v_radar, m.cov
+                kept += m.info.get("refine") != "refined"
+        res["methods"][name] = {"v": v.tolist(), "cov": cov.tolist(), "seconds": t_net + t_ref,
+                                "ms_network": 1e3 * t_net / len(frames), "ms_refine": 1e3 * t_ref / len(frames),
+                                "kept_prior": kept, "refine_counts": est.refine_counts(), "constant_sigma": None,
+                                "weights": str(est.weights)}
+        if raw_dir is not None:
+            (raw_dir / f"{path.name}__{name.replace(':', '_')}__s{stride}.json").write_text(
+                json.dumps(res["methods"][name]))
+    for name, est in ((n, e) for n, e in ests.items() if n in todo):
         v = np.full((len(frames), 3), np.nan)
         cov = np.full((len(frames), 3, 3), np.nan)
         t0 = time.perf_counter()
@@ -115,13 +141,14 @@ def summarise(results: list[dict]) -> dict:
 
     table = {}
     for group, suites in GROUPS.items():
-        rows = [r for r in results if any(f"/{s}/test/" in r["trace"] for s in suites)]
+        rows = [r for r in results if any(f"/{s}/test/" in r["trace"] or f"/{s}/val/" in r["trace"]
+                                          for s in suites)]
         if not rows:
             continue
         g = {"n_traces": len(rows), "n_frames": int(sum(r["n"] for r in rows)),
              "speed_rms": float(np.sqrt(np.mean(np.concatenate([np.sum(np.square(r["v_gt"]), 1) for r in rows])))),
              "methods": {}}
-        for name in METHODS:
+        for name in METHODS + REFINED:
             have = [r for r in rows if name in r["methods"]]
             if not have:
                 continue
@@ -139,6 +166,11 @@ def summarise(results: list[dict]) -> dict:
                 const = have[0]["methods"][name]["constant_sigma"]
                 if sig is not None and const is not None:
                     m["nll_constant"] = nll(e, np.asarray(const)[None, :])
+            if name in REFINED:
+                ms = [(r["methods"][name]["ms_network"], r["methods"][name]["ms_refine"]) for r in have]
+                m["ms_network"], m["ms_refine"] = (float(np.mean(x)) for x in zip(*ms, strict=True))
+                m["kept_prior"] = int(sum(r["methods"][name]["kept_prior"] for r in have))
+                m["scale_fit"] = float(np.mean((e[:, :2] / sig[:, :2]) ** 2))  # E[e²/σ²] over x, y
             g["methods"][name] = m
         table[group] = g
     return table
@@ -311,7 +343,9 @@ def main() -> None:
     ap.add_argument("--suites", nargs="*", default=None, help="subset of suites (default: all with a test split)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--stride", type=int, default=1, help="evaluate every k-th frame")
-    ap.add_argument("--methods", nargs="*", default=list(METHODS), help=f"subset of {METHODS}")
+    ap.add_argument("--methods", nargs="*", default=list(METHODS), help=f"subset of {METHODS + REFINED}")
+    ap.add_argument("--split", default="test", help="split folder to evaluate (val: fit the refined read-outs' "
+                    "covariance scale, printed as 'scale fit')")
     ap.add_argument("--fresh", action="store_true", help="ignore per-(trace, method) results kept in OUT/raw")
     ap.add_argument("--generate", type=int, default=0, help="first simulate test traces 0…N−1 of each suite if missing")
     ap.add_argument("--duration", type=float, default=10.0, help="with --generate: trace length (s)")
@@ -336,7 +370,7 @@ def main() -> None:
     suites = args.suites or [s for ss in GROUPS.values() for s in ss]
     if args.generate:
         generate_missing(args.data, suites, args.generate, args.duration, args.divider)
-    traces = sorted(p for s in suites for p in (args.data / s / "test").glob(f"{s}-test-*")
+    traces = sorted(p for s in suites for p in (args.data / s / args.split).glob(f"{s}-{args.split}-*")
                     if (p / "_sim" / "sim.json").is_file())
     raw = args.out / "raw"
     if args.fresh and raw.is_dir():
@@ -356,6 +390,12 @@ def main() -> None:
     (args.out / "eval_velocity.json").write_text(json.dumps({"table": table, "traces": [r["trace"] for r in results]},
                                                             indent=1))
     print(markdown(table))
+    for group, g in table.items():
+        for name, m in g["methods"].items():
+            if "ms_refine" in m:
+                print(f"{group} {name}: refine {m['ms_refine']:.1f} ms/frame, network pass {m['ms_network']:.1f} "
+                      f"ms/frame (ratio {m['ms_refine'] / m['ms_network']:.2f}), kept prior {m['kept_prior']}, "
+                      f"scale fit E[e²/σ²]_xy {m['scale_fit']:.2f}")
 
 
 if __name__ == "__main__":

@@ -46,10 +46,17 @@ from unrio.radar.config import RadarConfig, preset
 from unrio.radar.spectrum_torch import TorchSpectrum
 from unrio.resources import weights_dir
 from unrio.velocity.measurement import Frame, Measurement, Rejection, VelocityMeasurement
+from unrio.velocity.refine import RefineSettings, SpectralRefiner
 
 log = logging.getLogger(__name__)
 
-Readout = Literal["default", "uniform", "unc"]
+Readout = Literal["default", "uniform", "unc", "refined", "unc-refined"]
+
+#: covariance scale of the refined read-outs (prior read-out → ``RefineSettings.cov_scale``), fitted on the
+#: VALIDATION split (``data/heldout/<suite>/val``, indoor-forward/-lateral/-dynamic + outdoor-fast, 1 trace
+#: each, 8 s, every 2nd frame; ``benchmarks/eval_velocity.py --fit-refine-scale``): the mean of e²/σ² over
+#: x, y of the refined (not yet prior-fused) estimate; see benchmarks/RESULTS_refine.md
+REFINE_COV_SCALE = {"default": 1.0, "unc": 1.0}
 
 
 @dataclass(frozen=True)
@@ -162,6 +169,19 @@ class NetworkVelocityEstimator:
         self.cov_scale = float(scales.get(self.spec.weighting or "depth", 1.0))
         self.unc_scale = float(scales.get("doppler", 1.0))
         self._uniform_cov: np.ndarray | None = None
+        self._refiners: dict[str, SpectralRefiner] = {}
+
+    def refiner(self, prior: str = "default") -> SpectralRefiner:
+        """The :class:`~unrio.velocity.refine.SpectralRefiner` of the refined read-out over ``prior``."""
+        if prior not in self._refiners:
+            st = RefineSettings(cov_scale=REFINE_COV_SCALE.get(prior, 1.0))
+            self._refiners[prior] = SpectralRefiner(self.radar, self.frontend.out_shape, st,
+                                                    tdm_compensated=self.frontend.spec.tdm_compensation)
+        return self._refiners[prior]
+
+    def refine_counts(self) -> dict[str, dict[str, int]]:
+        """Per prior read-out: how many frames were refined and why the others kept the prior."""
+        return {k: dict(r.counts) for k, r in self._refiners.items()}
 
     def _check(self, meta: dict, presets: dict) -> None:
         cfg = self.model.cfg
@@ -204,13 +224,16 @@ class NetworkVelocityEstimator:
     def infer(self, iq_batch) -> dict[str, np.ndarray]:
         """The network pass, no read-out. Returns numpy arrays in SI units: velocity branches
         ``velocity_mps (B, 3)`` (and ``velocity_logvar (B, 3)`` ln m²/s²); Doppler branches ``depth_m``,
-        ``doppler_mps``, ``depth_logvar`` and, if the model has it, ``doppler_logvar`` ``(B, O_E, O_A)``."""
+        ``doppler_mps``, ``depth_logvar`` and, if the model has it, ``doppler_logvar`` ``(B, O_E, O_A)``; every
+        branch also ``cube (B, D, E, A, R)`` complex64, the spectrum the refined read-outs work on."""
         g = self.geometry
-        x = self.spectrum(iq_batch)
+        with torch.no_grad():
+            cube = self.frontend(iq_batch)
+            x = torch.view_as_real(cube)
         with torch.no_grad(), torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.dtype == "bf16"):
             o = self.model({"spectrum": x}, heads=self.spec.heads)
         o = {k: v.float().cpu() for k, v in o.items()}
-        res: dict[str, np.ndarray] = {}
+        res: dict[str, np.ndarray] = {"cube": cube.cpu().numpy()}  # the spectrum, for the refined read-outs
         if self.spec.weighting is None:
             res["velocity_mps"] = (o["velocity"] * g.v_max_mps).double().numpy()
             if "velocity_logvar" in o and self.branch != "grt":
@@ -224,10 +247,15 @@ class NetworkVelocityEstimator:
         return res
 
     def readouts(self) -> tuple[Readout, ...]:
-        """The read-outs this estimator offers (``default`` always; ``uniform``/``unc`` on Doppler branches)."""
-        if self.spec.weighting is None:
+        """The read-outs this estimator offers (``default`` always; ``uniform``/``unc`` on Doppler branches;
+        ``refined`` (and ``unc-refined``) on UNRIO branches: the spectral refinement over that prior)."""
+        if self.branch == "grt":
             return ("default",)
-        return ("default", "uniform", "unc") if self.model.cfg.doppler_uncertainty else ("default", "uniform")
+        if self.spec.weighting is None:
+            return ("default", "refined")
+        if self.model.cfg.doppler_uncertainty:
+            return ("default", "uniform", "unc", "refined", "unc-refined")
+        return ("default", "uniform", "refined")
 
     def readout(self, out: dict[str, np.ndarray], kind: Readout = "default") -> tuple[np.ndarray, np.ndarray]:
         """Velocity ``(B, 3)`` m/s and covariance ``(B, 3, 3)`` (m/s)² from :meth:`infer` outputs.
@@ -243,6 +271,12 @@ class NetworkVelocityEstimator:
             if self.branch == "grt":
                 return v, np.broadcast_to(np.eye(3) * GRT_COV_MPS2, v.shape[:-1] + (3, 3)).copy()
             return v, np.exp(out["velocity_logvar"])[..., None] * np.eye(3)
+        if kind in ("refined", "unc-refined"):
+            prior = "default" if kind == "refined" else "unc"
+            v0, c0 = self.readout(out, prior)
+            ref = self.refiner(prior)
+            res = [ref.refine(out["cube"][b], v0[b], c0[b]) for b in range(v0.shape[0])]
+            return np.stack([r.v for r in res]), np.stack([r.cov for r in res])
         dop, dirs, vis = out["doppler_mps"], self.dirs.double().numpy(), self.visible.numpy()
         if kind == "uniform":
             v, _ = wls_velocity(dop, np.zeros_like(dop), dirs, vis)
@@ -265,13 +299,21 @@ class NetworkVelocityEstimator:
     def measurement(self, t_s: float, out: dict[str, np.ndarray], index: int = 0,
                     kind: Readout = "default") -> Measurement:
         """Row ``index`` of :meth:`infer` outputs as a measurement (or the reason there is none)."""
-        source = self.name if kind == "default" else (f"{self.name}:uniform" if kind == "uniform"
+        base = {"refined": "default", "unc-refined": "unc"}.get(kind, kind)
+        source = self.name if base == "default" else (f"{self.name}:uniform" if base == "uniform"
                                                       else "unrio-doppler-unc")
+        row = {k: a[index:index + 1] for k, a in out.items()}
+        info: dict = {"weights": str(self.weights)}
         try:
-            v, cov = self.readout({k: a[index:index + 1] for k, a in out.items()}, kind)
+            v, cov = self.readout(row, base)
         except EstimationError as exc:
             return Rejection(float(t_s), f"{'uniform_wls' if kind == 'uniform' else 'wls'}: {exc}", source)
-        m = VelocityMeasurement(float(t_s), v[0], cov[0], source, {"weights": str(self.weights)})
+        if base != kind:  # refined read-out: the prior above, refined against the spectrum (or kept, counted)
+            r = self.refiner(base).refine(row["cube"][0], v[0], cov[0])
+            v, cov = r.v[None], r.cov[None]
+            source = f"{source}:refined"
+            info.update(refine=r.reason, refine_cells=r.n_cells)
+        m = VelocityMeasurement(float(t_s), v[0], cov[0], source, info)
         if not m.is_valid():
             return Rejection(float(t_s), "non-finite or non-PD network output", source)
         return m
@@ -304,6 +346,6 @@ class NetworkFrontEnd:
     def describe(self) -> dict:
         est = self.estimator
         return {"name": self.name, "branch": est.branch, "readout": self.readout, "weights": str(est.weights),
-                "dtype": est.dtype, "cov_scale": est.cov_scale,
+                "dtype": est.dtype, "cov_scale": est.cov_scale, "refine": est.refine_counts(),
                 "model": est.model.cfg.model_dump(mode="json"),
                 "checkpoint": {k: est.meta.get(k) for k in ("branch", "stage", "git_revision", "calibration")}}

@@ -1,0 +1,332 @@
+"""Dense-spectrum refinement of a prior ego-velocity with the static-world Doppler relation (issue #12).
+
+:class:`SpectralRefiner` takes one frame's spectrum cube ``(D, E, A, R)`` — what the network front end
+already computes (:class:`unrio.radar.spectrum_torch.TorchSpectrum`, DC-removed, TDM-compensated with the
+measured, wrapped Doppler) — and a prior velocity ``v0`` (m/s, radar frame FLU) with covariance ``Σ0``, and
+returns a refined velocity and covariance, or the prior unchanged with the reason (the consistency gate).
+No detection list: every (angle bin, range band) cell contributes by its power.
+
+Steps (conventions: DESIGN.md; a static scatterer in direction ``u`` has radial velocity ``d = −v·u``,
+positive = range increasing, Doppler bin ``k`` (fftshifted) ↔ ``(k − N/2)·Δv``):
+
+1. the cube's angle FFT is undone (``ifft2`` over (E, A) — exact for any zero padding) to the ``G`` occupied
+   virtual-array cells ``x (D, G, R)`` (range bins below ``min_range_bin`` left out);
+2. beams on a fine azimuth grid (``fine_azimuth`` bins uniform in sine, DESIGN.md; elevation steering 0)
+   ``y = a_nᵀ x`` with the steering ``a`` times the TDM re-compensation ``exp(−2πj·n·slot/N_tx)`` of Doppler
+   wrap ``n``: the front end compensated each TX slot with the wrapped Doppler bin ``k``; the unwrapped bin
+   ``q = k + n·N`` needs the extra slot phase of the wrap (aliased frames: without it the three TX mis-align);
+3. per (azimuth bin, range bin) cell, the predicted Doppler ``q0 = −u·v0 / Δv`` (unwrapped: the prior picks
+   the ambiguity interval), a window ``±clip(⌈k_σ·σ_d/Δv⌉, h_min, h_max)`` bins (``σ_d² = max_u uᵀΣ0u``),
+   the power peak inside it; a cell counts when the peak is interior, not next to the DC-removed
+   zero-Doppler bin, ``SNR ≥ min_snr_db`` over the bin's median power, and a local maximum in azimuth (and
+   range) at that Doppler bin — one cell per scatterer, no detection list; log-parabolic sub-bin offsets in
+   Doppler and azimuth; the elevation sine by monopulse between the two rows' shared columns;
+4. robust WLS over the cells (weights ``SNR^weight_power`` × Cauchy IRLS, scale from the median absolute
+   residual), solved by the one numpy WLS core :func:`unrio.geometry.wls_velocity`; ``passes = 3`` repeats
+   3–4 with the window ±``h_min`` bins around the last solution;
+5. covariance ``cov_scale · σ̂² (DᵀWD)⁻¹ + σ_floor² I`` with ``σ̂² = Σ w r² / (N − 3)`` (weights normalised
+   to mean 1); ``cov_scale`` is fitted on validation scenes (see :data:`unrio.velocity.network.REFINE_COV_SCALE`);
+6. with ``fuse_prior`` the result is the product of the refined and the prior Gaussians (the spectrum
+   barely sees ``v_z`` of a planar scene; there the prior stays);
+7. gate: fewer than ``min_cells`` cells, an ill-conditioned system (``max_condition``), a non-finite result or
+   a refined ``v`` whose Mahalanobis distance to ``v0`` under ``Σ0 + Σ`` exceeds ``gate_chi2`` → the prior is
+   kept and the reason counted (:attr:`SpectralRefiner.counts`).
+
+Pure numpy; the cost is one small inverse angle FFT and ``n_wraps · D·J·G·R`` complex multiply-adds for
+the beams (``J`` fine azimuth bins inside ±``max_azimuth_sine``).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+
+from unrio.errors import ConfigError, EstimationError
+from unrio.geometry import wls_velocity
+from unrio.radar.config import RadarConfig
+
+#: Cauchy IRLS tuning constant (95 % efficiency at the Gaussian)
+CAUCHY_C = 2.385
+
+
+@dataclass(frozen=True)
+class RefineSettings:
+    """Settings of :class:`SpectralRefiner` (defaults measured on validation scenes, benchmarks/RESULTS_refine.md)."""
+
+    fine_azimuth: int = 32                    #: A_f: zero-padded azimuth DFT size the cells live on
+    max_azimuth_sine: float = 0.87            #: cells with |u_y| above (≈ 60°) are left out
+    max_elevation_sine: float = 0.7           #: monopulse elevation sines clipped here
+    min_range_bin: int = 3                    #: range bins below are left out (TX→RX leakage, near field)
+    range_peaks: bool = True                  #: keep only cells that are local maxima in range too
+    window_sigmas: float = 3.0                #: k_σ: half window = k_σ · σ_d of the prior (in Doppler bins)
+    min_half_window: int = 2                  #: h_min bins (also the second pass's window)
+    max_half_window: int = 12                 #: h_max bins
+    min_snr_db: float = 10.0                  #: a cell's peak over its median power
+    weight_power: float = 0.5                 #: cell weight = SNR^p (linear power ratio)
+    max_snr_db: float = 40.0                  #: SNR clipped here before weighting
+    passes: int = 3                           #: windows: the prior's, then ±h_min around the last solution
+    irls_iterations: int = 6
+    min_residual_scale_mps: float = 0.005     #: floor of the robust residual scale
+    min_cells: int = 12
+    max_condition: float = 1e5
+    gate_chi2: float = 25.0                   #: Mahalanobis² of v − v0 under Σ0 + Σ above → keep the prior
+    cov_scale: float = 1.0                    #: covariance calibration (fitted per read-out on val scenes)
+    sigma_floor_mps: float = 0.003            #: added to each axis' σ (quadrature)
+    fuse_prior: bool = True                   #: return the product of the refined and the prior Gaussians
+
+    def __post_init__(self) -> None:
+        if self.fine_azimuth < 4:
+            raise ConfigError(f"RefineSettings: field 'fine_azimuth': expected ≥ 4, found {self.fine_azimuth}")
+        if self.passes < 1 or self.min_cells < 4 or self.min_half_window < 1:
+            raise ConfigError(f"RefineSettings: fields 'passes' ≥ 1, 'min_cells' ≥ 4, 'min_half_window' ≥ 1: "
+                              f"found {self.passes}, {self.min_cells}, {self.min_half_window}")
+
+
+@dataclass
+class RefineResult:
+    """Refined ``v (3,)`` m/s and ``cov (3, 3)`` (m/s)², or the prior when ``ok`` is False (``reason``)."""
+
+    v: np.ndarray
+    cov: np.ndarray
+    ok: bool
+    reason: str
+    n_cells: int = 0
+    mahalanobis2: float = float("nan")
+
+
+class SpectralRefiner:
+    """Refine a prior velocity against one frame's spectrum cube (see the module docstring)."""
+
+    def __init__(self, radar: RadarConfig, cube_shape: tuple[int, int, int, int],
+                 settings: RefineSettings | None = None, tdm_compensated: bool = True) -> None:
+        self.radar, self.settings = radar, settings or RefineSettings()
+        if not tdm_compensated and radar.n_tx > 1:
+            raise ConfigError(f"SpectralRefiner: field 'tdm_compensation': expected a TDM-compensated cube for "
+                              f"radar '{radar.name}' ({radar.n_tx} TX), found False")
+        D, E, A, R = (int(x) for x in cube_shape)
+        row, col, n_rows, n_cols = radar.antenna.grid_indices
+        if D != radar.chirp_loops or E < n_rows or A < n_cols:
+            raise ConfigError(f"SpectralRefiner: field 'cube_shape': expected (D={radar.chirp_loops}, E ≥ {n_rows}, "
+                              f"A ≥ {n_cols}, R) for radar '{radar.name}', found {tuple(cube_shape)}")
+        self.cube_shape = (D, E, A, R)
+        self.n_doppler, self.dv = D, float(radar.velocity_resolution_mps)
+        # occupied grid cells ("later wins" like the spectrum's virtual array) and their TX slot
+        slot_of_tx = np.empty(radar.n_tx, dtype=np.int64)
+        for s, tx in enumerate(radar.tx_order):
+            slot_of_tx[tx] = s
+        winner: dict[tuple[int, int], int] = {}
+        for t in range(radar.n_tx):
+            for r in range(radar.n_rx):
+                winner[(int(row[t, r]), int(col[t, r]))] = t
+        cells = sorted(winner)
+        self.cell_rows = np.array([c[0] for c in cells])
+        self.cell_cols = np.array([c[1] for c in cells])
+        self.cell_slot = slot_of_tx[[winner[c] for c in cells]]
+        st = self.settings
+        if n_cols > st.fine_azimuth:
+            raise ConfigError(f"RefineSettings: field 'fine_azimuth': expected ≥ the array's {n_cols} columns, "
+                              f"found {st.fine_azimuth}")
+        # fine azimuth bins (uniform in sine, DESIGN.md), elevation steering 0: the rows add coherently
+        self.n_az_full = st.fine_azimuth
+        sines = 2.0 * (np.arange(st.fine_azimuth) - st.fine_azimuth // 2) / st.fine_azimuth
+        inside = np.flatnonzero(np.abs(sines) <= st.max_azimuth_sine)
+        self.az_first = int(inside[0])
+        self.az_sines = sines[inside[0]:inside[-1] + 1]
+        self.n_az = len(self.az_sines)
+        self.az_valid = np.ones(self.n_az, dtype=bool)
+        fa = (np.arange(st.fine_azimuth) - st.fine_azimuth // 2)[inside[0]:inside[-1] + 1]
+        self.steer = np.exp(-2j * np.pi * fa[:, None] * self.cell_cols[None, :] / st.fine_azimuth)  # (J, G)
+        # monopulse elevation: cells of the top and bottom rows in the columns both rows share
+        self.mono: tuple[np.ndarray, np.ndarray] | None = None
+        self.row_step = 1
+        rows = np.unique(self.cell_rows)
+        if len(rows) >= 2:
+            r_lo, r_hi = int(rows[0]), int(rows[1])
+            shared = np.intersect1d(self.cell_cols[self.cell_rows == r_lo], self.cell_cols[self.cell_rows == r_hi])
+            if len(shared):
+                lo = np.flatnonzero((self.cell_rows == r_lo) & np.isin(self.cell_cols, shared))
+                hi = np.flatnonzero((self.cell_rows == r_hi) & np.isin(self.cell_cols, shared))
+                self.mono, self.row_step = (lo, hi), r_hi - r_lo
+        self.r0 = min(st.min_range_bin, R - 1)
+        self._steer_n: dict[int, np.ndarray] = {}
+        self.counts: Counter[str] = Counter()
+
+    # ---- spectrum side ------------------------------------------------------------------------------
+    def virtual_array(self, cube: np.ndarray) -> np.ndarray:
+        """The occupied virtual-array cells ``(D, G, R)`` complex64 of one cube (inverse angle FFT)."""
+        cube = np.asarray(cube)
+        if cube.shape != self.cube_shape or not np.iscomplexobj(cube):
+            raise EstimationError(f"SpectralRefiner: field 'cube': expected complex {self.cube_shape}, found "
+                                  f"{cube.dtype} {cube.shape}")
+        grid = np.fft.ifft2(np.fft.ifftshift(cube, axes=(1, 2)), axes=(1, 2))
+        x = grid[:, self.cell_rows, self.cell_cols, self.r0:]
+        return np.ascontiguousarray(x, dtype=np.complex64)
+
+    def _steering(self, n: int) -> np.ndarray:
+        """``(J, G)`` azimuth steering times the TDM re-compensation of wrap ``n``."""
+        if n not in self._steer_n:
+            ph = np.exp(-2j * np.pi * n * self.cell_slot / self.radar.n_tx)
+            self._steer_n[n] = (self.steer * ph[None, :]).astype(np.complex64)
+        return self._steer_n[n]
+
+    def beams(self, x: np.ndarray, n: int) -> np.ndarray:
+        """Beamformed cube ``(D, J, R)`` complex64 of the fine azimuth bins for Doppler wrap ``n``."""
+        return self._steering(n) @ x
+
+    # ---- one pass: cells around a velocity hypothesis -------------------------------------------------
+    def cells(self, x: np.ndarray, v: np.ndarray, cov: np.ndarray, half: int | None = None,
+              cache: dict | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Cells of one pass: ``(u (N, 3), d (N,) m/s unwrapped radial velocity, snr (N,) linear)``."""
+        st, N = self.settings, self.n_doppler
+        cache = {} if cache is None else cache
+        J = self.n_az
+        uy_j = self.az_sines
+        ux0 = np.sqrt(np.clip(1.0 - uy_j ** 2, 0.0, None))
+        dirs = np.stack([ux0, uy_j, np.zeros(J)], axis=-1)                        # (J, 3), u_z = 0 guess
+        q0 = -(dirs @ v) / self.dv
+        if half is None:
+            sd = float(np.sqrt(np.clip(np.max(np.einsum("ji,ik,jk->j", dirs, cov, dirs)), 0.0, None))) / self.dv
+            half = int(np.clip(np.ceil(st.window_sigmas * sd), st.min_half_window, st.max_half_window))
+        offs = np.arange(-half - 1, half + 2)
+        q = np.round(q0).astype(int)[:, None] + offs[None, :]                     # (J, W)
+        n_wrap = np.floor_divide(q + N // 2, N)
+        k = q + N // 2 - n_wrap * N
+        R = x.shape[-1]
+        P = np.empty((J, len(offs), R), dtype=np.float32)
+        for n in np.unique(n_wrap):
+            n = int(n)
+            if n not in cache:
+                y = self.beams(x, n)
+                cache[n] = (y, (y.real ** 2 + y.imag ** 2))
+            sel = n_wrap == n
+            js, ws = np.nonzero(sel)
+            P[js, ws, :] = cache[n][1][k[js, ws], js, :]
+        if "noise" not in cache:  # per-bin median power (every 2nd Doppler and range bin: the floor, cheaply)
+            cache["noise"] = np.median(cache[int(np.unique(n_wrap)[0])][1][::2, :, ::2], axis=(0, 2))  # (J,)
+        noise = cache["noise"]
+        core = P[:, 1:-1, :]
+        w = np.argmax(core, axis=1) + 1                                           # (J, R) window index
+        ji, ri = np.indices(w.shape)
+        p0, pm, pp = P[ji, w, ri], P[ji, w - 1, ri], P[ji, w + 1, ri]
+        qs, ks, ns = q[ji, w], k[ji, w], n_wrap[ji, w]
+        ok = (pm < p0) & (pp < p0) & (pm > 0) & (pp > 0) & (w > 1) & (w < len(offs) - 2)
+        ok &= np.abs(ks - N // 2) > 1                                            # DC-removed zero Doppler
+        ok &= self.az_valid[:, None]
+        snr = p0 / np.maximum(noise[:, None], 1e-30)
+        ok &= snr >= 10 ** (st.min_snr_db / 10)
+        # local maximum in azimuth and range at the peak's Doppler bin (one cell per scatterer)
+        def power_at(j, r):
+            jc, rc = np.clip(j, 0, J - 1), np.clip(r, 0, R - 1)
+            out = np.zeros(j.shape, dtype=np.float32)
+            for n in np.unique(ns):
+                n = int(n)
+                m = ns == n
+                if n not in cache:
+                    y = self.beams(x, n)
+                    cache[n] = (y, (y.real ** 2 + y.imag ** 2))
+                out[m] = cache[n][1][ks[m], jc[m], rc[m]]
+            return np.where((j >= 0) & (j < J) & (r >= 0) & (r < R), out, 0.0)
+        am, ap = power_at(ji - 1, ri), power_at(ji + 1, ri)
+        ok &= (am < p0) & (ap < p0) & (am > 0) & (ap > 0)
+        if st.range_peaks:
+            ok &= (power_at(ji, ri - 1) <= p0) & (power_at(ji, ri + 1) <= p0)
+        j_sel, r_sel = np.nonzero(ok)
+        if len(j_sel) == 0:
+            return np.zeros((0, 3)), np.zeros(0), np.zeros(0)
+
+        def vertex(a, b, c):
+            la, lb, lc = np.log(a), np.log(b), np.log(c)
+            den = la - 2 * lb + lc
+            return np.clip(np.where(den < 0, 0.5 * (la - lc) / np.where(den < 0, den, -1.0), 0.0), -0.5, 0.5)
+
+        sel = (j_sel, r_sel)
+        dd = vertex(pm[sel].astype(np.float64), p0[sel].astype(np.float64), pp[sel].astype(np.float64))
+        d = (qs[sel] + dd) * self.dv
+        da = vertex(am[sel].astype(np.float64), p0[sel].astype(np.float64), ap[sel].astype(np.float64))
+        uy = 2.0 * (j_sel + self.az_first + da - self.n_az_full // 2) / self.n_az_full
+        uz = np.zeros_like(uy)
+        if self.mono is not None:                                                 # elevation by monopulse
+            lo, hi = self.mono
+            for n in np.unique(ns[sel]):
+                n = int(n)
+                m = ns[sel] == n
+                a = self._steering(n)[j_sel[m]]                                   # (M, G)
+                xs = x[ks[sel][m], :, r_sel[m]]                                   # (M, G)
+                y_lo = np.sum(a[:, lo] * xs[:, lo], axis=1)
+                y_hi = np.sum(a[:, hi] * xs[:, hi], axis=1)
+                uz[m] = np.angle(y_hi * np.conj(y_lo)) / (np.pi * self.row_step)
+            uz = np.clip(uz, -st.max_elevation_sine, st.max_elevation_sine)
+        r2 = uy ** 2 + uz ** 2
+        good = r2 < 1.0
+        u = np.stack([np.sqrt(np.clip(1.0 - r2, 0.0, None)), uy, uz], axis=-1)
+        return u[good], d[good], np.minimum(snr[sel][good], 10 ** (st.max_snr_db / 10))
+
+    def _irls(self, u: np.ndarray, d: np.ndarray, w0: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        st = self.settings
+        rho = np.ones_like(d)
+        cov = np.eye(3)
+        for _ in range(st.irls_iterations):
+            r = d + u @ v
+            s = max(1.4826 * float(np.median(np.abs(r))), st.min_residual_scale_mps)
+            rho = 1.0 / (1.0 + (r / (CAUCHY_C * s)) ** 2)
+            w = w0 * rho
+            w = w / w.mean()
+            v, cov = wls_velocity(d[None], -np.log(w)[None], u[None], max_condition=st.max_condition)
+        return v, cov, w
+
+    # ---- the refinement ------------------------------------------------------------------------------
+    def refine(self, cube: np.ndarray, v0: np.ndarray, cov0: np.ndarray) -> RefineResult:
+        """Refine ``v0 (3,)`` m/s with covariance ``cov0 (3, 3)`` against ``cube (D, E, A, R)``."""
+        st = self.settings
+        v0 = np.asarray(v0, dtype=np.float64).reshape(3)
+        cov0 = np.asarray(cov0, dtype=np.float64).reshape(3, 3)
+
+        def keep(reason: str, n: int = 0, m2: float = float("nan")) -> RefineResult:
+            self.counts[reason] += 1
+            return RefineResult(v0.copy(), cov0.copy(), False, reason, n, m2)
+
+        if not (np.isfinite(v0).all() and np.isfinite(cov0).all()):
+            return keep("nonfinite_prior")
+        cube = np.asarray(cube)
+        if not np.isfinite(cube).all():
+            return keep("nonfinite_cube")
+        x = self.virtual_array(cube)
+        cache: dict = {}
+        v, half = v0, None
+        u = d = w = None
+        Ainv = np.eye(3)
+        try:
+            for _ in range(st.passes):
+                u, d, snr = self.cells(x, v, cov0, half, cache)
+                if len(d) < st.min_cells:
+                    return keep("too_few_cells", len(d))
+                v, Ainv, w = self._irls(u, d, snr ** st.weight_power, v)
+                half = st.min_half_window
+        except EstimationError:
+            return keep("ill_conditioned", 0 if d is None else len(d))
+        r = d + u @ v
+        n = len(d)
+        s2 = float(np.sum(w * r * r) / max(n - 3, 1))
+        cov = st.cov_scale * s2 * Ainv + st.sigma_floor_mps ** 2 * np.eye(3)
+        cov = 0.5 * (cov + cov.T)
+        if not (np.isfinite(v).all() and np.isfinite(cov).all()):
+            return keep("nonfinite", n)
+        dv = v - v0
+        try:
+            m2 = float(dv @ np.linalg.solve(cov0 + cov, dv))
+        except np.linalg.LinAlgError:
+            return keep("ill_conditioned", n)
+        if not m2 <= st.gate_chi2:
+            return keep("prior_disagreement", n, m2)
+        if st.fuse_prior:  # directions the spectrum does not see (v_z of a planar scene) keep the prior
+            try:
+                i_ref, i_pri = np.linalg.inv(cov), np.linalg.inv(cov0)
+                cov = np.linalg.inv(i_ref + i_pri)
+                v = cov @ (i_ref @ v + i_pri @ v0)
+                cov = 0.5 * (cov + cov.T)
+            except np.linalg.LinAlgError:
+                return keep("ill_conditioned", n, m2)
+        self.counts["refined"] += 1
+        return RefineResult(v, cov, True, "refined", n, m2)
