@@ -10,15 +10,24 @@ Steps (conventions: DESIGN.md; a static scatterer in direction ``u`` has radial 
 positive = range increasing, Doppler bin ``k`` (fftshifted) ↔ ``(k − N/2)·Δv``):
 
 1. the cube's angle FFT is undone (``ifft2`` over (E, A) — exact for any zero padding) to the ``G`` occupied
-   virtual-array cells ``x (D, G, R)`` (range bins below ``min_range_bin`` left out);
+   virtual-array cells ``x (D, G, R)`` (range bins below ``min_range_bin`` left out); with ``doppler_window``
+   a Hann window is applied along slow time as the exact 3-tap kernel on the Doppler axis (TDM compensation
+   taken out and put back): the leakage of strong near-zero-Doppler returns otherwise forms a ridge a few
+   bins from DC that attracts velocity hypotheses;
 2. beams on a fine azimuth grid (``fine_azimuth`` bins uniform in sine, DESIGN.md; elevation steering 0)
    ``y = a_nᵀ x`` with the steering ``a`` times the TDM re-compensation ``exp(−2πj·n·slot/N_tx)`` of Doppler
    wrap ``n``: the front end compensated each TX slot with the wrapped Doppler bin ``k``; the unwrapped bin
    ``q = k + n·N`` needs the extra slot phase of the wrap (aliased frames: without it the three TX mis-align);
-3. per (azimuth bin, range bin) cell, the predicted Doppler ``q0 = −u·v0 / Δv`` (unwrapped: the prior picks
+3. (``search``) a coarse-to-fine grid search over ``(v_x, v_y)`` within ±``search_sigmas``·σ of the prior
+   for the best ``search_candidates`` maxima of ``Σ_j log(1 + SNR_j)`` of the range-summed power
+   (``aᴴ C_k a``, ``C_k = Σ_r x xᴴ``) on the predicted static-world Doppler curve (a matched filter over
+   velocity); the prior and each candidate get one pass of 3–4 below (window ±(h_min + 1)), and the one whose cells within
+   ``inlier_mps`` carry the most weight starts the passes — this keeps them out of local minima when the
+   prior is off by more than a few bins, and off constant-Doppler ridges the range-summed score alone likes;
+   per (azimuth bin, range bin) cell, the predicted Doppler ``q0 = −u·v0 / Δv`` (unwrapped: the prior picks
    the ambiguity interval), a window ``±clip(⌈k_σ·σ_d/Δv⌉, h_min, h_max)`` bins (``σ_d² = max_u uᵀΣ0u``),
-   the power peak inside it; a cell counts when the peak is interior, not next to the DC-removed
-   zero-Doppler bin, ``SNR ≥ min_snr_db`` over the bin's median power, and a local maximum in azimuth (and
+   the power peak inside it; a cell counts when the peak is interior, more than ``dc_guard_bins`` from the
+   DC-removed zero-Doppler bin (its leakage ridge), ``SNR ≥ min_snr_db`` over the bin's median power, and a local maximum in azimuth (and
    range) at that Doppler bin — one cell per scatterer, no detection list; log-parabolic sub-bin offsets in
    Doppler and azimuth; the elevation sine by monopulse between the two rows' shared columns;
 4. robust WLS over the cells (weights ``SNR^weight_power`` × Cauchy IRLS, scale from the median absolute
@@ -28,7 +37,8 @@ positive = range increasing, Doppler bin ``k`` (fftshifted) ↔ ``(k − N/2)·�
    to mean 1); ``cov_scale`` is fitted on validation scenes (see :data:`unrio.velocity.network.REFINE_COV_SCALE`);
 6. with ``fuse_prior`` the result is the product of the refined and the prior Gaussians (the spectrum
    barely sees ``v_z`` of a planar scene; there the prior stays);
-7. gate: fewer than ``min_cells`` cells, an ill-conditioned system (``max_condition``), a non-finite result or
+7. gate: fewer than ``min_cells`` cells (or inliers within ``inlier_mps``, or an inlier share below
+   ``min_inlier_fraction``: ``weak_support``), an ill-conditioned system (``max_condition``), a non-finite result or
    a refined ``v`` whose Mahalanobis distance to ``v0`` under ``Σ0 + Σ`` exceeds ``gate_chi2`` → the prior is
    kept and the reason counted (:attr:`SpectralRefiner.counts`).
 
@@ -42,6 +52,7 @@ from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.ndimage import maximum_filter1d
 
 from unrio.errors import ConfigError, EstimationError
 from unrio.geometry import wls_velocity
@@ -63,9 +74,18 @@ class RefineSettings:
     window_sigmas: float = 3.0                #: k_σ: half window = k_σ · σ_d of the prior (in Doppler bins)
     min_half_window: int = 2                  #: h_min bins (also the second pass's window)
     max_half_window: int = 12                 #: h_max bins
+    doppler_window: bool = True               #: Hann along slow time (sidelobes of near-DC clutter −31 dB)
+    dc_guard_bins: int = 2                    #: cells this close to the DC-removed zero-Doppler bin are left out
     min_snr_db: float = 10.0                  #: a cell's peak over its median power
     weight_power: float = 0.5                 #: cell weight = SNR^p (linear power ratio)
     max_snr_db: float = 40.0                  #: SNR clipped here before weighting
+    search: bool = True                       #: coarse grid search over (v_x, v_y) before the passes
+    search_sigmas: float = 3.0                #: search half-range per axis = this · the prior's σ …
+    max_search_mps: float = 4.0               #: … at most this, at least 2 Doppler bins
+    search_steps: int = 20                    #: grid points per half-range (then a local search at Δv/2)
+    search_candidates: int = 5                #: search maxima tried besides the prior; the one whose cells …
+    inlier_mps: float = 0.03                  #: … within this residual carry the most weight wins
+    min_inlier_fraction: float = 0.3          #: final cells within inlier_mps: fewer (or < min_cells) → prior
     passes: int = 3                           #: windows: the prior's, then ±h_min around the last solution
     irls_iterations: int = 6
     min_residual_scale_mps: float = 0.005     #: floor of the robust residual scale
@@ -150,6 +170,8 @@ class SpectralRefiner:
                 hi = np.flatnonzero((self.cell_rows == r_hi) & np.isin(self.cell_cols, shared))
                 self.mono, self.row_step = (lo, hi), r_hi - r_lo
         self.r0 = min(st.min_range_bin, R - 1)
+        k = np.arange(D) - D // 2                                                 # TDM factors (D, G), spectrum.tdm_phase
+        self.tdm = np.exp(-2j * np.pi * k[:, None] * self.cell_slot[None, :] / (D * radar.n_tx))
         self._steer_n: dict[int, np.ndarray] = {}
         self.counts: Counter[str] = Counter()
 
@@ -162,6 +184,12 @@ class SpectralRefiner:
                                   f"{cube.dtype} {cube.shape}")
         grid = np.fft.ifft2(np.fft.ifftshift(cube, axes=(1, 2)), axes=(1, 2))
         x = grid[:, self.cell_rows, self.cell_cols, self.r0:]
+        if self.settings.doppler_window:
+            # Hann in slow time = the 3-tap kernel (−¼, ½, −¼) along the (circular) Doppler axis; the TDM
+            # compensation differs per bin, so it is taken out first and put back after
+            x = x * np.conj(self.tdm)[:, :, None]
+            x = 0.5 * x - 0.25 * (np.roll(x, 1, axis=0) + np.roll(x, -1, axis=0))
+            x = x * self.tdm[:, :, None]
         return np.ascontiguousarray(x, dtype=np.complex64)
 
     def _steering(self, n: int) -> np.ndarray:
@@ -212,7 +240,7 @@ class SpectralRefiner:
         p0, pm, pp = P[ji, w, ri], P[ji, w - 1, ri], P[ji, w + 1, ri]
         qs, ks, ns = q[ji, w], k[ji, w], n_wrap[ji, w]
         ok = (pm < p0) & (pp < p0) & (pm > 0) & (pp > 0) & (w > 1) & (w < len(offs) - 2)
-        ok &= np.abs(ks - N // 2) > 1                                            # DC-removed zero Doppler
+        ok &= np.abs(ks - N // 2) > st.dc_guard_bins                             # DC-removed zero Doppler
         ok &= self.az_valid[:, None]
         snr = p0 / np.maximum(noise[:, None], 1e-30)
         ok &= snr >= 10 ** (st.min_snr_db / 10)
@@ -263,6 +291,61 @@ class SpectralRefiner:
         u = np.stack([np.sqrt(np.clip(1.0 - r2, 0.0, None)), uy, uz], axis=-1)
         return u[good], d[good], np.minimum(snr[sel][good], 10 ** (st.max_snr_db / 10))
 
+    def search(self, x: np.ndarray, v0: np.ndarray, cov0: np.ndarray, cache: dict) -> list[np.ndarray]:
+        """Coarse-to-fine grid search of ``(v_x, v_y)`` (``v_z`` from the prior) for the static-world score
+        ``Σ_j log(1 + SNR_j)`` of the range-summed power on the predicted Doppler curve. Returns the best
+        ``search_candidates`` local maxima (m/s), best first."""
+        st, N, dv = self.settings, self.n_doppler, self.dv
+        if "C" not in cache:
+            cache["C"] = x @ np.conj(np.swapaxes(x, -1, -2))                    # (D, G, G), range-summed
+        C = cache["C"]
+        J = self.n_az
+        dirs = np.stack([np.sqrt(np.clip(1.0 - self.az_sines ** 2, 0.0, None)), self.az_sines, np.zeros(J)], -1)
+        sig = np.sqrt(np.clip(np.diag(cov0)[:2], 0.0, None))
+        half = np.clip(st.search_sigmas * sig, 2 * dv, st.max_search_mps)
+        # unwrapped power table over the Doppler bins any candidate can reach
+        reach = np.abs(dirs[:, :2]).max(0) @ (np.abs(v0[:2]) + half) + abs(v0[2])
+        q_lo, q_hi = int(np.floor(-reach / dv)) - 2, int(np.ceil(reach / dv)) + 2
+        qs = np.arange(q_lo, q_hi + 1)
+        n_q = np.floor_divide(qs + N // 2, N)
+        k_q = qs + N // 2 - n_q * N
+        U = np.empty((len(qs), J))
+        for n in np.unique(n_q):
+            key = ("Pbar", int(n))
+            if key not in cache:
+                a = self._steering(int(n))
+                cache[key] = np.einsum("jg,kgh,jh->kj", a, C, np.conj(a), optimize=True).real
+            m = n_q == n
+            U[m] = cache[key][k_q[m]]
+        noise = np.maximum(np.median(cache[("Pbar", int(np.unique(n_q)[0]))], axis=0), 1e-30)
+        L = np.log1p(U / noise[None, :])
+        L[np.abs(k_q - N // 2) <= st.dc_guard_bins] = 0.0                        # DC-removed zero Doppler
+        def scores(center, half, step):
+            w = int(np.ceil(float(np.max(step)) / (2 * dv)))
+            Lw = maximum_filter1d(L, size=2 * w + 1, axis=0, mode="nearest") if w > 0 else L
+            gx = center[0] + np.arange(-np.ceil(half[0] / step[0]), np.ceil(half[0] / step[0]) + 1) * step[0]
+            gy = center[1] + np.arange(-np.ceil(half[1] / step[1]), np.ceil(half[1] / step[1]) + 1) * step[1]
+            VX, VY = np.meshgrid(gx, gy, indexing="ij")
+            q = np.rint(-(dirs[:, 0, None] * VX.ravel()[None] + dirs[:, 1, None] * VY.ravel()[None]
+                          + dirs[:, 2, None] * center[2]) / dv).astype(int) - q_lo
+            sc = Lw[np.clip(q, 0, len(qs) - 1), np.arange(J)[:, None]].sum(0)
+            return np.stack([VX.ravel(), VY.ravel(), np.full(VX.size, center[2])], -1), sc
+
+        V, sc = scores(v0, half, half / st.search_steps)
+        picks: list[np.ndarray] = []
+        for b in np.argsort(-sc):                       # the best few, at least 4 Doppler bins apart
+            if all(np.abs(V[b, :2] - p[:2]).max() > 4 * dv for p in picks):
+                picks.append(V[b])
+            if len(picks) == st.search_candidates:
+                break
+        out: list[np.ndarray] = []
+        for p in picks:                                 # each refined on a local grid at Δv/2, duplicates dropped
+            Vf, sf = scores(p, 2 * half / st.search_steps, np.full(2, 0.5 * dv))
+            c = Vf[int(np.argmax(sf))]
+            if all(np.abs(c[:2] - o[:2]).max() > 2 * dv for o in out):
+                out.append(c)
+        return out
+
     def _irls(self, u: np.ndarray, d: np.ndarray, w0: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         st = self.settings
         rho = np.ones_like(d)
@@ -296,6 +379,20 @@ class SpectralRefiner:
         cache: dict = {}
         v, half = v0, None
         u = d = w = None
+        if st.search:  # candidates: the prior (its window) and the search maxima; keep the best supported
+            best = (-1.0, v0)
+            for c in [v0] + self.search(x, v0, cov0, cache):
+                u, d, snr = self.cells(x, c, cov0, st.min_half_window + 1, cache)
+                if len(d) < st.min_cells:
+                    continue
+                try:
+                    vc, _, _ = self._irls(u, d, snr ** st.weight_power, c)
+                except EstimationError:
+                    continue
+                support = float(np.sum((snr ** st.weight_power)[np.abs(d + u @ vc) < st.inlier_mps]))
+                if support > best[0]:
+                    best = (support, vc)
+            v, half = best[1], st.min_half_window
         Ainv = np.eye(3)
         try:
             for _ in range(st.passes):
@@ -308,6 +405,9 @@ class SpectralRefiner:
             return keep("ill_conditioned", 0 if d is None else len(d))
         r = d + u @ v
         n = len(d)
+        n_in = int(np.sum(np.abs(r) < st.inlier_mps))
+        if n_in < st.min_cells or n_in < st.min_inlier_fraction * n:
+            return keep("weak_support", n)
         s2 = float(np.sum(w * r * r) / max(n - 3, 1))
         cov = st.cov_scale * s2 * Ainv + st.sigma_floor_mps ** 2 * np.eye(3)
         cov = 0.5 * (cov + cov.T)
