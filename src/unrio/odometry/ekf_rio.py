@@ -30,7 +30,7 @@ rest; yaw and position start at 0. Or call :meth:`EkfRio.initialize` with a know
 from __future__ import annotations
 
 import math
-from collections import Counter
+from collections import Counter, deque
 from typing import Literal
 
 import numpy as np
@@ -43,7 +43,7 @@ from unrio.errors import ConfigError, EstimationError
 from unrio.geometry import skew, so3_exp
 from unrio.odometry.imu import ImuParams, static_init
 from unrio.odometry.imu import imu_params as _imu_preset
-from unrio.odometry.state import BackendCounters, State
+from unrio.odometry.state import BackendCounters, NisStats, State
 from unrio.types import ImuSamples
 from unrio.velocity.measurement import Rejection, VelocityMeasurement
 
@@ -87,14 +87,21 @@ class EkfRioConfig(BaseModel):
     max_imu_gap_s: float = 0.5  #: larger gaps between IMU samples are propagated but counted
 
 
+#: NIS values kept for inspection (the running statistics cover every update)
+NIS_HISTORY = 4096
+
+
 class EkfRio:
     """Error-state EKF radar-inertial odometry. One :meth:`step` per radar frame.
 
     ``step(imu, measurement, t_s)`` propagates through the IMU samples with ``t ≤ t_s`` received since the
     previous call, applies the radar update (if any) at ``t_s`` and returns the body :class:`State`.
     Counters: ``n_rejected`` (invalid measurements: non-finite, wrong shape, covariance not positive
-    definite), ``n_gated`` (χ² outliers), ``n_updates``; ``nis`` holds the NIS of every gate-tested
-    measurement, ``nis_accepted`` of the accepted ones; ``rejections`` counts reasons.
+    definite), ``n_gated`` (χ² outliers), ``n_updates``; ``nis`` holds the NIS of the last
+    :data:`NIS_HISTORY` gate-tested measurements, ``nis_accepted`` of the accepted ones (bounded: a long run
+    keeps flat memory); ``nis_stats`` (:class:`~unrio.odometry.state.NisStats`) the running statistics of every
+    accepted update's NIS with the update's ``S = H P Hᵀ + R_z``, reported in :attr:`counters`;
+    ``rejections`` counts reasons.
     """
 
     def __init__(self, config: EkfRioConfig | None = None, T_body_radar: np.ndarray | None = None,
@@ -131,8 +138,9 @@ class EkfRio:
         self._consecutive_gated = 0
         self.n_updates = 0
         self.n_imu = 0
-        self.nis: list[float] = []
-        self.nis_accepted: list[float] = []
+        self.nis: deque[float] = deque(maxlen=NIS_HISTORY)
+        self.nis_accepted: deque[float] = deque(maxlen=NIS_HISTORY)
+        self.nis_stats = NisStats()
         self.rejections: Counter[str] = Counter()
         q = np.ones(self.n, dtype=bool)
         if mode == "2d":
@@ -152,7 +160,7 @@ class EkfRio:
         """Snapshot of the step / update / rejection / gate counters."""
         return BackendCounters(n_steps=self.n_steps, n_measurements=self.n_updates, n_rejected=self.n_rejected,
                                n_gated=self.n_gated, n_init_frames=self.n_init_frames,
-                               rejections=dict(self.rejections))
+                               rejections=dict(self.rejections), **BackendCounters.nis_fields(self.nis_stats))
 
     # ---- initialisation ------------------------------------------------------------------------------
     def initialize(self, t_s: float, R_world_body: np.ndarray | None = None, v_world: np.ndarray | None = None,
@@ -369,6 +377,7 @@ class EkfRio:
         self.P = 0.5 * (self.P + self.P.T)
         self._inject(dx)
         self.nis_accepted.append(nis)
+        self.nis_stats.add(nis)
         self.n_updates += 1
         return True
 

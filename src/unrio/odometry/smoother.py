@@ -28,11 +28,19 @@ Failure handling (GTSAM fixed-lag pitfalls, ``shared/notes/rio-algorithms.md`` �
 * if ``update`` throws (``IndeterminantLinearSystemException``, ``out_of_range`` from marginalisation …) or
   returns a non-finite / runaway state, the window is rebuilt from the last good state propagated by the
   IMU to ``t_s`` with fresh priors, and counted (``n_recovered``).
+
+Innovation consistency (:class:`~unrio.odometry.state.NisStats` in :attr:`Odometry.counters`): for every
+velocity factor added, ``NIS = νᵀ R_z⁻¹ ν`` with ``ν`` the factor's unwhitened error at the IMU prediction
+(the values the factor is inserted with, before the update) and ``R_z`` the measurement covariance, i.e. the
+factor's squared whitened error at the time it is added (no Huber). The prediction's own covariance is not
+added to ``S`` (ISAM2 forms marginals only at a cost), so this NIS is slightly above a filter's
+``νᵀ (H P Hᵀ + R_z)⁻¹ ν`` for the same data; the runner's degraded thresholds are set on both.
 """
 
 from __future__ import annotations
 
 import logging
+from collections import Counter, deque
 from typing import Literal
 
 import gtsam
@@ -42,14 +50,18 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from unrio.constants import GRAVITY_MPS2
 from unrio.errors import EstimationError
-from unrio.odometry.factors import radar_velocity_factor, world_velocity_prior
+from unrio.odometry.factors import radar_velocity_factor, velocity_residual, world_velocity_prior
 from unrio.odometry.imu import ImuParams, preintegration_params, static_bias_sigmas, static_init
 from unrio.odometry.imu import imu_params as _imu_preset
-from unrio.odometry.state import BackendCounters, State
+from unrio.odometry.state import BackendCounters, NisStats, State
 from unrio.types import ImuSamples
 from unrio.velocity.measurement import Rejection, VelocityMeasurement
 
 log = logging.getLogger(__name__)
+
+
+#: rejections and recoveries kept for inspection (:attr:`Odometry.rejections`); the counters cover all
+REJECTIONS_KEPT = 256
 
 
 class PoseGraphConfig(BaseModel):
@@ -144,8 +156,11 @@ class Odometry:
         self.n_init_frames = 0
         self.n_measurements = 0
         self.n_imu_missing = 0
-        self.rejections: list[Rejection] = []
-        self.recoveries: list[tuple[float, str]] = []
+        #: the last REJECTIONS_KEPT rejections and recoveries (bounded; the counts cover all)
+        self.rejections: deque[Rejection] = deque(maxlen=REJECTIONS_KEPT)
+        self.recoveries: deque[tuple[float, str]] = deque(maxlen=REJECTIONS_KEPT)
+        self._rejection_counts: Counter[str] = Counter()
+        self.nis_stats = NisStats()
         # IMU buffer: samples not yet integrated (t > self._t_int); held = last integrated sample
         self._buf_t = np.zeros(0)
         self._buf_a = np.zeros((0, 3))
@@ -161,13 +176,10 @@ class Odometry:
     @property
     def counters(self) -> BackendCounters:
         """Snapshot of the step / measurement / rejection / recovery counters."""
-        reasons: dict[str, int] = {}
-        for r in self.rejections:
-            k = str(r.reason)[:60]
-            reasons[k] = reasons.get(k, 0) + 1
         return BackendCounters(n_steps=self.n_steps, n_measurements=self.n_measurements,
                                n_rejected=self.n_rejected, n_recovered=self.n_recovered,
-                               n_init_frames=self.n_init_frames, rejections=reasons)
+                               n_init_frames=self.n_init_frames, rejections=dict(self._rejection_counts),
+                               **BackendCounters.nis_fields(self.nis_stats))
 
     @property
     def initialized(self) -> bool:
@@ -248,6 +260,7 @@ class Odometry:
         self._add_state(graph, values, j, pred_nav)
         if meas is not None:
             graph.add(self._velocity_factor(j, meas, omega, pred_nav))
+            self.nis_stats.add(self._nis(values, j, meas, omega, pred_nav))
         if self._anchor_noise is not None:
             graph.add(gtsam.PriorFactorPose3(X(j), values.atPose3(X(j)), self._anchor_noise))
         stamps = {X(j): t_s, V(j): t_s, B(j): t_s}
@@ -369,6 +382,16 @@ class Odometry:
         return radar_velocity_factor(X(j), V(j), bias_key, v, cov, omega, self.T_body_radar, c.huber_k,
                                      gyro_bias_fixed=pred.bias.gyroscope(), checked=True)
 
+    def _nis(self, values: gtsam.Values, j: int, meas: VelocityMeasurement, omega: np.ndarray, pred: _Nav) -> float:
+        """``νᵀ R_z⁻¹ ν`` of the velocity factor at the values it is inserted with (module docstring)."""
+        R_wb = values.atPose3(X(j)).rotation().matrix()
+        e = velocity_residual(R_wb, np.asarray(values.atVector(V(j)), float), np.asarray(pred.bias.gyroscope()),
+                              np.asarray(omega, float), self.T_body_radar, np.asarray(meas.v_radar, float))
+        try:
+            return float(e @ np.linalg.solve(np.asarray(meas.cov, float), e))
+        except np.linalg.LinAlgError:
+            return float("nan")
+
     def _check_measurement(self, m: VelocityMeasurement | None, t_s: float) -> VelocityMeasurement | None:
         if m is None:
             return None
@@ -387,6 +410,7 @@ class Odometry:
     def _reject(self, t_s: float, reason: str, source: str = "") -> None:
         self.n_rejected += 1
         self.rejections.append(Rejection(t_s=t_s, reason=reason, source=source or "odometry"))
+        self._rejection_counts[str(reason)[:60]] += 1
         log.debug("t=%.3f: %s", t_s, reason)
 
     # ---- window management -------------------------------------------------------------------------

@@ -25,12 +25,46 @@ class State:
     cov: np.ndarray | None = None
 
 
+#: χ²(3) 99 % quantile: a consistent 3-D velocity innovation exceeds it on 1 % of the updates
+NIS_BOUND_99 = 11.345
+
+
+class NisStats:
+    """Running statistics of the normalised innovation squared ``NIS = νᵀ S⁻¹ ν`` (3 dof) of the accepted
+    velocity updates, in constant memory: ``n``, ``mean``, ``share_above`` (of :data:`NIS_BOUND_99`), ``max``.
+    A consistent estimator has mean 3 and 1 % above the bound; an overconfident front end (Σ too small) has
+    both far larger."""
+
+    __slots__ = ("n", "total", "n_above", "max")
+
+    def __init__(self) -> None:
+        self.n, self.total, self.n_above, self.max = 0, 0.0, 0, 0.0
+
+    def add(self, nis: float) -> None:
+        if not np.isfinite(nis):
+            return
+        self.n += 1
+        self.total += nis
+        self.n_above += nis > NIS_BOUND_99
+        self.max = max(self.max, nis)
+
+    @property
+    def mean(self) -> float | None:
+        return self.total / self.n if self.n else None
+
+    @property
+    def share_above(self) -> float | None:
+        return self.n_above / self.n if self.n else None
+
+
 @dataclass(frozen=True)
 class BackendCounters:
     """What every back end counts (a snapshot; :attr:`Backend.counters`): ``n_steps`` calls of ``step``,
     ``n_measurements`` velocity updates applied, ``n_rejected`` measurements refused (invalid, guard or gate),
     ``n_gated`` of those by a χ² gate, ``n_recovered`` recoveries from a numerical failure, ``n_init_frames``
-    steps spent initialising; ``rejections`` counts refusals by reason."""
+    steps spent initialising; ``rejections`` counts refusals by reason. Innovation consistency of the
+    accepted updates (:class:`NisStats`; None before the first): ``n_nis``, ``nis_mean``,
+    ``nis_share_above_99`` (share above the χ²₃ 99 % bound 11.34), ``nis_max``."""
 
     n_steps: int = 0
     n_measurements: int = 0
@@ -39,6 +73,16 @@ class BackendCounters:
     n_recovered: int = 0
     n_init_frames: int = 0
     rejections: dict[str, int] = field(default_factory=dict)
+    n_nis: int = 0
+    nis_mean: float | None = None
+    nis_share_above_99: float | None = None
+    nis_max: float | None = None
+
+    @staticmethod
+    def nis_fields(stats: NisStats) -> dict:
+        """The NIS fields of a snapshot from running statistics."""
+        return {"n_nis": stats.n, "nis_mean": stats.mean, "nis_share_above_99": stats.share_above,
+                "nis_max": stats.max if stats.n else None}
 
     def to_dict(self) -> dict:
         return asdict(self)

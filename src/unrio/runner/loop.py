@@ -11,10 +11,9 @@ writes it and :mod:`unrio.eval` scores it.
 from __future__ import annotations
 
 import logging
-import sys
+import tempfile
 import time
 import traceback
-from array import array
 from collections import Counter
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -40,60 +39,127 @@ from unrio.velocity.measurement import Frame, FrontEnd, Measurement, Rejection, 
 log = logging.getLogger(__name__)
 
 
-class Rows:
-    """A growable float64 table ``(n, width)`` (capacity doubles): per-frame results in 8 bytes a value, so a
-    long pass does not keep one Python object per frame and value."""
+#: rows a :class:`Rows` table keeps on the heap before it moves them to its temporary file
+ROWS_IN_MEMORY = 4096
 
-    def __init__(self, width: int):
-        self._a = np.full((256, width), np.nan)
-        self.n = 0
+
+class Rows:
+    """A float64 table ``(n, width)`` appended row by row in constant heap memory: up to ``chunk`` rows sit in
+    an in-memory buffer; a full buffer is appended to an unlinked temporary file (the OS page cache holds it,
+    reclaimable, not the process heap), so the per-frame tables of a pass of any length do not grow the
+    heap. :attr:`array` is the whole table (the buffer itself while nothing was spilled, else a read-only
+    memory map of the file: the end-of-pass evaluation reads the rows from disk); :attr:`last` the newest row."""
+
+    def __init__(self, width: int, chunk: int | None = None):
+        self.width = int(width)
+        self._chunk = max(int(ROWS_IN_MEMORY if chunk is None else chunk), 1)
+        self._buf = np.full((min(256, self._chunk), self.width), np.nan)
+        self._k = 0  # rows in the buffer
+        self.n = 0  # rows in all
+        self._file = None  # tempfile.TemporaryFile once spilled
+        self._last = np.full(self.width, np.nan)
 
     def append(self, row) -> None:
-        if self.n == len(self._a):
-            self._a = np.concatenate([self._a, np.full_like(self._a, np.nan)])
-        self._a[self.n] = row
+        if self._k == len(self._buf):
+            if len(self._buf) < self._chunk:
+                grown = np.full((min(2 * len(self._buf), self._chunk), self.width), np.nan)
+                grown[: self._k] = self._buf[: self._k]
+                self._buf = grown
+            else:
+                self._spill()
+        self._buf[self._k] = row
+        self._last[:] = self._buf[self._k]
+        self._k += 1
         self.n += 1
+
+    def _spill(self) -> None:
+        if self._k == 0:
+            return
+        if self._file is None:
+            self._file = tempfile.TemporaryFile(prefix="unrio-rows-")
+        self._file.seek(0, 2)
+        self._file.write(self._buf[: self._k].tobytes())
+        self._file.flush()
+        self._k = 0
 
     def __len__(self) -> int:
         return self.n
 
     @property
+    def spilled(self) -> bool:
+        """True once rows went to the temporary file."""
+        return self._file is not None
+
+    @property
+    def last(self) -> np.ndarray:
+        """The newest row (a copy, NaN while empty)."""
+        return self._last.copy()
+
+    @property
     def array(self) -> np.ndarray:
-        return self._a[: self.n]
+        if self._file is None:
+            return self._buf[: self._k]
+        self._spill()
+        return np.memmap(self._file, dtype=np.float64, mode="r", shape=(self.n, self.width))
+
+    @property
+    def column(self) -> np.ndarray:
+        """A one-column table as ``(n,)``."""
+        return self.array[:, 0]
 
 
 class MeasurementRows:
-    """What a method was fed, frame by frame, stored compactly (:class:`MeasurementLog` at the end)."""
+    """What a method was fed, frame by frame, in a :class:`Rows` table (``valid, v (3), cov (9), reason code``)
+    with a table of the distinct reasons (:class:`MeasurementLog` at the end). Past ``MAX_REASONS`` distinct
+    reasons, new ones are stored by their key (``input:noise_floor_high``, ``error``…): bounded memory."""
 
-    def __init__(self):
-        self.rows = Rows(13)  # valid, v (3), cov (9)
-        self.reasons: list[str] = []  # interned: a handful of distinct strings
+    MAX_REASONS = 512
+
+    def __init__(self, chunk: int | None = None):
+        self.rows = Rows(14, chunk)
+        self._codes: dict[str, int] = {"": 0, "none": 1}
+        self._reasons: list[str] = ["", "none"]
+
+    def _code(self, reason: str) -> int:
+        code = self._codes.get(reason)
+        if code is None:
+            if len(self._reasons) >= self.MAX_REASONS:  # full: store the key (a handful of them) instead
+                reason = _reason_key(reason)
+                code = self._codes.get(reason)
+                if code is not None:
+                    return code
+            code = self._codes[reason] = len(self._reasons)
+            self._reasons.append(reason)
+        return code
 
     def append(self, m: Measurement | None) -> None:
         if isinstance(m, VelocityMeasurement):
-            self.rows.append(np.concatenate([[1.0], np.ravel(m.v_radar), np.ravel(m.cov)]))
-            self.reasons.append("")
+            self.rows.append(np.concatenate([[1.0], np.ravel(m.v_radar), np.ravel(m.cov), [0.0]]))
         else:
-            self.rows.append(np.zeros(13))
-            self.reasons.append(sys.intern(m.reason[:120]) if isinstance(m, Rejection) else "none")
+            row = np.zeros(14)
+            row[13] = self._code(m.reason[:120]) if isinstance(m, Rejection) else 1
+            self.rows.append(row)
 
     def __len__(self) -> int:
-        return len(self.reasons)
+        return len(self.rows)
 
     def rejection_reasons(self) -> list[str]:
-        ok = self.rows.array[:, 0] > 0
-        return [r for r, o in zip(self.reasons, ok, strict=True) if not o and r != "none"]
+        a = self.rows.array
+        codes = a[a[:, 0] <= 0, 13].astype(int)
+        return [self._reasons[c] for c in codes if c != 1]
 
     def log(self, t_s: np.ndarray) -> MeasurementLog:
         n, k = len(t_s), min(len(self), len(t_s))
-        a = self.rows.array[:k]
+        a = np.asarray(self.rows.array[:k])
         ok = np.zeros(n, bool)
         ok[:k] = a[:, 0] > 0
         v, c = np.full((n, 3), np.nan), np.full((n, 3, 3), np.nan)
         v[:k][ok[:k]] = a[ok[:k], 1:4]
         c[:k][ok[:k]] = a[ok[:k], 4:13].reshape(-1, 3, 3)
-        reason = np.array(list(self.reasons[:k]) + [""] * (n - k), dtype=object).astype(str)
-        return MeasurementLog(np.asarray(t_s, float), v, c, ok, reason)
+        table = np.array(self._reasons, dtype=object)
+        reason = np.array([""] * n, dtype=object)
+        reason[:k] = table[a[:, 13].astype(int)]
+        return MeasurementLog(np.asarray(t_s, float), v, c, ok, reason.astype(str))
 
 
 @runtime_checkable
@@ -163,7 +229,8 @@ class MethodRun:
         out = {"status": self.status, "error": self.error, "trace": trace_name, "method": self.method.name,
                "n_frames": int(len(ms.t_s)), "n_states": 0 if self.trajectory is None else len(self.trajectory.t_s),
                "n_measurements": int(ms.valid.sum()),
-               "rejections": dict(Counter(str(r) for r, o in zip(ms.reason, ms.valid, strict=True) if not o))}
+               "rejections": dict(Counter(_summary_key(str(r)) for r, o in zip(ms.reason, ms.valid, strict=True)
+                                          if not o))}
         if self.failed_at_s is not None:
             out["failed_at_s"] = self.failed_at_s
         out["warnings"] = list(self.warnings)
@@ -205,7 +272,7 @@ class _MethodState:
     #: kept states, one row each: t_s, p_world_body (3), R_world_body (9, row-major), v_world (3)
     states: Rows = field(default_factory=lambda: Rows(16))
     meas: MeasurementRows = field(default_factory=MeasurementRows)
-    backend_s: array = field(default_factory=lambda: array("d"))
+    backend_s: Rows = field(default_factory=lambda: Rows(1))
 
     def fail(self, why: str, t_s: float | None = None, tb: str | None = None) -> None:
         self.failed, self.failed_at, self.traceback = why, t_s, tb
@@ -218,7 +285,7 @@ class _FrontEndState:
     fe: FrontEnd
     last: Measurement | None = None
     first_error: str = ""
-    cost_s: array = field(default_factory=lambda: array("d"))
+    cost_s: Rows = field(default_factory=lambda: Rows(1))
     errors: Counter[str] = field(default_factory=Counter)
 
 
@@ -247,8 +314,8 @@ def _backend_for(m: Method, trace: Trace, cfg: RunConfig) -> tuple[Backend, dict
                 "imu": params.model_dump(mode="json")}
 
 
-def _stats_ms(xs: list[float]) -> dict:
-    if not xs:
+def _stats_ms(xs) -> dict:
+    if not len(xs):
         return {"n": 0, "mean_ms": None, "median_ms": None, "p99_ms": None, "total_s": 0.0}
     a = np.asarray(xs) * 1e3
     return {"n": int(a.size), "mean_ms": float(a.mean()), "median_ms": float(np.median(a)),
@@ -359,9 +426,9 @@ def run_trace(trace: Trace | str | Path, config: RunConfig, *, progress: bool = 
         if st.frontend is not None:
             distinct.setdefault(id(st.frontend), _FrontEndState(st.frontend))
 
-    t_rows = array("d")
+    t_rows = Rows(1)
     gt_rows = Rows(15)  # v_radar (3), p_world_radar (3), R_world_radar (9); NaN where unknown
-    io_s = array("d")
+    io_s = Rows(1)
     interrupted = False
     n_total = 0
     wall0 = time.perf_counter()
@@ -428,13 +495,13 @@ def run_trace(trace: Trace | str | Path, config: RunConfig, *, progress: bool = 
                     st.fail(f"front end {fs.fe.name} raised on {n_err} of {len(fs.cost_s)} frames; first: "
                             f"{fs.first_error[6:]}")
 
-    t_arr = np.asarray(t_rows, float)
-    v_gt = gt_rows.array[:, :3].copy()
-    gt_traj = _gt_trajectory(t_arr, gt_rows.array)
+    t_arr = np.array(t_rows.column, dtype=float)
+    v_gt = np.array(gt_rows.array[:, :3])
+    gt_traj = _gt_trajectory(t_arr, np.asarray(gt_rows.array))
     runs = {}
     for st in ms.values():
         fs = distinct.get(id(st.frontend)) if st.frontend is not None else None
-        runs[st.method.name] = _finish(st, fs, ms, trace, t_arr, io_s, wall_s, n_total, cfg, findings)
+        runs[st.method.name] = _finish(st, fs, ms, trace, t_arr, io_s.column, wall_s, n_total, cfg, findings)
     return TraceRun(trace, name, cfg, t_arr, v_gt, gt_traj, runs, wall_s,
                     datetime.now(UTC).strftime("%Y%m%d-%H%M%S"), findings, interrupted, n_total)
 
@@ -454,7 +521,7 @@ def _step(st: _MethodState, m: Measurement, b, k: int, cfg: RunConfig, sink: Run
     st.backend_s.append(time.perf_counter() - t0)
     if state is None or not np.isfinite(state.t_s):
         return  # not initialised yet
-    if len(st.states) and state.t_s <= st.states.array[-1, 0]:
+    if len(st.states) and state.t_s <= st.states.last[0]:
         return  # the back end refused this step and returned its last state
     p = np.asarray(state.p_world_body, float)
     v = np.asarray(state.v_world, float)
@@ -470,7 +537,7 @@ def _step(st: _MethodState, m: Measurement, b, k: int, cfg: RunConfig, sink: Run
                 f"t={b.t_s:.3f} s", b.t_s)
         return
     if len(st.states):
-        prev = st.states.array[-1]
+        prev = st.states.last
         acc = float(np.linalg.norm(v - prev[13:16]) / max(state.t_s - prev[0], 1e-3))
         if acc > cfg.runner.max_accel_mps2:
             st.fail(f"diverged: acceleration {acc:.3g} m/s² > runner.max_accel_mps2 = {cfg.runner.max_accel_mps2:g}"
@@ -504,6 +571,12 @@ def _no_states_reason(st: _MethodState, n_total: int, t_s: np.ndarray, findings:
     return f"the back end produced fewer than 2 states in {n_total} frames{hint}"
 
 
+def _summary_key(reason: str) -> str:
+    """The ``rejections`` key of ``metrics.json``: input-gate reasons without their per-frame detail
+    (``input:noise_floor_high: frame 12: …`` → ``input:noise_floor_high``), other reasons whole."""
+    return _reason_key(reason) if reason.startswith("input:") else reason
+
+
 def _reason_key(reason: str) -> str:
     """``input:clipped`` stays whole; ``error:ValueError: …`` and other reasons keep their first word."""
     parts = reason.split(":")
@@ -512,7 +585,8 @@ def _reason_key(reason: str) -> str:
 
 def _quality(st: _MethodState, n_total: int, t_s: np.ndarray, cfg: RunConfig) -> list[str]:
     """Reasons a finished method is ``degraded``: radar measurements mostly rejected, frequent back-end
-    recoveries, most measurements refused by the back end's gate."""
+    recoveries, most measurements refused by the back end's gate, velocity innovations inconsistent with
+    their covariance (NIS mean or share above the χ²₃ 99 % bound beyond ``runner.max_nis_*``)."""
     out: list[str] = []
     r = cfg.runner
     n = len(st.meas)
@@ -534,15 +608,22 @@ def _quality(st: _MethodState, n_total: int, t_s: np.ndarray, cfg: RunConfig) ->
         if fed >= 10 and c.n_rejected > r.max_gated_fraction * fed:
             out.append(f"the back end refused {c.n_rejected} of {fed} measurements (innovation gate / guards: "
                        f"{dict(c.rejections)})")
+        if c.n_nis >= r.min_nis_updates and c.nis_mean is not None and c.nis_share_above_99 is not None:
+            if c.nis_mean > r.max_nis_mean or c.nis_share_above_99 > r.max_nis_share_above:
+                out.append(f"velocity innovations inconsistent with their covariance: mean NIS {c.nis_mean:.3g} "
+                           f"(runner.max_nis_mean = {r.max_nis_mean:g}; consistent: 3), "
+                           f"{100 * c.nis_share_above_99:.0f} % above the χ²₃ 99 % bound (runner.max_nis_share_above"
+                           f" = {r.max_nis_share_above:g}) over {c.n_nis} updates: the front end's covariance is "
+                           f"too small or its velocities are biased")
     return out
 
 
 def _finish(st: _MethodState, fs: _FrontEndState | None, ms: dict[str, _MethodState], trace: Trace,
-            t_s: np.ndarray, io_s: list[float], wall_s: float, n_total: int, cfg: RunConfig,
+            t_s: np.ndarray, io_s: np.ndarray, wall_s: float, n_total: int, cfg: RunConfig,
             findings: list[Finding]) -> MethodRun:
     traj = traj_body = None
     if len(st.states):
-        a = st.states.array
+        a = np.asarray(st.states.array)  # a plain view (of the temporary file's map after a long pass)
         q = Rotation.from_matrix(a[:, 4:13].reshape(-1, 3, 3)).as_quat()
         traj_body = EstimatedTrajectory(a[:, 0].copy(), a[:, 1:4].copy(), np.roll(q, 1, axis=1).reshape(-1, 4))
         traj = traj_body.transformed(np.asarray(trace.T_body_radar, float))
@@ -555,13 +636,15 @@ def _finish(st: _MethodState, fs: _FrontEndState | None, ms: dict[str, _MethodSt
         status, error = "failed", _no_states_reason(st, len(t_s), t_s, findings)
     elif status == "ok" and (q := _quality(st, n_total, t_s, cfg)):
         status, error = "degraded", "; ".join(q)
-    fe_t = fs.cost_s if fs is not None else []
+    fe_t = fs.cost_s.column if fs is not None else np.zeros(0)
+    be_t = st.backend_s.column
+    n_both = min(len(fe_t), len(be_t))
     shared = [o.method.name for o in ms.values() if o is not st and o.frontend is not None and o.frontend is st.frontend]
     timings = {
         "frontend": {"name": st.frontend.name if st.frontend is not None else st.method.frontend, **_stats_ms(fe_t)},
-        "backend": {"name": st.method.backend, **_stats_ms(st.backend_s)},
+        "backend": {"name": st.method.backend, **_stats_ms(be_t)},
         "io": _stats_ms(io_s),
-        "total_per_frame": _stats_ms([a + b for a, b in zip(fe_t, st.backend_s, strict=False)]),
+        "total_per_frame": _stats_ms(np.asarray(fe_t[:n_both]) + np.asarray(be_t[:n_both])),
         "frame_period_ms": None if trace.radar is None else 1e3 * trace.radar.frame_period_s,
         "pass_wall_s": wall_s, "n_frames": len(t_s), "frontend_shared_with": shared,
         "frontend_errors": dict(fs.errors) if fs is not None else {},
