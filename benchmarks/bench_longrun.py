@@ -2,8 +2,11 @@
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_longrun.py --minutes 20 --trace-dir /tmp/unrio-longrun \
         [--method pc --method unrio-velocity] [--weights random]
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_longrun.py --trace data/longrun/indoor-forward/test/indoor-forward-test-000
 
-The trace is simulated once into ``--trace-dir`` (reused when complete). One method per pass (so each
+The trace is simulated once into ``--trace-dir`` (reused when complete), or ``--trace`` names one already
+written (e.g. by ``nice -n 10 unrio simulate indoor-forward --traces 1 --duration 1200 --split test --out
+data/longrun``). One method per pass (so each
 method's own growth is seen), through the runner with its results streamed to run directories in a temporary
 folder, as ``unrio run`` does. Memory is the anonymous RSS (``RssAnon`` in ``/proc/self/status``: the heap, excluding the
 memory-mapped trace and shared libraries), sampled every frame through the runner's :class:`RunSink`;
@@ -67,12 +70,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--minutes", type=float, default=20.0)
     ap.add_argument("--trace-dir", type=Path, default=Path("/tmp/unrio-longrun"))
+    ap.add_argument("--trace", type=Path, default=None, help="an existing trace (overrides --minutes/--trace-dir)")
     ap.add_argument("--suite", default="indoor-forward")
     ap.add_argument("--method", action="append", default=None)
     ap.add_argument("--weights", default=None, help="network weights (default: shipped; 'random' for plumbing)")
     ap.add_argument("--max-frames", type=int, default=None, help="stop each pass after N frames")
     a = ap.parse_args()
-    path = trace_for(a.minutes, a.trace_dir, a.suite)
+    path = a.trace if a.trace is not None else trace_for(a.minutes, a.trace_dir, a.suite)
     rows = []
     for name in a.method or ["pc", "unrio-velocity"]:
         tr = open_trace(path)
@@ -98,7 +102,8 @@ def main() -> None:
         rows.append((name, status, len(t), rss[min(fpm, len(rss)) - 1] / 1024, rss[-1] / 1024,
                      slope * 1024, np.median(first), np.percentile(first, 90), np.median(last),
                      np.percentile(last, 90), np.median(last) / np.median(first)))
-    print(f"\ntrace: {path} ({a.minutes:g} min, {tr.n_frames} frames)\n")
+    minutes = tr.n_frames * tr.radar.frame_period_s / 60.0
+    print(f"\ntrace: {path} ({minutes:.1f} min, {tr.n_frames} frames)\n")
     print("| method | status | frames | RssAnon end of min 1 (MiB) | RssAnon end (MiB) | growth after min 1 "
           "(B/frame) | median ms first min | p90 first | median ms last min | p90 last | last / first |")
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")

@@ -64,3 +64,15 @@ def test_ekf_nis_history_is_bounded():
         ekf.update(VelocityMeasurement(0.0, np.zeros(3), np.eye(3) * 0.01, "t"))
     assert len(ekf.nis) == NIS_HISTORY and ekf.nis_stats.n == NIS_HISTORY + 100
     assert ekf.counters.n_nis == NIS_HISTORY + 100 and ekf.counters.nis_mean == pytest.approx(ekf.nis_stats.mean)
+
+
+def test_the_pass_trims_the_c_heap_every_n_frames(tiny_path, monkeypatch):
+    calls = []
+    monkeypatch.setattr(loop, "trim_heap", lambda: calls.append(1) or True)
+    cfg = RunConfig.model_validate({"methods": ["gt-velocity"], "mode": "2d", "runner": {"trim_heap_every": 10}})
+    run = loop.run_trace(open_trace(tiny_path), cfg, progress=False)
+    assert len(calls) == len(run.t_s) // 10 > 0
+    off = RunConfig.model_validate({"methods": ["gt-velocity"], "runner": {"trim_heap_every": None, "max_frames": 30}})
+    calls.clear()
+    loop.run_trace(open_trace(tiny_path), off, progress=False)
+    assert calls == []

@@ -106,6 +106,9 @@ class RunnerSettings(_Strict):
                                        "the χ²₃ 99 % bound 11.34 (consistent: 0.01) beyond which a method is "
                                        "'degraded' (0.95: Σ about 5× too small; healthy runs measured ≤ 0.87)")
     min_nis_updates: int = Field(20, ge=1, description="accepted updates needed before the NIS criteria apply")
+    trim_heap_every: int | None = Field(100, ge=1, description="return the C heap's free pages to the OS "
+                                        "(glibc malloc_trim) every N frames: keeps the resident memory of a long "
+                                        "network pass flat (~2 ms a call); None: never")
 
 
 class MethodOverride(_Strict):

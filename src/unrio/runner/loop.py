@@ -10,6 +10,8 @@ writes it and :mod:`unrio.eval` scores it.
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import logging
 import tempfile
 import time
@@ -41,6 +43,33 @@ log = logging.getLogger(__name__)
 
 #: rows a :class:`Rows` table keeps on the heap before it moves them to its temporary file
 ROWS_IN_MEMORY = 4096
+
+
+def _load_malloc_trim():
+    """glibc's ``malloc_trim`` (None where the C library has none: musl, macOS, Windows)."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        fn = libc.malloc_trim
+    except (OSError, AttributeError):
+        return None
+    fn.argtypes, fn.restype = [ctypes.c_size_t], ctypes.c_int
+    return fn
+
+
+_MALLOC_TRIM = _load_malloc_trim()
+
+
+def trim_heap() -> bool:
+    """Return the C heap's free pages to the OS (``malloc_trim(0)``); False where unavailable.
+
+    A network pass frees and re-allocates tensors of a few MB every frame; glibc keeps the freed chunks
+    (its mmap threshold adapts upwards, so later large blocks come from the fragmented main heap), and the
+    resident set grows by ~8.6 KB a frame on ``unrio-velocity`` although nothing is live. Trimming every
+    ``runner.trim_heap_every`` frames (~2 ms a call) keeps it flat (RESULTS_reliability.md)."""
+    if _MALLOC_TRIM is None:
+        return False
+    _MALLOC_TRIM(0)
+    return True
 
 
 class Rows:
@@ -470,6 +499,8 @@ def run_trace(trace: Trace | str | Path, config: RunConfig, *, progress: bool = 
                 for st in alive:
                     _step(st, distinct[id(st.frontend)].last, b, k, cfg, sink, trace)
                 bar.update(1)
+                if cfg.runner.trim_heap_every and k % cfg.runner.trim_heap_every == cfg.runner.trim_heap_every - 1:
+                    trim_heap()
                 if k % 20 == 0:
                     bad = [n for n, s in ms.items() if s.failed]
                     bar.set_postfix_str(f"{len(ms) - len(bad)}/{len(ms)} methods ok"
