@@ -86,6 +86,7 @@ def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int
         cov = np.full((len(frames), 3, 3), np.nan)
         t_net = t_ref = 0.0
         kept = 0
+        reasons = [""] * len(frames)
         for j, (f, _) in enumerate(frames):
             t0 = time.perf_counter()
             out = est.infer(tr.iq(f)[None])
@@ -95,10 +96,12 @@ def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int
             t_net += t1 - t0
             if isinstance(m, VelocityMeasurement):
                 v[j], cov[j] = m.v_radar, m.cov
-                kept += m.info.get("refine") != "refined"
+                reasons[j] = str(m.info.get("refine"))
+                kept += reasons[j] not in ("refined", "at_rest")
         res["methods"][name] = {"v": v.tolist(), "cov": cov.tolist(), "seconds": t_net + t_ref,
                                 "ms_network": 1e3 * t_net / len(frames), "ms_refine": 1e3 * t_ref / len(frames),
-                                "kept_prior": kept, "refine_counts": est.refine_counts(), "constant_sigma": None,
+                                "kept_prior": kept, "refine_counts": est.refine_counts(), "reasons": reasons,
+                                "constant_sigma": None,
                                 "weights": str(est.weights)}
         if raw_dir is not None:
             (raw_dir / f"{path.name}__{name.replace(':', '_')}__s{stride}.json").write_text(
@@ -170,7 +173,13 @@ def summarise(results: list[dict]) -> dict:
                 ms = [(r["methods"][name]["ms_network"], r["methods"][name]["ms_refine"]) for r in have]
                 m["ms_network"], m["ms_refine"] = (float(np.mean(x)) for x in zip(*ms, strict=True))
                 m["kept_prior"] = int(sum(r["methods"][name]["kept_prior"] for r in have))
-                m["scale_fit"] = float(np.mean((e[:, :2] / sig[:, :2]) ** 2))  # E[e²/σ²] over x, y
+                # covariance scale fit over the refined frames (x, y): median(e²/σ²) / median(χ²₁) — robust,
+                # so the core is calibrated; gross failures stay uncovered and show in the ≤2σ column
+                why = np.concatenate([np.asarray(r["methods"][name]["reasons"]) for r in have])[ok]
+                z2 = (e[why == "refined", :2] / sig[why == "refined", :2]) ** 2
+                m["scale_fit"] = float(np.median(z2) / 0.4549) if z2.size else float("nan")
+                m["refined_share"] = float(np.mean(why == "refined"))
+                m["at_rest_share"] = float(np.mean(why == "at_rest"))
             g["methods"][name] = m
         table[group] = g
     return table
@@ -394,8 +403,9 @@ def main() -> None:
         for name, m in g["methods"].items():
             if "ms_refine" in m:
                 print(f"{group} {name}: refine {m['ms_refine']:.1f} ms/frame, network pass {m['ms_network']:.1f} "
-                      f"ms/frame (ratio {m['ms_refine'] / m['ms_network']:.2f}), kept prior {m['kept_prior']}, "
-                      f"scale fit E[e²/σ²]_xy {m['scale_fit']:.2f}")
+                      f"ms/frame (ratio {m['ms_refine'] / m['ms_network']:.2f}), refined {m['refined_share']:.0%}, "
+                      f"at rest {m['at_rest_share']:.0%}, kept prior {m['kept_prior']}, scale fit "
+                      f"median(e²/σ²)/0.455 (x, y, refined frames) {m['scale_fit']:.2f}")
 
 
 if __name__ == "__main__":

@@ -225,7 +225,8 @@ class NetworkVelocityEstimator:
         """The network pass, no read-out. Returns numpy arrays in SI units: velocity branches
         ``velocity_mps (B, 3)`` (and ``velocity_logvar (B, 3)`` ln m²/s²); Doppler branches ``depth_m``,
         ``doppler_mps``, ``depth_logvar`` and, if the model has it, ``doppler_logvar`` ``(B, O_E, O_A)``; every
-        branch also ``cube (B, D, E, A, R)`` complex64, the spectrum the refined read-outs work on."""
+        branch also ``cube (B, D, E, A, R)`` complex64, the spectrum the refined read-outs work on, and ``dc
+        (B, tx, rx, R)`` complex64, the range FFT of the chirp sum (what DC removal took out: the at-rest test)."""
         g = self.geometry
         with torch.no_grad():
             cube = self.frontend(iq_batch)
@@ -233,7 +234,12 @@ class NetworkVelocityEstimator:
         with torch.no_grad(), torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.dtype == "bf16"):
             o = self.model({"spectrum": x}, heads=self.spec.heads)
         o = {k: v.float().cpu() for k, v in o.items()}
-        res: dict[str, np.ndarray] = {"cube": cube.cpu().numpy()}  # the spectrum, for the refined read-outs
+        # the spectrum and the zero-Doppler content DC removal took out (range FFT of the chirp sum), for the
+        # refined read-outs
+        iq_np = iq_batch.cpu().numpy() if isinstance(iq_batch, torch.Tensor) else np.asarray(iq_batch)
+        iq_np = iq_np if iq_np.ndim == 5 else iq_np[None]
+        dc = np.fft.fft(iq_np.sum(axis=1), axis=-1)[..., : self.frontend.n_range].astype(np.complex64)
+        res: dict[str, np.ndarray] = {"cube": cube.cpu().numpy(), "dc": dc}
         if self.spec.weighting is None:
             res["velocity_mps"] = (o["velocity"] * g.v_max_mps).double().numpy()
             if "velocity_logvar" in o and self.branch != "grt":
@@ -275,7 +281,7 @@ class NetworkVelocityEstimator:
             prior = "default" if kind == "refined" else "unc"
             v0, c0 = self.readout(out, prior)
             ref = self.refiner(prior)
-            res = [ref.refine(out["cube"][b], v0[b], c0[b]) for b in range(v0.shape[0])]
+            res = [ref.refine(out["cube"][b], v0[b], c0[b], out["dc"][b]) for b in range(v0.shape[0])]
             return np.stack([r.v for r in res]), np.stack([r.cov for r in res])
         dop, dirs, vis = out["doppler_mps"], self.dirs.double().numpy(), self.visible.numpy()
         if kind == "uniform":
@@ -309,7 +315,7 @@ class NetworkVelocityEstimator:
         except EstimationError as exc:
             return Rejection(float(t_s), f"{'uniform_wls' if kind == 'uniform' else 'wls'}: {exc}", source)
         if base != kind:  # refined read-out: the prior above, refined against the spectrum (or kept, counted)
-            r = self.refiner(base).refine(row["cube"][0], v[0], cov[0])
+            r = self.refiner(base).refine(row["cube"][0], v[0], cov[0], row["dc"][0])
             v, cov = r.v[None], r.cov[None]
             source = f"{source}:refined"
             info.update(refine=r.reason, refine_cells=r.n_cells)

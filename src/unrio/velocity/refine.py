@@ -22,7 +22,8 @@ positive = range increasing, Doppler bin ``k`` (fftshifted) ↔ ``(k − N/2)·�
    for the best ``search_candidates`` maxima of ``Σ_j log(1 + SNR_j)`` of the range-summed power
    (``aᴴ C_k a``, ``C_k = Σ_r x xᴴ``) on the predicted static-world Doppler curve (a matched filter over
    velocity); the prior and each candidate get one pass of 3–4 below (window ±(h_min + 1)), and the one whose cells within
-   ``inlier_mps`` carry the most weight starts the passes — this keeps them out of local minima when the
+   ``inlier_mps`` carry the most weight starts the passes — the search runs only when the prior's own cells are
+   not clearly consistent (``accept_fraction``); this keeps the passes out of local minima when the
    prior is off by more than a few bins, and off constant-Doppler ridges the range-summed score alone likes;
    per (azimuth bin, range bin) cell, the predicted Doppler ``q0 = −u·v0 / Δv`` (unwrapped: the prior picks
    the ambiguity interval), a window ``±clip(⌈k_σ·σ_d/Δv⌉, h_min, h_max)`` bins (``σ_d² = max_u uᵀΣ0u``),
@@ -37,8 +38,12 @@ positive = range increasing, Doppler bin ``k`` (fftshifted) ↔ ``(k − N/2)·�
    to mean 1); ``cov_scale`` is fitted on validation scenes (see :data:`unrio.velocity.network.REFINE_COV_SCALE`);
 6. with ``fuse_prior`` the result is the product of the refined and the prior Gaussians (the spectrum
    barely sees ``v_z`` of a planar scene; there the prior stays);
-7. gate: fewer than ``min_cells`` cells (or inliers within ``inlier_mps``, or an inlier share below
-   ``min_inlier_fraction``: ``weak_support``), an ill-conditioned system (``max_condition``), a non-finite result or
+7. at rest (with ``dc``, the zero-Doppler content DC removal took out): when its energy exceeds
+   ``rest_ratio`` × the energy of all other Doppler bins, the answer is ``v = 0`` with σ ``rest_sigma_mps``
+   (reason ``at_rest``; a large moving object in front of a radar at rest defeats this test);
+8. gate: fewer than ``min_cells`` cells (or inliers within ``inlier_mps``, or an inlier share below
+   ``min_inlier_fraction``, or inliers spanning less than ``min_azimuth_spread`` in u_y — a moving object,
+   not the static world: ``weak_support``), an ill-conditioned system (``max_condition``), a non-finite result or
    a refined ``v`` whose Mahalanobis distance to ``v0`` under ``Σ0 + Σ`` exceeds ``gate_chi2`` → the prior is
    kept and the reason counted (:attr:`SpectralRefiner.counts`).
 
@@ -85,15 +90,20 @@ class RefineSettings:
     search_steps: int = 20                    #: grid points per half-range (then a local search at Δv/2)
     search_candidates: int = 5                #: search maxima tried besides the prior; the one whose cells …
     inlier_mps: float = 0.03                  #: … within this residual carry the most weight wins
+    accept_fraction: float = 0.85             #: the prior's cells this consistent (and ≥ 4·min_cells): no search
     min_inlier_fraction: float = 0.3          #: final cells within inlier_mps: fewer (or < min_cells) → prior
+    min_azimuth_spread: float = 0.15          #: weighted std of the inliers' u_y below (one moving object) → prior
     passes: int = 3                           #: windows: the prior's, then ±h_min around the last solution
-    irls_iterations: int = 6
+    irls_iterations: int = 5                  #: per pass (candidates get 2)
     min_residual_scale_mps: float = 0.005     #: floor of the robust residual scale
     min_cells: int = 12
     max_condition: float = 1e5
     gate_chi2: float = 25.0                   #: Mahalanobis² of v − v0 under Σ0 + Σ above → keep the prior
     cov_scale: float = 1.0                    #: covariance calibration (fitted per read-out on val scenes)
     sigma_floor_mps: float = 0.003            #: added to each axis' σ (quadrature)
+    rest_ratio: float = 20.0                  #: zero-Doppler / other-bins energy above → at rest (val: ≥ 400 at rest,
+                                              #: ≤ 2.1 moving in static scenes; a large mover keeps it ~1)
+    rest_sigma_mps: float = 0.04              #: σ per axis of the at-rest answer v = 0 (≈ one Doppler bin)
     fuse_prior: bool = True                   #: return the product of the refined and the prior Gaussians
 
     def __post_init__(self) -> None:
@@ -114,6 +124,8 @@ class RefineResult:
     reason: str
     n_cells: int = 0
     mahalanobis2: float = float("nan")
+    inlier_fraction: float = float("nan")
+    azimuth_spread: float = float("nan")  #: weighted std of the inliers' u_y (a static world spans azimuth)
 
 
 class SpectralRefiner:
@@ -137,10 +149,14 @@ class SpectralRefiner:
         for s, tx in enumerate(radar.tx_order):
             slot_of_tx[tx] = s
         winner: dict[tuple[int, int], int] = {}
+        rx_of: dict[tuple[int, int], int] = {}
         for t in range(radar.n_tx):
             for r in range(radar.n_rx):
                 winner[(int(row[t, r]), int(col[t, r]))] = t
+                rx_of[(int(row[t, r]), int(col[t, r]))] = r
         cells = sorted(winner)
+        self.cell_tx = np.array([winner[c] for c in cells])
+        self.cell_rx = np.array([rx_of[c] for c in cells])
         self.cell_rows = np.array([c[0] for c in cells])
         self.cell_cols = np.array([c[1] for c in cells])
         self.cell_slot = slot_of_tx[[winner[c] for c in cells]]
@@ -171,7 +187,14 @@ class SpectralRefiner:
                 self.mono, self.row_step = (lo, hi), r_hi - r_lo
         self.r0 = min(st.min_range_bin, R - 1)
         k = np.arange(D) - D // 2                                                 # TDM factors (D, G), spectrum.tdm_phase
-        self.tdm = np.exp(-2j * np.pi * k[:, None] * self.cell_slot[None, :] / (D * radar.n_tx))
+        tdm = np.exp(-2j * np.pi * k[:, None] * self.cell_slot[None, :] / (D * radar.n_tx))
+        self.hann_m = (tdm * np.conj(np.roll(tdm, 1, axis=0)))[:, :, None].astype(np.complex64)
+        self.hann_p = (tdm * np.conj(np.roll(tdm, -1, axis=0)))[:, :, None].astype(np.complex64)
+        # inverse of the cube's fftshifted, zero-padded angle DFT at the occupied cells: (G, E·A)
+        fe = (np.arange(E) - E // 2)[:, None, None]
+        fa = (np.arange(A) - A // 2)[None, :, None]
+        inv = np.exp(2j * np.pi * (fe * self.cell_rows[None, None, :] / E + fa * self.cell_cols[None, None, :] / A))
+        self.inverse_angle = (inv.reshape(E * A, -1).T / (E * A)).astype(np.complex64)
         self._steer_n: dict[int, np.ndarray] = {}
         self.counts: Counter[str] = Counter()
 
@@ -182,14 +205,12 @@ class SpectralRefiner:
         if cube.shape != self.cube_shape or not np.iscomplexobj(cube):
             raise EstimationError(f"SpectralRefiner: field 'cube': expected complex {self.cube_shape}, found "
                                   f"{cube.dtype} {cube.shape}")
-        grid = np.fft.ifft2(np.fft.ifftshift(cube, axes=(1, 2)), axes=(1, 2))
-        x = grid[:, self.cell_rows, self.cell_cols, self.r0:]
+        D, E, A, R = self.cube_shape
+        x = self.inverse_angle @ cube.reshape(D, E * A, R)[..., self.r0:].astype(np.complex64, copy=False)
         if self.settings.doppler_window:
             # Hann in slow time = the 3-tap kernel (−¼, ½, −¼) along the (circular) Doppler axis; the TDM
-            # compensation differs per bin, so it is taken out first and put back after
-            x = x * np.conj(self.tdm)[:, :, None]
-            x = 0.5 * x - 0.25 * (np.roll(x, 1, axis=0) + np.roll(x, -1, axis=0))
-            x = x * self.tdm[:, :, None]
+            # compensation differs per bin, so the neighbours are re-phased to bin k's (self.hann_m/p)
+            x = 0.5 * x - 0.25 * (self.hann_m * np.roll(x, 1, axis=0) + self.hann_p * np.roll(x, -1, axis=0))
         return np.ascontiguousarray(x, dtype=np.complex64)
 
     def _steering(self, n: int) -> np.ndarray:
@@ -223,7 +244,7 @@ class SpectralRefiner:
         k = q + N // 2 - n_wrap * N
         R = x.shape[-1]
         P = np.empty((J, len(offs), R), dtype=np.float32)
-        for n in np.unique(n_wrap):
+        for n in range(int(n_wrap.min()), int(n_wrap.max()) + 1):
             n = int(n)
             if n not in cache:
                 y = self.beams(x, n)
@@ -232,7 +253,7 @@ class SpectralRefiner:
             js, ws = np.nonzero(sel)
             P[js, ws, :] = cache[n][1][k[js, ws], js, :]
         if "noise" not in cache:  # per-bin median power (every 2nd Doppler and range bin: the floor, cheaply)
-            cache["noise"] = np.median(cache[int(np.unique(n_wrap)[0])][1][::2, :, ::2], axis=(0, 2))  # (J,)
+            cache["noise"] = np.median(cache[int(n_wrap.min())][1][::2, :, ::2], axis=(0, 2))  # (J,)
         noise = cache["noise"]
         core = P[:, 1:-1, :]
         w = np.argmax(core, axis=1) + 1                                           # (J, R) window index
@@ -244,22 +265,35 @@ class SpectralRefiner:
         ok &= self.az_valid[:, None]
         snr = p0 / np.maximum(noise[:, None], 1e-30)
         ok &= snr >= 10 ** (st.min_snr_db / 10)
-        # local maximum in azimuth and range at the peak's Doppler bin (one cell per scatterer)
-        def power_at(j, r):
-            jc, rc = np.clip(j, 0, J - 1), np.clip(r, 0, R - 1)
-            out = np.zeros(j.shape, dtype=np.float32)
-            for n in np.unique(ns):
-                n = int(n)
-                m = ns == n
-                if n not in cache:
-                    y = self.beams(x, n)
-                    cache[n] = (y, (y.real ** 2 + y.imag ** 2))
-                out[m] = cache[n][1][ks[m], jc[m], rc[m]]
-            return np.where((j >= 0) & (j < J) & (r >= 0) & (r < R), out, 0.0)
-        am, ap = power_at(ji - 1, ri), power_at(ji + 1, ri)
+        # local maximum in azimuth and range at the peak's Doppler bin (one cell per scatterer): range
+        # neighbours share the window; azimuth neighbours are read from their own window where it holds q
+        qr = np.round(q0).astype(int)
+
+        def azimuth_neighbour(step: int) -> np.ndarray:
+            jn = ji + step
+            inside = (jn >= 0) & (jn < J)
+            jc = np.clip(jn, 0, J - 1)
+            wn = w + qr[ji] - qr[jc]
+            here = inside & (wn >= 0) & (wn < len(offs))
+            out = np.where(here, P[jc, np.clip(wn, 0, len(offs) - 1), ri], 0.0)
+            miss = inside & ~here & ok
+            if miss.any():  # rare: the neighbour's window does not reach q
+                for n in range(int(ns[miss].min()), int(ns[miss].max()) + 1):
+                    m = miss & (ns == n)
+                    if not m.any():
+                        continue
+                    if n not in cache:
+                        y = self.beams(x, n)
+                        cache[n] = (y, (y.real ** 2 + y.imag ** 2))
+                    out[m] = cache[n][1][ks[m], jc[m], ri[m]]
+            return out
+
+        am, ap = azimuth_neighbour(-1), azimuth_neighbour(1)
         ok &= (am < p0) & (ap < p0) & (am > 0) & (ap > 0)
         if st.range_peaks:
-            ok &= (power_at(ji, ri - 1) <= p0) & (power_at(ji, ri + 1) <= p0)
+            rm = np.concatenate([np.zeros((J, 1), np.float32), P[ji[:, 1:], w[:, 1:], ri[:, :-1]]], axis=1)
+            rp = np.concatenate([P[ji[:, :-1], w[:, :-1], ri[:, 1:]], np.zeros((J, 1), np.float32)], axis=1)
+            ok &= (rm <= p0) & (rp <= p0)
         j_sel, r_sel = np.nonzero(ok)
         if len(j_sel) == 0:
             return np.zeros((0, 3)), np.zeros(0), np.zeros(0)
@@ -277,7 +311,7 @@ class SpectralRefiner:
         uz = np.zeros_like(uy)
         if self.mono is not None:                                                 # elevation by monopulse
             lo, hi = self.mono
-            for n in np.unique(ns[sel]):
+            for n in range(int(ns[sel].min()), int(ns[sel].max()) + 1):
                 n = int(n)
                 m = ns[sel] == n
                 a = self._steering(n)[j_sel[m]]                                   # (M, G)
@@ -310,14 +344,15 @@ class SpectralRefiner:
         n_q = np.floor_divide(qs + N // 2, N)
         k_q = qs + N // 2 - n_q * N
         U = np.empty((len(qs), J))
-        for n in np.unique(n_q):
+        for n in range(int(n_q.min()), int(n_q.max()) + 1):
             key = ("Pbar", int(n))
             if key not in cache:
                 a = self._steering(int(n))
-                cache[key] = np.einsum("jg,kgh,jh->kj", a, C, np.conj(a), optimize=True).real
+                t = np.matmul(a[None], C)                                       # (D, J, G)
+                cache[key] = np.einsum("kjg,jg->kj", t, np.conj(a)).real
             m = n_q == n
             U[m] = cache[key][k_q[m]]
-        noise = np.maximum(np.median(cache[("Pbar", int(np.unique(n_q)[0]))], axis=0), 1e-30)
+        noise = np.maximum(np.median(cache[("Pbar", int(n_q.min()))], axis=0), 1e-30)
         L = np.log1p(U / noise[None, :])
         L[np.abs(k_q - N // 2) <= st.dc_guard_bins] = 0.0                        # DC-removed zero Doppler
         def scores(center, half, step):
@@ -333,7 +368,7 @@ class SpectralRefiner:
 
         V, sc = scores(v0, half, half / st.search_steps)
         picks: list[np.ndarray] = []
-        for b in np.argsort(-sc):                       # the best few, at least 4 Doppler bins apart
+        for b in np.argsort(-sc)[:400]:                 # the best few, at least 4 Doppler bins apart
             if all(np.abs(V[b, :2] - p[:2]).max() > 4 * dv for p in picks):
                 picks.append(V[b])
             if len(picks) == st.search_candidates:
@@ -346,11 +381,12 @@ class SpectralRefiner:
                 out.append(c)
         return out
 
-    def _irls(self, u: np.ndarray, d: np.ndarray, w0: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _irls(self, u: np.ndarray, d: np.ndarray, w0: np.ndarray, v: np.ndarray,
+              iterations: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         st = self.settings
         rho = np.ones_like(d)
         cov = np.eye(3)
-        for _ in range(st.irls_iterations):
+        for _ in range(st.irls_iterations if iterations is None else iterations):
             r = d + u @ v
             s = max(1.4826 * float(np.median(np.abs(r))), st.min_residual_scale_mps)
             rho = 1.0 / (1.0 + (r / (CAUCHY_C * s)) ** 2)
@@ -360,15 +396,17 @@ class SpectralRefiner:
         return v, cov, w
 
     # ---- the refinement ------------------------------------------------------------------------------
-    def refine(self, cube: np.ndarray, v0: np.ndarray, cov0: np.ndarray) -> RefineResult:
-        """Refine ``v0 (3,)`` m/s with covariance ``cov0 (3, 3)`` against ``cube (D, E, A, R)``."""
+    def refine(self, cube: np.ndarray, v0: np.ndarray, cov0: np.ndarray, dc: np.ndarray | None = None) -> RefineResult:
+        """Refine ``v0 (3,)`` m/s with covariance ``cov0 (3, 3)`` against ``cube (D, E, A, R)``; ``dc
+        (n_tx, n_rx, R)`` (optional: the zero-Doppler content DC removal took out) enables the at-rest test."""
         st = self.settings
         v0 = np.asarray(v0, dtype=np.float64).reshape(3)
         cov0 = np.asarray(cov0, dtype=np.float64).reshape(3, 3)
 
-        def keep(reason: str, n: int = 0, m2: float = float("nan")) -> RefineResult:
+        def keep(reason: str, n: int = 0, m2: float = float("nan"), frac: float = float("nan"),
+                 spread: float = float("nan")) -> RefineResult:
             self.counts[reason] += 1
-            return RefineResult(v0.copy(), cov0.copy(), False, reason, n, m2)
+            return RefineResult(v0.copy(), cov0.copy(), False, reason, n, m2, frac, spread)
 
         if not (np.isfinite(v0).all() and np.isfinite(cov0).all()):
             return keep("nonfinite_prior")
@@ -381,36 +419,63 @@ class SpectralRefiner:
         u = d = w = None
         if st.search:  # candidates: the prior (its window) and the search maxima; keep the best supported
             best = (-1.0, v0)
-            for c in [v0] + self.search(x, v0, cov0, cache):
+            cands, searched = [v0], False
+            while cands:
+                c = cands.pop(0)
+                accept = False
                 u, d, snr = self.cells(x, c, cov0, st.min_half_window + 1, cache)
-                if len(d) < st.min_cells:
-                    continue
-                try:
-                    vc, _, _ = self._irls(u, d, snr ** st.weight_power, c)
-                except EstimationError:
-                    continue
-                support = float(np.sum((snr ** st.weight_power)[np.abs(d + u @ vc) < st.inlier_mps]))
-                if support > best[0]:
-                    best = (support, vc)
+                if len(d) >= st.min_cells:
+                    try:
+                        vc, _, _ = self._irls(u, d, snr ** st.weight_power, c, 2)
+                        inl = np.abs(d + u @ vc) < st.inlier_mps
+                        support = float(np.sum((snr ** st.weight_power)[inl]))
+                        if support > best[0]:
+                            best = (support, vc)
+                        accept = inl.mean() >= st.accept_fraction and inl.sum() >= 4 * st.min_cells
+                    except EstimationError:
+                        pass
+                if not searched and not accept:  # the prior is not clearly right: search
+                    cands, searched = self.search(x, v0, cov0, cache), True
             v, half = best[1], st.min_half_window
         Ainv = np.eye(3)
+        n_in, frac, spread = 0, float("nan"), float("nan")
         try:
             for _ in range(st.passes):
                 u, d, snr = self.cells(x, v, cov0, half, cache)
                 if len(d) < st.min_cells:
-                    return keep("too_few_cells", len(d))
+                    break
                 v, Ainv, w = self._irls(u, d, snr ** st.weight_power, v)
                 half = st.min_half_window
         except EstimationError:
-            return keep("ill_conditioned", 0 if d is None else len(d))
-        r = d + u @ v
+            d = None
+        if d is None:
+            d = np.zeros(0)
+            if dc is None or self.dc_ratio(dc, x) < st.rest_ratio:
+                return keep("ill_conditioned")
         n = len(d)
-        n_in = int(np.sum(np.abs(r) < st.inlier_mps))
-        if n_in < st.min_cells or n_in < st.min_inlier_fraction * n:
-            return keep("weak_support", n)
+        if n >= st.min_cells:
+            r = d + u @ v
+            inl = np.abs(r) < st.inlier_mps
+            n_in = int(inl.sum())
+            frac = n_in / max(n, 1)
+            wi = w[inl] / max(float(w[inl].sum()), 1e-300)
+            spread = float(np.sqrt(np.sum(wi * (u[inl, 1] - np.sum(wi * u[inl, 1])) ** 2))) if n_in else 0.0
+        # at rest the static world sits in the zero-Doppler bin DC removal took out: v = 0
+        if dc is not None and self.dc_ratio(dc, x) >= st.rest_ratio:
+            return self._finish(np.zeros(3), st.rest_sigma_mps ** 2 * np.eye(3), v0, cov0, "at_rest", n, frac,
+                                spread, keep)
+        if n < st.min_cells:
+            return keep("too_few_cells", n)
+        if n_in < st.min_cells or frac < st.min_inlier_fraction or spread < st.min_azimuth_spread:
+            return keep("weak_support", n, float("nan"), frac, spread)
         s2 = float(np.sum(w * r * r) / max(n - 3, 1))
         cov = st.cov_scale * s2 * Ainv + st.sigma_floor_mps ** 2 * np.eye(3)
         cov = 0.5 * (cov + cov.T)
+        return self._finish(v, cov, v0, cov0, "refined", n, frac, spread, keep)
+
+    def _finish(self, v, cov, v0, cov0, reason, n, frac, spread, keep) -> RefineResult:
+        """The consistency gate against the prior and the optional fusion with it."""
+        st = self.settings
         if not (np.isfinite(v).all() and np.isfinite(cov).all()):
             return keep("nonfinite", n)
         dv = v - v0
@@ -419,7 +484,7 @@ class SpectralRefiner:
         except np.linalg.LinAlgError:
             return keep("ill_conditioned", n)
         if not m2 <= st.gate_chi2:
-            return keep("prior_disagreement", n, m2)
+            return keep("prior_disagreement", n, m2, frac, spread)
         if st.fuse_prior:  # directions the spectrum does not see (v_z of a planar scene) keep the prior
             try:
                 i_ref, i_pri = np.linalg.inv(cov), np.linalg.inv(cov0)
@@ -428,5 +493,16 @@ class SpectralRefiner:
                 cov = 0.5 * (cov + cov.T)
             except np.linalg.LinAlgError:
                 return keep("ill_conditioned", n, m2)
-        self.counts["refined"] += 1
-        return RefineResult(v, cov, True, "refined", n, m2)
+        self.counts[reason] += 1
+        return RefineResult(v, cov, True, reason, n, m2, frac, spread)
+
+    def dc_ratio(self, dc: np.ndarray, x: np.ndarray) -> float:
+        """Energy in the zero-Doppler bin over the energy in all other bins (range bins ≥ ``min_range_bin``):
+        ``dc (n_tx, n_rx, R)`` is the range FFT of the chirp sum, ``x`` the (windowed) virtual array."""
+        dc = np.asarray(dc)
+        want = (self.radar.n_tx, self.radar.n_rx, self.cube_shape[3])
+        if dc.shape != want:
+            raise EstimationError(f"SpectralRefiner: field 'dc': expected {want}, found {dc.shape}")
+        xd = dc[self.cell_tx, self.cell_rx, self.r0:] * (0.5 if self.settings.doppler_window else 1.0)
+        e_dc = float(np.sum(np.abs(xd) ** 2))
+        return e_dc / max(float(np.sum(np.abs(x) ** 2)), 1e-30)
