@@ -52,11 +52,13 @@ log = logging.getLogger(__name__)
 
 Readout = Literal["default", "uniform", "unc", "refined", "unc-refined"]
 
-#: covariance scale of the refined read-outs (prior read-out → ``RefineSettings.cov_scale``), fitted on the
-#: VALIDATION split (``data/heldout/<suite>/val``, indoor-forward/-lateral/-dynamic + outdoor-fast, 1 trace
-#: each, 8 s, every 2nd frame; ``benchmarks/eval_velocity.py --fit-refine-scale``): the mean of e²/σ² over
-#: x, y of the refined (not yet prior-fused) estimate; see benchmarks/RESULTS_refine.md
-REFINE_COV_SCALE = {"default": 1.0, "unc": 1.0}
+#: covariance scale of the refined read-outs ((branch, prior read-out) → ``RefineSettings.cov_scale``), fitted
+#: on the VALIDATION split only (indoor-forward/-lateral/-dynamic and outdoor-fast, ``val`` trace 0 of each,
+#: 8 s, every 2nd radar frame, every 2nd frame evaluated; ``benchmarks/eval_velocity.py --split val``): the
+#: robust fit median(e²/σ²) / median(χ²₁) over x, y of the frames the refiner answered ("refined"), pooled over
+#: the four suites, with scale 1; see benchmarks/RESULTS_refine.md
+REFINE_COV_SCALE = {("velocity", "default"): 4.48, ("doppler", "default"): 6.28, ("doppler", "unc"): 6.49,
+                    ("doppler-unc", "default"): 6.49}
 
 
 @dataclass(frozen=True)
@@ -174,7 +176,7 @@ class NetworkVelocityEstimator:
     def refiner(self, prior: str = "default") -> SpectralRefiner:
         """The :class:`~unrio.velocity.refine.SpectralRefiner` of the refined read-out over ``prior``."""
         if prior not in self._refiners:
-            st = RefineSettings(cov_scale=REFINE_COV_SCALE.get(prior, 1.0))
+            st = RefineSettings(cov_scale=REFINE_COV_SCALE.get((self.branch, prior), 1.0))
             self._refiners[prior] = SpectralRefiner(self.radar, self.frontend.out_shape, st,
                                                     tdm_compensated=self.frontend.spec.tdm_compensation)
         return self._refiners[prior]

@@ -1,0 +1,151 @@
+"""Spectral refinement of a prior velocity (unrio.velocity.refine): closed-form point-target frames and a
+tiny simulated trace (3 s: static start, then forward motion)."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from unrio.errors import ConfigError, EstimationError
+from unrio.radar.config import preset
+from unrio.radar.spectrum import SpectrumConfig, spectrum_cube
+from unrio.radar.synth import point_targets_iq, static_scene_targets
+from unrio.velocity.refine import RefineSettings, SpectralRefiner
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+CFG = preset("iq1m-indoor")
+SPEC = SpectrumConfig(elevation_size=2, azimuth_size=8, range_crop=128)  # the network front end's cube (cpu preset)
+PRIOR_COV = np.diag([0.15, 0.15, 0.05]) ** 2
+
+
+def dc_of(iq: np.ndarray, n_range: int = 128) -> np.ndarray:
+    """What DC removal takes out: the range FFT of the chirp sum ``(tx, rx, R)`` (as the network infer gives)."""
+    return np.fft.fft(iq.sum(axis=0), axis=-1)[..., :n_range]
+
+
+def frame(v, seed=1, n=60, noise=0.05, el_deg=20.0):
+    iq = point_targets_iq(CFG, static_scene_targets(n, seed, v, el_deg=el_deg), noise_std=noise, seed=seed)
+    return spectrum_cube(iq, CFG, SPEC), dc_of(iq)
+
+
+def refiner(**kw) -> SpectralRefiner:
+    return SpectralRefiner(CFG, (64, 2, 8, 128), RefineSettings(**kw))
+
+
+def test_lateral_offset_prior_is_refined_to_truth():
+    v = np.array([1.0, 0.3, 0.0])
+    ref = refiner()
+    cube, dc = frame(v)
+    r = ref.refine(cube, v + [0.0, 0.3, 0.0], PRIOR_COV, dc)
+    assert r.ok and r.reason == "refined"
+    assert np.abs(r.v[:2] - v[:2]).max() < 0.02
+    assert ref.counts["refined"] == 1
+
+
+def test_aliased_frame_refines_to_unwrapped_velocity():
+    v = np.array([3.0, 0.1, 0.0])  # 2.5 × v_max = 1.22 m/s: every static Doppler is wrapped
+    assert v[0] > 2 * CFG.max_velocity_mps
+    cube, dc = frame(v)
+    r = refiner().refine(cube, v + [0.15, 0.1, 0.0], np.diag([0.2, 0.2, 0.05]) ** 2, dc)
+    assert r.ok
+    assert np.abs(r.v[:2] - v[:2]).max() < 0.03
+    # the wrapped answer (one ambiguity interval 2·v_max lower along the boresight) is far away
+    assert abs(r.v[0] - (v[0] - 2 * CFG.max_velocity_mps)) > 2.0
+
+
+def test_tdm_wrap_recompensation_matters_on_aliased_frames():
+    """Without the wrap's slot phase the three TX mis-align: fewer cells, less power on the static curve."""
+    v = np.array([3.0, 0.1, 0.0])
+    cube, _ = frame(v)
+    ref = refiner()
+    x = ref.virtual_array(cube)
+    q = np.round(-(np.stack([np.sqrt(1 - ref.az_sines ** 2), ref.az_sines, 0 * ref.az_sines], -1) @ v)
+                 / ref.dv).astype(int)
+    n = np.floor_divide(q + 32, 64)
+    k = q + 32 - n * 64
+    j = np.arange(ref.n_az)
+    right = sum((np.abs(ref.beams(x, int(m))[k[n == m], j[n == m]]) ** 2).sum() for m in np.unique(n))
+    wrong = (np.abs(ref.beams(x, 0)[k, j]) ** 2).sum()
+    assert n.min() != 0 and right > 2 * wrong
+
+
+@pytest.mark.parametrize("kind", ["zeros", "noise"])
+def test_structureless_input_keeps_the_prior_and_counts(kind):
+    rng = np.random.default_rng(0)
+    iq = np.zeros(CFG.iq_shape, np.complex64) if kind == "zeros" else \
+        (rng.normal(size=CFG.iq_shape) + 1j * rng.normal(size=CFG.iq_shape)).astype(np.complex64)
+    cube = spectrum_cube(iq, CFG, SPEC)
+    ref = refiner()
+    v0 = np.array([0.8, 0.1, 0.0])
+    r = ref.refine(cube, v0, PRIOR_COV, dc_of(iq))
+    assert not r.ok and r.reason in ("too_few_cells", "ill_conditioned", "weak_support")
+    np.testing.assert_array_equal(r.v, v0)
+    np.testing.assert_array_equal(r.cov, PRIOR_COV)
+    assert sum(ref.counts.values()) == 1 and ref.counts["refined"] == 0
+
+
+def test_radar_at_rest_answers_zero_velocity():
+    cube, dc = frame(np.zeros(3))
+    ref = refiner()
+    r = ref.refine(cube, np.array([0.2, -0.1, 0.0]), PRIOR_COV, dc)
+    assert r.ok and r.reason == "at_rest"
+    assert np.abs(r.v[:2]).max() < 0.05 and np.sqrt(np.diag(r.cov)).max() < 0.05
+    # without the zero-Doppler content the same frame keeps the prior
+    assert not ref.refine(cube, np.array([0.2, -0.1, 0.0]), PRIOR_COV).ok
+
+
+def test_refined_covariance_covers_the_error():
+    from unrio.velocity.network import REFINE_COV_SCALE  # the scale fitted on validation scenes
+
+    ref = refiner(cov_scale=REFINE_COV_SCALE[("velocity", "default")])
+    rng = np.random.default_rng(3)
+    z = []
+    for i in range(24):
+        v = np.array([rng.uniform(0.3, 1.5), rng.uniform(-0.6, 0.6), 0.0])
+        cube, dc = frame(v, seed=10 + i, n=30, noise=0.1)
+        r = ref.refine(cube, v + rng.normal(0, 0.1, 3) * [1, 1, 0.3], PRIOR_COV, dc)
+        if r.ok:
+            z.append((r.v[:2] - v[:2]) / np.sqrt(np.diag(r.cov)[:2]))
+    z = np.abs(np.array(z))
+    assert len(z) >= 20
+    assert (z < 2).mean() >= 0.85   # 2σ coverage of x, y
+    assert (z < 0.1).mean() < 0.5   # and not absurdly wide
+
+
+def test_bad_shapes_and_settings_name_the_field():
+    with pytest.raises(ConfigError, match="cube_shape"):
+        SpectralRefiner(CFG, (32, 2, 8, 128))
+    with pytest.raises(ConfigError, match="fine_azimuth"):
+        RefineSettings(fine_azimuth=2)
+    with pytest.raises(EstimationError, match="'cube'"):
+        refiner().refine(np.zeros((64, 2, 8, 64), np.complex64), np.zeros(3), PRIOR_COV)
+
+
+@pytest.fixture(scope="module")
+def sim_trace(tmp_path_factory):
+    from unrio.datasets.registry import open_trace
+    from unrio.sim.suites import simulate_trace
+
+    return open_trace(simulate_trace(tmp_path_factory.mktemp("sim"), "indoor-forward", split="test", index=0,
+                                     duration_s=3.0, radar_rate_divider=4))
+
+
+def test_simulated_trace_lateral_offset_prior(sim_trace):
+    tr, gt = sim_trace, sim_trace.ground_truth()
+    ref = SpectralRefiner(tr.radar, (64, 2, 8, 128))
+    errs, rest = [], []
+    for k, f in enumerate(gt.frame_index):
+        if not tr.valid[f]:
+            continue
+        iq = tr.iq(int(f))
+        v = gt.v_radar[k]
+        r = ref.refine(spectrum_cube(iq, tr.radar, SPEC), v + [0.0, 0.3, 0.0], PRIOR_COV, dc_of(iq))
+        if np.linalg.norm(v) < 1e-3:
+            rest.append(r.reason == "at_rest" and np.abs(r.v).max() < 0.03)  # v = 0 fused with the prior
+        elif np.linalg.norm(v) > 0.3 and r.ok:
+            errs.append(np.abs(r.v[:2] - v[:2]).max())
+    assert rest and np.mean(rest) >= 0.8
+    assert len(errs) >= 3 and np.median(errs) < 0.03
