@@ -33,7 +33,7 @@ from unrio.errors import ConfigError
 FrontEndKey = str
 #: built-in back ends ``pgo`` and ``ekf``; more via :data:`unrio.odometry.backend.BACKENDS`
 BackendKind = str
-Readout = Literal["default", "uniform", "unc"]
+Readout = Literal["default", "uniform", "unc", "refined", "unc-refined"]
 
 
 @dataclass(frozen=True)
