@@ -149,3 +149,23 @@ def test_simulated_trace_lateral_offset_prior(sim_trace):
             errs.append(np.abs(r.v[:2] - v[:2]).max())
     assert rest and np.mean(rest) >= 0.8
     assert len(errs) >= 3 and np.median(errs) < 0.03
+
+
+def test_network_refined_readout_reuses_the_pass_and_reports_the_gate(tmp_path):
+    from unrio.velocity.network import NetworkFrontEnd, NetworkVelocityEstimator, random_checkpoint
+
+    est = NetworkVelocityEstimator("velocity", random_checkpoint("velocity", CFG, directory=tmp_path), CFG)
+    assert "refined" in est.readouts()
+    iq = point_targets_iq(CFG, static_scene_targets(60, 1, [1.0, 0.2, 0.0]), noise_std=0.05, seed=1)
+    out = est.infer(iq[None])
+    n_r = est.frontend.out_shape[-1]
+    assert out["cube"].shape == (1,) + est.frontend.out_shape and out["dc"].shape == (1, CFG.n_tx, CFG.n_rx, n_r)
+    m = est.measurement(0.0, out, 0, "refined")
+    # an untrained prior: refined (or at rest) or kept and counted, never silently
+    assert m.info["refine"] in est.refine_counts()["default"]
+    assert m.source.endswith(":refined")
+    raw = est.measurement(0.0, out, 0, "default")
+    if m.info["refine"] not in ("refined", "at_rest"):
+        np.testing.assert_array_equal(m.v_radar, raw.v_radar)
+    fe = NetworkFrontEnd(est, "refined")
+    assert fe.name == "net:velocity:refined" and "refine" in fe.describe()
