@@ -88,7 +88,7 @@ class EkfRioConfig(BaseModel):
 
 
 #: NIS values kept for inspection (the running statistics cover every update)
-NIS_HISTORY = 4096
+NIS_HISTORY = 1024
 
 
 class EkfRio:

@@ -42,7 +42,7 @@ log = logging.getLogger(__name__)
 
 
 #: rows a :class:`Rows` table keeps on the heap before it moves them to its temporary file
-ROWS_IN_MEMORY = 4096
+ROWS_IN_MEMORY = 1024
 
 
 def _load_malloc_trim():
