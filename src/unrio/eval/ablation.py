@@ -6,10 +6,12 @@ Arms (each a pose-graph run differing only in the velocity measurement it is fed
   Σ̄_emp (empirical covariance of the velocity residual, E[e eᵀ] with e = v̂ − v*);
 * Doppler branch — the same with the Doppler branch's WLS covariance (``unrio-doppler``);
 * Doppler least-squares weighting — depth-log-variance weights vs uniform weights, both with Σ̄_emp
-  (only v̂_d differs), and per-frame Σ vs uniform weights with Σ = (DᵀD)⁻¹ (no learned uncertainty at all).
+  (only v̂_d differs), and per-frame Σ vs uniform weights with Σ = (DᵀD)⁻¹ (no learned uncertainty at all);
+* read-out — the methods' spectrally refined read-out (:mod:`unrio.velocity.refine`) vs the raw network
+  read-out of the same pass (``@raw``: the paper's raw-network numbers).
 
-Both constants are fitted on the TRAINING split, one trace per scene (:func:`fit_constants`), by running the
-network front ends only (:func:`unrio.runner.loop.run_frontends`). On the test traces every arm runs in the
+Both constants (of the raw read-outs) are fitted on the TRAINING split, one trace per scene
+(:func:`fit_constants`), by running the network front ends only (:func:`unrio.runner.loop.run_frontends`). On the test traces every arm runs in the
 same single pass (:func:`unrio.eval.runs.run_and_evaluate` with :func:`ablation_methods` in the config), so
 the network runs once per branch.
 """
@@ -32,22 +34,35 @@ from unrio.runner.loop import run_frontends
 from unrio.runner.methods import METHODS, Method
 from unrio.runner.rundir import json_clean
 
-#: (group, method with learned uncertainty, its description, ablated method, its description)
+#: the raw network read-outs of the (spectrally refined) UNRIO methods: the paper's raw-network numbers
+RAW_ARMS: tuple[Method, ...] = (
+    METHODS["unrio-velocity"].with_readout("unrio-velocity@raw", "default", "velocity head + per-frame Σ, raw"),
+    METHODS["unrio-doppler"].with_readout("unrio-doppler@raw", "default", "Doppler, depth-w WLS, raw"),
+    METHODS["unrio-doppler-unc"].with_readout("unrio-doppler-unc@raw", "unc", "Doppler, Doppler-unc WLS, raw"),
+)
+_RAW = {m.name: m for m in RAW_ARMS}
+
+#: (group, method with learned uncertainty, its description, ablated method, its description); the paper's
+#: uncertainty arms ablate the raw network read-outs, the read-out arms the spectral refinement
 ARMS: tuple[tuple[str, str, str, str, str], ...] = (
-    ("Covariance, velocity branch", "unrio-velocity", "per-frame Σ", "unrio-velocity@sigma-net", "Σ̄_net"),
-    ("Covariance, velocity branch", "unrio-velocity", "per-frame Σ", "unrio-velocity@sigma-emp", "Σ̄_emp"),
-    ("Covariance, Doppler branch", "unrio-doppler", "per-frame Σ", "unrio-doppler@sigma-net", "Σ̄_net"),
-    ("Covariance, Doppler branch", "unrio-doppler", "per-frame Σ", "unrio-doppler@sigma-emp", "Σ̄_emp"),
+    ("Covariance, velocity branch", "unrio-velocity@raw", "per-frame Σ", "unrio-velocity@sigma-net", "Σ̄_net"),
+    ("Covariance, velocity branch", "unrio-velocity@raw", "per-frame Σ", "unrio-velocity@sigma-emp", "Σ̄_emp"),
+    ("Covariance, Doppler branch", "unrio-doppler@raw", "per-frame Σ", "unrio-doppler@sigma-net", "Σ̄_net"),
+    ("Covariance, Doppler branch", "unrio-doppler@raw", "per-frame Σ", "unrio-doppler@sigma-emp", "Σ̄_emp"),
     ("Least-squares weighting, Doppler branch", "unrio-doppler@sigma-emp", "depth w, Σ̄_emp",
      "unrio-doppler@uniform-emp", "uniform w, Σ̄_emp"),
-    ("Least-squares weighting, Doppler branch", "unrio-doppler", "depth w, per-frame Σ",
+    ("Least-squares weighting, Doppler branch", "unrio-doppler@raw", "depth w, per-frame Σ",
      "unrio-doppler@uniform", "uniform w, (DᵀD)⁻¹"),
+    ("Read-out, velocity branch", "unrio-velocity", "spectrally refined", "unrio-velocity@raw", "raw network"),
+    ("Read-out, Doppler branch", "unrio-doppler", "spectrally refined", "unrio-doppler@raw", "raw network"),
+    ("Read-out, Doppler branch", "unrio-doppler-unc", "spectrally refined (Doppler-unc)", "unrio-doppler-unc@raw",
+     "raw network (Doppler-unc)"),
 )
 
-#: the front ends the constants are fitted on: constant name → method
+#: the front ends the constants are fitted on (raw network read-outs): constant name → method
 FIT_METHODS: dict[str, Method] = {
-    "velocity": METHODS["unrio-velocity"],
-    "doppler": METHODS["unrio-doppler"],
+    "velocity": _RAW["unrio-velocity@raw"],
+    "doppler": _RAW["unrio-doppler@raw"],
     "doppler-uniform": METHODS["unrio-doppler"].with_readout("unrio-doppler@uniform", "uniform",
                                                              "Doppler, uniform WLS weights, Σ = (DᵀD)⁻¹"),
 }
@@ -101,8 +116,9 @@ def fit_constants(train_traces, cfg: RunConfig, *, estimators: EstimatorCache | 
 
 def ablation_methods(const: Constants, *, include_base: bool = True) -> list[Method]:
     """Every arm as a :class:`~unrio.runner.methods.Method` (the constants replace the front end's covariance)."""
-    v, d = METHODS["unrio-velocity"], METHODS["unrio-doppler"]
-    out = [v, d] if include_base else []
+    v, d = _RAW["unrio-velocity@raw"], _RAW["unrio-doppler@raw"]
+    out = [METHODS["unrio-velocity"], METHODS["unrio-doppler"], METHODS["unrio-doppler-unc"]] if include_base else []
+    out += list(RAW_ARMS)
     if "velocity" in const.net:
         out += [v.with_cov("unrio-velocity@sigma-net", const.net["velocity"], "velocity, constant Σ̄_net"),
                 v.with_cov("unrio-velocity@sigma-emp", const.emp["velocity"], "velocity, constant Σ̄_emp")]

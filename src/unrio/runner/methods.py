@@ -11,11 +11,19 @@ method               front end                                    back end
 ``pc``               CFAR point cloud → RANSAC/LSQ                pose graph
 ``ekf-rio``          CFAR point cloud → RANSAC/LSQ                EKF-RIO
 ``grt``              GRT velocity, fixed Σ = 0.01·I               pose graph
-``unrio-doppler``    network Doppler image + depth-log-var WLS    pose graph
+``unrio-doppler``    network Doppler image + depth-log-var WLS,   pose graph
+                     spectrally refined (read-out ``refined``)
 ``unrio-doppler-unc`` network Doppler image + Doppler-log-var WLS pose graph (same network pass)
-``unrio-velocity``   network velocity head + per-frame Σ          pose graph
+                     spectrally refined (``unc-refined``)
+``unrio-velocity``   network velocity head + per-frame Σ,         pose graph
+                     spectrally refined (``refined``)
 ``gt-velocity``      ground-truth v_radar + N(0, σ²) noise        pose graph (upper bound, not ranked)
 ==================== ============================================ ======================================
+
+The three UNRIO methods read their network pass out through :mod:`unrio.velocity.refine` (the network's v, Σ
+as the prior of a dense-spectrum refinement); the raw network read-outs (``default``, ``unc``) stay reachable
+as the ablation arms ``<method>@raw`` (:mod:`unrio.eval.ablation`) or a ``MethodOverride`` with that read-out.
+Held-out numbers: benchmarks/RESULTS_refine.md.
 """
 
 from __future__ import annotations
@@ -77,13 +85,13 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            description="CFAR point cloud → RANSAC/LSQ velocity → pose graph"),
     Method("ekf-rio", "EKF-RIO", "#ff7f0e", "cfar", "ekf", description="CFAR point cloud → RANSAC/LSQ → EKF-RIO"),
     Method("grt", "GRT", "#2ca02c", "net:grt", description="GRT velocity, fixed Σ = 0.01·I → pose graph"),
-    Method("unrio-doppler", "UNRIO Doppler", "#9467bd", "net:doppler",
-           description="network Doppler image + depth-log-variance WLS → pose graph"),
-    Method("unrio-doppler-unc", "UNRIO Doppler-unc", "#8c564b", "net:doppler", readout="unc",
-           description="network Doppler image + Doppler-log-variance WLS → pose graph (same network pass as "
-                       "unrio-doppler)"),
-    Method("unrio-velocity", "UNRIO velocity", "#d62728", "net:velocity",
-           description="network velocity + per-frame Σ → pose graph"),
+    Method("unrio-doppler", "UNRIO Doppler", "#9467bd", "net:doppler", readout="refined",
+           description="network Doppler image + depth-log-variance WLS, spectrally refined → pose graph"),
+    Method("unrio-doppler-unc", "UNRIO Doppler-unc", "#8c564b", "net:doppler", readout="unc-refined",
+           description="network Doppler image + Doppler-log-variance WLS, spectrally refined → pose graph (same "
+                       "network pass as unrio-doppler)"),
+    Method("unrio-velocity", "UNRIO velocity", "#d62728", "net:velocity", readout="refined",
+           description="network velocity + per-frame Σ, spectrally refined → pose graph"),
     Method("gt-velocity", "GT velocity", "#7f7f7f", "gt", reference=True,
            description="ground-truth v_radar + N(0, σ²I) noise → pose graph (upper bound)"),
 )}
