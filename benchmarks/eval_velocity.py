@@ -3,7 +3,7 @@ simulated scenes (the test split of every suite: scene seeds disjoint from every
 construction, see ``unrio.sim.suites.scene_seed`` and ``unrio.sim.stream``).
 
     .venv/bin/python benchmarks/eval_velocity.py --data data/sim --out runs/eval_velocity [--weights-dir DIR] \
-        [--generate 2 --duration 10 --divider 4]
+        [--generate 2 --duration 10 --divider 4] [--split val] [--methods unrio-velocity unrio-velocity:refined …]
 
 For every test trace (``<data>/<suite>/test/*``; ``--generate N`` first simulates the missing ones, traces
 0…N−1 of the test split) and method it runs the estimator on every frame with ground truth and reports, per
@@ -11,6 +11,11 @@ axis, RMSE and bias (mean error, m/s) over the frames the method answered, the s
 methods with a covariance: the share of errors within 1σ / 2σ and the mean Gaussian NLL of the per-frame σ
 against a constant per-axis σ fitted on training data (stored in the checkpoint after stage 3)
 (:func:`unrio.model.training.velocity_metrics`). Prints markdown tables and writes ``<out>/eval_velocity.json``.
+``<method>:refined`` evaluates that network method's spectrally refined read-out (:mod:`unrio.velocity.refine`)
+on the same pass, with the refinement's and the network pass's ms/frame, the refiner's answers (refined / at
+rest / prior kept) and the robust covariance-scale fit that ``--split val`` is for
+(``unrio.velocity.network.REFINE_COV_SCALE``). Note: the plain ``unrio-velocity`` etc. here are the RAW
+read-outs (``predict``), whatever the methods table's default read-out is.
 """
 
 from __future__ import annotations
@@ -201,17 +206,18 @@ def markdown(table: dict) -> str:
     return "\n".join(lines)
 
 
-def generate_missing(data: Path, suites: list[str], n: int, duration_s: float, divider: int) -> None:
-    """Simulate test traces 0…n−1 of each suite that are not in ``data`` yet (held-out scene seeds)."""
+def generate_missing(data: Path, suites: list[str], n: int, duration_s: float, divider: int,
+                     split: str = "test") -> None:
+    """Simulate ``split`` traces 0…n−1 of each suite that are not in ``data`` yet (held-out scene seeds)."""
     from unrio.sim.suites import simulate_trace, trace_name
 
     for s in suites:
         for i in range(n):
-            if (data / s / "test" / trace_name(s, "test", i) / "_sim" / "sim.json").is_file():
+            if (data / s / split / trace_name(s, split, i) / "_sim" / "sim.json").is_file():
                 continue
             t0 = time.perf_counter()
-            simulate_trace(data, s, split="test", index=i, seed=0, duration_s=duration_s, radar_rate_divider=divider)
-            print(f"simulated {trace_name(s, 'test', i)} ({duration_s:.0f} s, every {divider}. frame): "
+            simulate_trace(data, s, split=split, index=i, seed=0, duration_s=duration_s, radar_rate_divider=divider)
+            print(f"simulated {trace_name(s, split, i)} ({duration_s:.0f} s, every {divider}. frame): "
                   f"{time.perf_counter() - t0:.0f} s", flush=True)
 
 
@@ -378,7 +384,7 @@ def main() -> None:
         return
     suites = args.suites or [s for ss in GROUPS.values() for s in ss]
     if args.generate:
-        generate_missing(args.data, suites, args.generate, args.duration, args.divider)
+        generate_missing(args.data, suites, args.generate, args.duration, args.divider, args.split)
     traces = sorted(p for s in suites for p in (args.data / s / args.split).glob(f"{s}-{args.split}-*")
                     if (p / "_sim" / "sim.json").is_file())
     raw = args.out / "raw"
