@@ -5,15 +5,16 @@ Arms (each a pose-graph run differing only in the velocity measurement it is fed
 * velocity branch — per-frame Σ (``unrio-velocity``) vs a constant Σ̄_net (mean predicted covariance) and vs
   Σ̄_emp (empirical covariance of the velocity residual, E[e eᵀ] with e = v̂ − v*);
 * Doppler branch — the same with the Doppler branch's WLS covariance (``unrio-doppler``);
-* Doppler least-squares weighting — depth-log-variance weights vs uniform weights, both with Σ̄_emp
-  (only v̂_d differs), and per-frame Σ vs uniform weights with Σ = (DᵀD)⁻¹ (no learned uncertainty at all);
+* Doppler least-squares weighting — depth-log-variance weights vs uniform weights (raw network read-outs),
+  both with Σ̄_emp (only v̂_d differs), and per-frame Σ vs uniform weights with Σ = (DᵀD)⁻¹ (no learned
+  uncertainty at all);
 * read-out — the methods' spectrally refined read-out (:mod:`unrio.velocity.refine`) vs the raw network
   read-out of the same pass (``@raw``: the paper's raw-network numbers).
 
-Both constants (of the raw read-outs) are fitted on the TRAINING split, one trace per scene
-(:func:`fit_constants`), by running the network front ends only (:func:`unrio.runner.loop.run_frontends`). On the test traces every arm runs in the
-same single pass (:func:`unrio.eval.runs.run_and_evaluate` with :func:`ablation_methods` in the config), so
-the network runs once per branch.
+Both constants are fitted on the TRAINING split, one trace per scene
+(:func:`fit_constants`), by running the network front ends only (:func:`unrio.runner.loop.run_frontends`).
+On the test traces every arm runs in the same single pass (:func:`unrio.eval.runs.run_and_evaluate` with
+:func:`ablation_methods` in the config), so the network runs once per branch.
 """
 
 from __future__ import annotations
@@ -42,16 +43,17 @@ RAW_ARMS: tuple[Method, ...] = (
 )
 _RAW = {m.name: m for m in RAW_ARMS}
 
-#: (group, method with learned uncertainty, its description, ablated method, its description); the paper's
-#: uncertainty arms ablate the raw network read-outs, the read-out arms the spectral refinement
+#: (group, method with learned uncertainty, its description, ablated method, its description). The covariance
+#: arms ablate the methods as shipped (spectrally refined); the least-squares-weighting arms compare raw
+#: network read-outs (only the WLS weights differ); the read-out arms the refinement itself
 ARMS: tuple[tuple[str, str, str, str, str], ...] = (
-    ("Covariance, velocity branch", "unrio-velocity@raw", "per-frame Σ", "unrio-velocity@sigma-net", "Σ̄_net"),
-    ("Covariance, velocity branch", "unrio-velocity@raw", "per-frame Σ", "unrio-velocity@sigma-emp", "Σ̄_emp"),
-    ("Covariance, Doppler branch", "unrio-doppler@raw", "per-frame Σ", "unrio-doppler@sigma-net", "Σ̄_net"),
-    ("Covariance, Doppler branch", "unrio-doppler@raw", "per-frame Σ", "unrio-doppler@sigma-emp", "Σ̄_emp"),
-    ("Least-squares weighting, Doppler branch", "unrio-doppler@sigma-emp", "depth w, Σ̄_emp",
+    ("Covariance, velocity branch", "unrio-velocity", "per-frame Σ", "unrio-velocity@sigma-net", "Σ̄_net"),
+    ("Covariance, velocity branch", "unrio-velocity", "per-frame Σ", "unrio-velocity@sigma-emp", "Σ̄_emp"),
+    ("Covariance, Doppler branch", "unrio-doppler", "per-frame Σ", "unrio-doppler@sigma-net", "Σ̄_net"),
+    ("Covariance, Doppler branch", "unrio-doppler", "per-frame Σ", "unrio-doppler@sigma-emp", "Σ̄_emp"),
+    ("Least-squares weighting, Doppler branch", "unrio-doppler@raw-emp", "depth w, Σ̄_emp (raw)",
      "unrio-doppler@uniform-emp", "uniform w, Σ̄_emp"),
-    ("Least-squares weighting, Doppler branch", "unrio-doppler@raw", "depth w, per-frame Σ",
+    ("Least-squares weighting, Doppler branch", "unrio-doppler@raw", "depth w, per-frame Σ (raw)",
      "unrio-doppler@uniform", "uniform w, (DᵀD)⁻¹"),
     ("Read-out, velocity branch", "unrio-velocity", "spectrally refined", "unrio-velocity@raw", "raw network"),
     ("Read-out, Doppler branch", "unrio-doppler", "spectrally refined", "unrio-doppler@raw", "raw network"),
@@ -59,10 +61,10 @@ ARMS: tuple[tuple[str, str, str, str, str], ...] = (
      "raw network (Doppler-unc)"),
 )
 
-#: the front ends the constants are fitted on (raw network read-outs): constant name → method
+#: the front ends the constants are fitted on: constant name → method
 FIT_METHODS: dict[str, Method] = {
-    "velocity": _RAW["unrio-velocity@raw"],
-    "doppler": _RAW["unrio-doppler@raw"],
+    "velocity": METHODS["unrio-velocity"],
+    "doppler": METHODS["unrio-doppler"],
     "doppler-uniform": METHODS["unrio-doppler"].with_readout("unrio-doppler@uniform", "uniform",
                                                              "Doppler, uniform WLS weights, Σ = (DᵀD)⁻¹"),
 }
@@ -116,8 +118,8 @@ def fit_constants(train_traces, cfg: RunConfig, *, estimators: EstimatorCache | 
 
 def ablation_methods(const: Constants, *, include_base: bool = True) -> list[Method]:
     """Every arm as a :class:`~unrio.runner.methods.Method` (the constants replace the front end's covariance)."""
-    v, d = _RAW["unrio-velocity@raw"], _RAW["unrio-doppler@raw"]
-    out = [METHODS["unrio-velocity"], METHODS["unrio-doppler"], METHODS["unrio-doppler-unc"]] if include_base else []
+    v, d = METHODS["unrio-velocity"], METHODS["unrio-doppler"]
+    out = [v, d, METHODS["unrio-doppler-unc"]] if include_base else []
     out += list(RAW_ARMS)
     if "velocity" in const.net:
         out += [v.with_cov("unrio-velocity@sigma-net", const.net["velocity"], "velocity, constant Σ̄_net"),
@@ -126,6 +128,8 @@ def ablation_methods(const: Constants, *, include_base: bool = True) -> list[Met
         out += [d.with_cov("unrio-doppler@sigma-net", const.net["doppler"], "Doppler, constant Σ̄_net"),
                 d.with_cov("unrio-doppler@sigma-emp", const.emp["doppler"], "Doppler, constant Σ̄_emp")]
         uni = FIT_METHODS["doppler-uniform"]
+        out += [_RAW["unrio-doppler@raw"].with_cov("unrio-doppler@raw-emp", const.emp["doppler"],
+                                                   "Doppler, depth-w WLS raw, constant Σ̄_emp")]
         out += [uni, uni.with_cov("unrio-doppler@uniform-emp", const.emp["doppler"],
                                   "Doppler, uniform WLS weights, constant Σ̄_emp (the depth-w arm's)")]
     return out
@@ -172,7 +176,7 @@ def ablation_rows(rpe: dict, arms=ARMS) -> list[dict]:
     rows = []
     for group, a, da, b, db in arms:
         wa, wb, n = wins(rpe, a, b)
-        if any(a in row or b in row for row in rpe.values()):
+        if any(a in row and b in row for row in rpe.values()):  # both arms were run
             rows.append({"group": group, "unrio": da, "ablated": db, "method": a, "ablated_method": b,
                          "wins": wa, "losses": wb, "n": n})
     return rows

@@ -1,56 +1,58 @@
 """Dense-spectrum refinement of a prior ego-velocity with the static-world Doppler relation (issue #12).
 
 :class:`SpectralRefiner` takes one frame's spectrum cube ``(D, E, A, R)`` — what the network front end
-already computes (:class:`unrio.radar.spectrum_torch.TorchSpectrum`, DC-removed, TDM-compensated with the
-measured, wrapped Doppler) — and a prior velocity ``v0`` (m/s, radar frame FLU) with covariance ``Σ0``, and
+already computes (:class:`unrio.radar.spectrum_torch.TorchSpectrum`: DC-removed, TDM-compensated with the
+measured, wrapped Doppler) — and a prior velocity ``v0`` (m/s, radar frame FLU) with covariance ``Σ0``; it
 returns a refined velocity and covariance, or the prior unchanged with the reason (the consistency gate).
-No detection list: every (angle bin, range band) cell contributes by its power.
+No detection list: every (azimuth bin, range bin) cell of the cube is a candidate, weighted by its power.
 
-Steps (conventions: DESIGN.md; a static scatterer in direction ``u`` has radial velocity ``d = −v·u``,
-positive = range increasing, Doppler bin ``k`` (fftshifted) ↔ ``(k − N/2)·Δv``):
+Conventions (DESIGN.md): a static scatterer in direction ``u`` has radial velocity ``d = −v·u``, positive =
+range increasing; Doppler bin ``k`` (fftshifted) ↔ ``(k − N/2)·Δv``. Steps:
 
-1. the cube's angle FFT is undone (``ifft2`` over (E, A) — exact for any zero padding) to the ``G`` occupied
-   virtual-array cells ``x (D, G, R)`` (range bins below ``min_range_bin`` left out); with ``doppler_window``
-   a Hann window is applied along slow time as the exact 3-tap kernel on the Doppler axis (TDM compensation
-   taken out and put back): the leakage of strong near-zero-Doppler returns otherwise forms a ridge a few
-   bins from DC that attracts velocity hypotheses;
-2. beams on a fine azimuth grid (``fine_azimuth`` bins uniform in sine, DESIGN.md; elevation steering 0)
-   ``y = a_nᵀ x`` with the steering ``a`` times the TDM re-compensation ``exp(−2πj·n·slot/N_tx)`` of Doppler
-   wrap ``n``: the front end compensated each TX slot with the wrapped Doppler bin ``k``; the unwrapped bin
-   ``q = k + n·N`` needs the extra slot phase of the wrap (aliased frames: without it the three TX mis-align);
-3. (``search``) a coarse-to-fine grid search over ``(v_x, v_y)`` within ±``search_sigmas``·σ of the prior
-   for the best ``search_candidates`` maxima of ``Σ_j log(1 + SNR_j)`` of the range-summed power
-   (``aᴴ C_k a``, ``C_k = Σ_r x xᴴ``) on the predicted static-world Doppler curve (a matched filter over
-   velocity); the prior and each candidate get one pass of 3–4 below (window ±(h_min + 1)), and the one whose cells within
-   ``inlier_mps`` carry the most weight starts the passes — the search runs only when the prior's own cells are
-   not clearly consistent (``accept_fraction``); this keeps the passes out of local minima when the
-   prior is off by more than a few bins, and off constant-Doppler ridges the range-summed score alone likes;
-   per (azimuth bin, range bin) cell, the predicted Doppler ``q0 = −u·v0 / Δv`` (unwrapped: the prior picks
-   the ambiguity interval), a window ``±clip(⌈k_σ·σ_d/Δv⌉, h_min, h_max)`` bins (``σ_d² = max_u uᵀΣ0u``),
-   the power peak inside it; a cell counts when the peak is interior, more than ``dc_guard_bins`` from the
-   DC-removed zero-Doppler bin (its leakage ridge), ``SNR ≥ min_snr_db`` over the bin's median power, and a local maximum in azimuth (and
-   range) at that Doppler bin — one cell per scatterer, no detection list; log-parabolic sub-bin offsets in
-   Doppler and azimuth; the elevation sine by monopulse between the two rows' shared columns;
-4. robust WLS over the cells (weights ``SNR^weight_power`` × Cauchy IRLS, scale from the median absolute
-   residual), solved by the one numpy WLS core :func:`unrio.geometry.wls_velocity`; ``passes = 3`` repeats
-   3–4 with the window ±``h_min`` bins around the last solution;
-5. covariance ``cov_scale · σ̂² (DᵀWD)⁻¹ + σ_floor² I`` with ``σ̂² = Σ w r² / (N − 3)`` (weights normalised
-   to mean 1); ``cov_scale`` is fitted on validation scenes (see :data:`unrio.velocity.network.REFINE_COV_SCALE`);
-6. with ``fuse_prior`` the result is the product of the refined and the prior Gaussians (the spectrum
-   barely sees ``v_z`` of a planar scene; there the prior stays);
-7. at rest (with ``dc``, the zero-Doppler content DC removal took out): when its energy exceeds
-   ``rest_ratio`` × the energy of all other Doppler bins, the answer is ``v = 0`` with σ ``rest_sigma_mps``
-   (reason ``at_rest``; a large moving object in front of a radar at rest defeats this test);
-8. gate: fewer than ``min_cells`` cells (or inliers within ``inlier_mps``, or an inlier share below
-   ``min_inlier_fraction``, or inliers spanning less than ``min_azimuth_spread`` in u_y — a moving object,
-   not the static world: ``weak_support``), an ill-conditioned system (``max_condition``), a non-finite result or
-   a refined ``v`` whose Mahalanobis distance to ``v0`` under ``Σ0 + Σ`` exceeds ``gate_chi2`` → the prior is
-   kept and the reason counted (:attr:`SpectralRefiner.counts`).
+1. **Virtual array.** The cube's angle DFT is inverted at the ``G`` occupied grid cells (one matrix, exact for
+   any zero padding) → ``x (D, G, R)``, range bins below ``min_range_bin`` left out. With ``doppler_window``
+   a Hann window is applied along slow time as the exact 3-tap kernel on the Doppler axis (the neighbours
+   re-phased to each bin's TDM compensation): without it, the leakage of strong near-zero-Doppler returns
+   forms a ridge a few bins from DC that attracts velocity hypotheses.
+2. **Beams** on a fine azimuth grid (``fine_azimuth`` bins uniform in sine, elevation steering 0):
+   ``y = a_nᵀ x``, the steering times the TDM re-compensation ``exp(−2πj·n·slot/N_tx)`` of Doppler wrap
+   ``n``. The front end compensated each TX slot with the wrapped bin ``k``; the unwrapped bin
+   ``q = k + n·N`` needs the extra slot phase of the wrap (aliased frames: without it the TX mis-align).
+3. **Cells around a hypothesis v.** Per (azimuth, range) cell, the predicted unwrapped Doppler
+   ``q0 = −u·v / Δv`` (the prior picks the ambiguity interval) and the power peak within
+   ``±clip(⌈k_σ·σ_d/Δv⌉, h_min, h_max)`` bins (``σ_d² = max_u uᵀΣ0u``). A cell counts when the peak is
+   interior, more than ``dc_guard_bins`` from the DC-removed zero-Doppler bin, ``SNR ≥ min_snr_db`` over the
+   bin's median power, and a local maximum in azimuth and range at that Doppler bin (one cell per
+   scatterer). Log-parabolic sub-bin offsets in Doppler and azimuth; the elevation sine by monopulse
+   between the two rows' shared columns.
+4. **Robust WLS** over the cells: weights ``SNR^weight_power`` × Cauchy IRLS (scale from the median
+   absolute residual), solved by the one numpy WLS core :func:`unrio.geometry.wls_velocity`.
+5. **Start.** The prior's own cells (window ±(h_min + 1)) are solved first. Unless they are clearly consistent
+   (``accept_fraction`` of them within ``inlier_mps``), a coarse-to-fine grid search over ``(v_x, v_y)``
+   within ±``search_sigmas``·σ of the prior (≤ ``max_search_mps``) proposes ``search_candidates`` maxima of
+   the static-world score ``Σ_j log(1 + SNR_j)`` of the range-summed power (``aᴴ C_k a``,
+   ``C_k = Σ_r x xᴴ``) on the predicted Doppler curve. Each is solved like the prior, and the one whose
+   cells within ``inlier_mps`` carry the most weight starts the ``passes`` (3–4 with ±h_min windows). The
+   search keeps the passes out of local minima when the prior is off by more than a few bins. Judging the
+   candidates by per-cell inliers keeps them off constant-Doppler ridges that the range-summed score alone
+   likes.
+6. **Covariance** ``cov_scale · σ̂² (DᵀWD)⁻¹ + σ_floor² I``, ``σ̂² = Σ w r² / (N − 3)`` (weights
+   normalised to mean 1). ``cov_scale`` is fitted on validation scenes (:data:`unrio.velocity.network.REFINE_COV_SCALE`).
+7. **At rest** (given ``dc``, the zero-Doppler content DC removal took out): zero-Doppler energy above
+   ``rest_ratio`` × the other bins' → ``v = 0`` with σ ``rest_sigma_mps`` (reason ``at_rest``). A large mover
+   in front of a radar at rest defeats this test.
+8. **Gate.** The prior is kept, and the reason counted (:attr:`SpectralRefiner.counts`), for:
+   - fewer than ``min_cells`` cells (``too_few_cells``);
+   - weak support (``weak_support``): fewer than ``min_cells`` inliers, an inlier share below
+     ``min_inlier_fraction``, or inliers spanning less than ``min_azimuth_spread`` in ``u_y``;
+   - an ill-conditioned system (``max_condition``), or a non-finite result;
+   - a result whose Mahalanobis² to ``v0`` under ``Σ0 + Σ`` exceeds ``gate_chi2`` (``prior_disagreement``).
+9. With ``fuse_prior``, the answer is the product of the refined and the prior Gaussians (the spectrum barely
+   sees ``v_z`` of a planar scene; there the prior stays).
 
-Pure numpy; the cost is one small inverse angle FFT and ``n_wraps · D·J·G·R`` complex multiply-adds for
-the beams (``J`` fine azimuth bins inside ±``max_azimuth_sine``).
+Pure numpy. The cost per Doppler wrap in use is ``D·J·G·R`` complex multiply-adds for the beams (``J`` fine
+azimuth bins inside ±``max_azimuth_sine``), plus one ``cells`` pass per candidate and pass.
 """
-
 from __future__ import annotations
 
 from collections import Counter
@@ -101,8 +103,9 @@ class RefineSettings:
     gate_chi2: float = 25.0                   #: Mahalanobis² of v − v0 under Σ0 + Σ above → keep the prior
     cov_scale: float = 1.0                    #: covariance calibration (fitted per read-out on val scenes)
     sigma_floor_mps: float = 0.003            #: added to each axis' σ (quadrature)
-    rest_ratio: float = 20.0                  #: zero-Doppler / other-bins energy above → at rest (val: ≥ 400 at rest,
-                                              #: ≤ 2.1 moving in static scenes; a large mover keeps it ~1)
+    #: zero-Doppler / other-bins energy above → at rest (val: ≥ 400 at rest, ≤ 2.1 moving in static scenes;
+    #: a large mover in front of a radar at rest keeps it ~1)
+    rest_ratio: float = 20.0
     rest_sigma_mps: float = 0.04              #: σ per axis of the at-rest answer v = 0 (≈ one Doppler bin)
     fuse_prior: bool = True                   #: return the product of the refined and the prior Gaussians
 
@@ -186,7 +189,7 @@ class SpectralRefiner:
                 hi = np.flatnonzero((self.cell_rows == r_hi) & np.isin(self.cell_cols, shared))
                 self.mono, self.row_step = (lo, hi), r_hi - r_lo
         self.r0 = min(st.min_range_bin, R - 1)
-        k = np.arange(D) - D // 2                                                 # TDM factors (D, G), spectrum.tdm_phase
+        k = np.arange(D) - D // 2                                  # TDM factors (D, G), as spectrum.tdm_phase
         tdm = np.exp(-2j * np.pi * k[:, None] * self.cell_slot[None, :] / (D * radar.n_tx))
         self.hann_m = (tdm * np.conj(np.roll(tdm, 1, axis=0)))[:, :, None].astype(np.complex64)
         self.hann_p = (tdm * np.conj(np.roll(tdm, -1, axis=0)))[:, :, None].astype(np.complex64)
