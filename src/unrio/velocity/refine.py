@@ -95,7 +95,7 @@ class RefineSettings:
     accept_fraction: float = 0.85             #: the prior's cells this consistent (and ≥ 4·min_cells): no search
     min_inlier_fraction: float = 0.3          #: final cells within inlier_mps: fewer (or < min_cells) → prior
     min_azimuth_spread: float = 0.15          #: weighted std of the inliers' u_y below (one moving object) → prior
-    passes: int = 3                           #: windows: the prior's, then ±h_min around the last solution
+    passes: int = 2                           #: ±h_min windows around the last solution (val: 3 gives the same RMSE)
     irls_iterations: int = 5                  #: per pass (candidates get 2)
     min_residual_scale_mps: float = 0.005     #: floor of the robust residual scale
     min_cells: int = 12
