@@ -50,15 +50,29 @@ def test_healthy_runs_are_not_degraded_and_report_nis(evaluated):
     assert 1.5 < c["nis_mean"] < 6.0  # gt + N(0, 0.05²) with Σ = 0.05²: consistent (E = 3)
 
 
-@pytest.mark.parametrize("name", ["gt-velocity@tight", "ekf-rio@tight"])
-def test_overconfident_front_end_is_degraded_naming_nis(evaluated, name):
+def test_overconfident_front_end_is_degraded_naming_nis(evaluated):
     ev, out = evaluated
-    met = metrics(out, name)
+    met = metrics(out, "gt-velocity@tight")
     c = met["backend_counters"]
-    assert met["status"] == "degraded" and ev.status(name) == "degraded"
-    assert "NIS" in met["error"] and "covariance is too small" in met["error"]
-    assert c["nis_mean"] > 1e3 and np.isfinite(c["nis_max"])
-    if name.startswith("gt-velocity"):  # the smoother takes every update: all of them far above the bound
-        assert c["nis_share_above_99"] > 0.95
-    else:  # the filter's χ² gate refuses most; the static start and the gate overrides are the accepted ones
-        assert c["n_nis"] < c["n_steps"] and met["backend_counters"]["rejections"]["gate_override"] >= 1
+    assert met["status"] == "degraded" and ev.status("gt-velocity@tight") == "degraded"
+    assert "(NIS)" in met["error"] and "100 % of" in met["error"] and "covariance is too small" in met["error"]
+    assert c["nis_share_above_99"] > 0.95 and c["nis_mean"] > 1e3 and np.isfinite(c["nis_max"])
+
+
+def test_overconfident_front_end_on_the_filter_is_gated_and_degraded(evaluated):
+    """The EKF's χ² gate refuses most updates of an overconfident front end; the accepted ones (the static
+    start, the gate overrides) carry a huge mean NIS, and the refusals count against the method."""
+    ev, out = evaluated
+    met = metrics(out, "ekf-rio@tight")
+    c = met["backend_counters"]
+    assert met["status"] == "degraded" and "refused" in met["error"]
+    assert c["n_rejected"] >= c["n_gated"] > 0.5 * (c["n_measurements"] + c["n_rejected"])
+    assert c["nis_mean"] > 1e3 and c["rejections"]["gate_override"] >= 1
+
+
+def test_mean_criterion_is_off_by_default_and_can_be_set(evaluated, tiny_path, tmp_path):
+    assert RunConfig().runner.max_nis_mean is None
+    cfg = RunConfig.model_validate({"mode": "2d", "methods": ["pc"], "runner": {"max_nis_mean": 2.0}})
+    ev = run_and_evaluate(tiny_path, cfg, None, progress=False)
+    c = ev.run.methods["pc"].counters
+    assert c.nis_mean > 2.0 and ev.status("pc") == "degraded" and "runner.max_nis_mean = 2" in ev.error("pc")

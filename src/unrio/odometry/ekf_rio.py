@@ -158,7 +158,8 @@ class EkfRio:
     @property
     def counters(self) -> BackendCounters:
         """Snapshot of the step / update / rejection / gate counters."""
-        return BackendCounters(n_steps=self.n_steps, n_measurements=self.n_updates, n_rejected=self.n_rejected,
+        return BackendCounters(n_steps=self.n_steps, n_measurements=self.n_updates,
+                               n_rejected=self.n_rejected + self.n_gated,  # refused: invalid or gated (the contract)
                                n_gated=self.n_gated, n_init_frames=self.n_init_frames,
                                rejections=dict(self.rejections), **BackendCounters.nis_fields(self.nis_stats))
 

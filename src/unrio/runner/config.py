@@ -97,14 +97,15 @@ class RunnerSettings(_Strict):
                                           "method is 'degraded'")
     max_gated_fraction: float = Field(0.5, ge=0, le=1, description="share of measurements the back end refused "
                                       "(innovation gate / guards) beyond which a method is 'degraded'")
-    max_nis_mean: float = Field(3000.0, gt=0, description="mean NIS (3 dof; consistent: 3) of the accepted "
-                                "velocity updates beyond which a method is 'degraded': the front end's "
-                                "covariance is far too small (overconfident) or its velocities are biased. Set "
-                                "on held-out simulated traces (RESULTS_reliability.md): healthy pc and "
-                                "unrio-velocity runs reach 657 (pc, dynamic scene, a few RANSAC outliers)")
+    max_nis_mean: float | None = Field(None, gt=0, description="mean NIS (3 dof; consistent: 3) of the accepted "
+                                       "velocity updates beyond which a method is 'degraded'; None (default): "
+                                       "not used — the mean is set by single outliers (held-out runs of the refined "
+                                       "unrio-velocity read-out reach 1e4–1e5 from one update of NIS ~1e6 while "
+                                       "74 % or less of their updates are above the bound; RESULTS_reliability.md)")
     max_nis_share_above: float = Field(0.95, ge=0, le=1, description="share of accepted updates whose NIS exceeds "
                                        "the χ²₃ 99 % bound 11.34 (consistent: 0.01) beyond which a method is "
-                                       "'degraded' (0.95: Σ about 5× too small; healthy runs measured ≤ 0.87)")
+                                       "'degraded' (0.95: Σ about 5× too small; held-out pc and unrio-velocity "
+                                       "runs measured ≤ 0.81, network read-outs on the 4-s test trace ≤ 0.87)")
     min_nis_updates: int = Field(20, ge=1, description="accepted updates needed before the NIS criteria apply")
     trim_heap_every: int | None = Field(100, ge=1, description="return the C heap's free pages to the OS "
                                         "(glibc malloc_trim) every N frames: keeps the resident memory of a long "

@@ -640,12 +640,15 @@ def _quality(st: _MethodState, n_total: int, t_s: np.ndarray, cfg: RunConfig) ->
             out.append(f"the back end refused {c.n_rejected} of {fed} measurements (innovation gate / guards: "
                        f"{dict(c.rejections)})")
         if c.n_nis >= r.min_nis_updates and c.nis_mean is not None and c.nis_share_above_99 is not None:
-            if c.nis_mean > r.max_nis_mean or c.nis_share_above_99 > r.max_nis_share_above:
-                out.append(f"velocity innovations inconsistent with their covariance: mean NIS {c.nis_mean:.3g} "
-                           f"(runner.max_nis_mean = {r.max_nis_mean:g}; consistent: 3), "
-                           f"{100 * c.nis_share_above_99:.0f} % above the χ²₃ 99 % bound (runner.max_nis_share_above"
-                           f" = {r.max_nis_share_above:g}) over {c.n_nis} updates: the front end's covariance is "
-                           f"too small or its velocities are biased")
+            high_share = c.nis_share_above_99 > r.max_nis_share_above
+            high_mean = r.max_nis_mean is not None and c.nis_mean > r.max_nis_mean
+            if high_share or high_mean:
+                why = (f"{100 * c.nis_share_above_99:.0f} % of {c.n_nis} updates above the χ²₃ 99 % bound "
+                       f"(runner.max_nis_share_above = {r.max_nis_share_above:g}; consistent: 1 %), mean NIS "
+                       f"{c.nis_mean:.3g}" + (f" (runner.max_nis_mean = {r.max_nis_mean:g})" if high_mean else "")
+                       + " (consistent: 3)")
+                out.append(f"velocity innovations inconsistent with their covariance (NIS): {why}: the front "
+                           f"end's covariance is too small or its velocities are biased")
     return out
 
 
