@@ -18,7 +18,11 @@ branch          source name        ``default`` read-out
 Doppler branches also offer ``uniform`` (OLS on the Doppler image, ``cov = (DᵀD)⁻¹`` over the visible bins:
 paper Table III, "no learned uncertainty anywhere") and ``unc`` (the ``doppler-unc`` read-out of a
 ``doppler`` checkpoint). ``s`` is the covariance scale fitted after stage 3 (stored in the checkpoint; 1 if
-absent). :class:`NetworkFrontEnd` is the :class:`~unrio.velocity.measurement.FrontEnd`: one read-out of one
+absent). Every UNRIO branch also offers ``refined`` (and Doppler checkpoints ``unc-refined``): the ``default``
+(``unc``) read-out as the prior of :class:`unrio.velocity.refine.SpectralRefiner` on the same pass's cube —
+the read-out the methods table uses; its covariance scale :data:`REFINE_COV_SCALE` is fitted on validation
+scenes, and the measurement's ``info['refine']`` says whether it refined, answered "at rest" or kept the prior
+(and why; counts in :meth:`NetworkVelocityEstimator.refine_counts` and the front end's ``describe()``). :class:`NetworkFrontEnd` is the :class:`~unrio.velocity.measurement.FrontEnd`: one read-out of one
 estimator; several front ends over the same estimator share one network pass per frame.
 Front end of the network: :class:`unrio.radar.spectrum_torch.TorchSpectrum` with the model preset's angle
 padding and range crop. Default weights: the shipped file for the radar preset in
