@@ -66,10 +66,11 @@ def make_estimators(radar, weights_dir: Path | None, methods=METHODS):
 
 
 def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int = 1, methods=METHODS,
-              raw_dir: Path | None = None) -> dict:
+              raw_dir: Path | None = None, track: bool = True) -> dict:
     """Run ``methods`` on one trace; per-(trace, method) results are kept in ``raw_dir`` and reused."""
     from unrio.datasets.registry import open_trace
     from unrio.velocity.measurement import VelocityMeasurement
+    from unrio.velocity.refine import PriorTrack
 
     tr = open_trace(path)
     gt = tr.ground_truth()
@@ -92,20 +93,24 @@ def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int
         t_net = t_ref = 0.0
         kept = 0
         reasons = [""] * len(frames)
+        priors = [""] * len(frames)
+        pt = PriorTrack() if track else None  # the tracked prior, one per trace (as a run's front end)
         for j, (f, _) in enumerate(frames):
             t0 = time.perf_counter()
             out = est.infer(tr.iq(f)[None])
             t1 = time.perf_counter()
-            m = est.measurement(float(tr.radar_t_s[f]), out, 0, "refined")
+            m = est.measurement(float(tr.radar_t_s[f]), out, 0, "refined", pt, str(path))
             t_ref += time.perf_counter() - t1
             t_net += t1 - t0
             if isinstance(m, VelocityMeasurement):
                 v[j], cov[j] = m.v_radar, m.cov
                 reasons[j] = str(m.info.get("refine"))
+                priors[j] = str(m.info.get("refine_prior"))
                 kept += reasons[j] not in ("refined", "at_rest")
         res["methods"][name] = {"v": v.tolist(), "cov": cov.tolist(), "seconds": t_net + t_ref,
                                 "ms_network": 1e3 * t_net / len(frames), "ms_refine": 1e3 * t_ref / len(frames),
                                 "kept_prior": kept, "refine_counts": est.refine_counts(), "reasons": reasons,
+                                "priors": priors, "track_counts": dict(pt.counts) if pt is not None else None,
                                 "constant_sigma": None,
                                 "weights": str(est.weights)}
         if raw_dir is not None:
@@ -361,6 +366,8 @@ def main() -> None:
     ap.add_argument("--methods", nargs="*", default=list(METHODS), help=f"subset of {METHODS + REFINED}")
     ap.add_argument("--split", default="test", help="split folder to evaluate (val: fit the refined read-outs' "
                     "covariance scale, printed as 'scale fit')")
+    ap.add_argument("--no-track", action="store_true", help="refined read-outs without the tracked prior "
+                    "(per-frame, as before the tracking)")
     ap.add_argument("--fresh", action="store_true", help="ignore per-(trace, method) results kept in OUT/raw")
     ap.add_argument("--generate", type=int, default=0, help="first simulate test traces 0…N−1 of each suite if missing")
     ap.add_argument("--duration", type=float, default=10.0, help="with --generate: trace length (s)")
@@ -395,7 +402,8 @@ def main() -> None:
     results = []
     for p in traces:
         t0 = time.perf_counter()
-        results.append(run_trace(p, args.weights_dir, stride=args.stride, methods=args.methods, raw_dir=raw))
+        results.append(run_trace(p, args.weights_dir, stride=args.stride, methods=args.methods, raw_dir=raw,
+                                 track=not args.no_track))
         print(f"{p.name}: {results[-1]['n']} frames, {time.perf_counter() - t0:.0f} s", flush=True)
     table = summarise(results)
     if args.figures is not None:

@@ -50,7 +50,7 @@ from unrio.radar.config import RadarConfig, preset
 from unrio.radar.spectrum_torch import TorchSpectrum
 from unrio.resources import weights_dir
 from unrio.velocity.measurement import Frame, Measurement, Rejection, VelocityMeasurement
-from unrio.velocity.refine import RefineSettings, SpectralRefiner
+from unrio.velocity.refine import PriorTrack, RefineSettings, SpectralRefiner
 
 log = logging.getLogger(__name__)
 
@@ -189,6 +189,10 @@ class NetworkVelocityEstimator:
         """Per prior read-out: how many frames were refined and why the others kept the prior."""
         return {k: dict(r.counts) for k, r in self._refiners.items()}
 
+    def refine_prior_counts(self) -> dict[str, dict[str, int]]:
+        """Per prior read-out: which start won the refinement (``network`` / ``track`` / ``between``)."""
+        return {k: dict(r.prior_counts) for k, r in self._refiners.items()}
+
     def _check(self, meta: dict, presets: dict) -> None:
         cfg = self.model.cfg
         is_grt = cfg.encoding == "grt" and not cfg.uncertainty
@@ -309,8 +313,13 @@ class NetworkVelocityEstimator:
         return res
 
     def measurement(self, t_s: float, out: dict[str, np.ndarray], index: int = 0,
-                    kind: Readout = "default") -> Measurement:
-        """Row ``index`` of :meth:`infer` outputs as a measurement (or the reason there is none)."""
+                    kind: Readout = "default", track: PriorTrack | None = None,
+                    trace_key: object = None) -> Measurement:
+        """Row ``index`` of :meth:`infer` outputs as a measurement (or the reason there is none).
+
+        Refined read-outs with a ``track`` (:class:`~unrio.velocity.refine.PriorTrack`, one per front end and
+        trace ``trace_key``): the tracked prior competes with the network prior for the ambiguity interval,
+        and an accepted answer updates the track; ``info['refine_prior']`` says which start won."""
         base = {"refined": "default", "unc-refined": "unc"}.get(kind, kind)
         source = self.name if base == "default" else (f"{self.name}:uniform" if base == "uniform"
                                                       else "unrio-doppler-unc")
@@ -321,10 +330,14 @@ class NetworkVelocityEstimator:
         except EstimationError as exc:
             return Rejection(float(t_s), f"{'uniform_wls' if kind == 'uniform' else 'wls'}: {exc}", source)
         if base != kind:  # refined read-out: the prior above, refined against the spectrum (or kept, counted)
-            r = self.refiner(base).refine(row["cube"][0], v[0], cov[0], row["dc"][0])
+            tp = track.prior(t_s, trace_key) if track is not None else None
+            r = self.refiner(base).refine(row["cube"][0], v[0], cov[0], row["dc"][0], track=tp)
+            if track is not None and r.ok:
+                track.accept(t_s, r.v, r.cov, trace_key)
             v, cov = r.v[None], r.cov[None]
             source = f"{source}:refined"
-            info.update(refine=r.reason, refine_cells=r.n_cells)
+            info.update(refine=r.reason, refine_cells=r.n_cells, refine_prior=r.prior,
+                        refine_tracked=tp is not None)
         m = VelocityMeasurement(float(t_s), v[0], cov[0], source, info)
         if not m.is_valid():
             return Rejection(float(t_s), "non-finite or non-PD network output", source)
@@ -349,15 +362,22 @@ class NetworkFrontEnd:
         self.estimator = estimator
         self.readout: Readout = readout
         self.name = f"net:{estimator.branch}" + ("" if readout == "default" else f":{readout}")
+        #: the tracked prior of the refined read-outs: this front end's own, keyed by the frame's trace (a new
+        #: trace, time going backwards or a stale track resets it; an estimator shared across traces never
+        #: carries one trace's track into the next)
+        self.track = PriorTrack() if readout in ("refined", "unc-refined") else None
 
     def __call__(self, frame: Frame) -> Measurement:
         est = self.estimator
         out = frame.memo(("network", id(est)), lambda: est.infer(np.asarray(frame.iq())[None]))
-        return est.measurement(frame.t_s, out, 0, self.readout)
+        key = (id(frame.trace), str(getattr(frame.trace, "path", "")))
+        return est.measurement(frame.t_s, out, 0, self.readout, self.track, key)
 
     def describe(self) -> dict:
         est = self.estimator
         return {"name": self.name, "branch": est.branch, "readout": self.readout, "weights": str(est.weights),
                 "dtype": est.dtype, "cov_scale": est.cov_scale, "refine": est.refine_counts(),
+                "refine_prior": est.refine_prior_counts(),
+                "track": dict(self.track.counts) if self.track is not None else None,
                 "model": est.model.cfg.model_dump(mode="json"),
                 "checkpoint": {k: est.meta.get(k) for k in ("branch", "stage", "git_revision", "calibration")}}

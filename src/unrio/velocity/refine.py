@@ -129,6 +129,7 @@ class RefineResult:
     mahalanobis2: float = float("nan")
     inlier_fraction: float = float("nan")
     azimuth_spread: float = float("nan")  #: weighted std of the inliers' u_y (a static world spans azimuth)
+    prior: str = "network"  #: the start that won: ``network``, ``track`` or ``between`` (:meth:`SpectralRefiner.priors`)
 
 
 class SpectralRefiner:
@@ -200,6 +201,7 @@ class SpectralRefiner:
         self.inverse_angle = (inv.reshape(E * A, -1).T / (E * A)).astype(np.complex64)
         self._steer_n: dict[int, np.ndarray] = {}
         self.counts: Counter[str] = Counter()
+        self.prior_counts: Counter[str] = Counter()  #: which start won (network / track / between), per frame
 
     # ---- spectrum side ------------------------------------------------------------------------------
     def virtual_array(self, cube: np.ndarray) -> np.ndarray:
@@ -231,102 +233,127 @@ class SpectralRefiner:
     def cells(self, x: np.ndarray, v: np.ndarray, cov: np.ndarray, half: int | None = None,
               cache: dict | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Cells of one pass: ``(u (N, 3), d (N,) m/s unwrapped radial velocity, snr (N,) linear)``."""
-        st, N = self.settings, self.n_doppler
-        cache = {} if cache is None else cache
-        J = self.n_az
-        uy_j = self.az_sines
-        ux0 = np.sqrt(np.clip(1.0 - uy_j ** 2, 0.0, None))
-        dirs = np.stack([ux0, uy_j, np.zeros(J)], axis=-1)                        # (J, 3), u_z = 0 guess
-        q0 = -(dirs @ v) / self.dv
+        st = self.settings
         if half is None:
+            dirs = self._dirs0()
             sd = float(np.sqrt(np.clip(np.max(np.einsum("ji,ik,jk->j", dirs, cov, dirs)), 0.0, None))) / self.dv
             half = int(np.clip(np.ceil(st.window_sigmas * sd), st.min_half_window, st.max_half_window))
+        return self.cells_many(x, np.asarray(v, dtype=np.float64)[None], half, cache)[0]
+
+    def _dirs0(self) -> np.ndarray:
+        """``(J, 3)`` directions of the fine azimuth bins with ``u_z = 0``."""
+        uy = self.az_sines
+        return np.stack([np.sqrt(np.clip(1.0 - uy ** 2, 0.0, None)), uy, np.zeros_like(uy)], axis=-1)
+
+    def _power(self, x: np.ndarray, n: int, cache: dict) -> np.ndarray:
+        """Beam power ``(D, J, R)`` float32 of Doppler wrap ``n`` (cached per frame with the beams)."""
+        if n not in cache:
+            y = self.beams(x, n)
+            cache[n] = (y, (y.real ** 2 + y.imag ** 2))
+        return cache[n][1]
+
+    def cells_many(self, x: np.ndarray, V: np.ndarray, half: int, cache: dict | None = None
+                   ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """:meth:`cells` of ``C`` velocity hypotheses ``V (C, 3)`` at once (one vectorised pass over the ``C·J``
+        azimuth rows, window ±``half`` bins): a list of ``C`` ``(u, d, snr)``."""
+        st, N = self.settings, self.n_doppler
+        cache = {} if cache is None else cache
+        J, C = self.n_az, len(V)
+        jrow = np.tile(np.arange(J), C)                                           # (C·J,) azimuth bin per row
+        crow = np.repeat(np.arange(C), J)                                         # candidate per row
+        q0 = (-(V @ self._dirs0().T) / self.dv).ravel()                          # (C·J,)
         offs = np.arange(-half - 1, half + 2)
-        q = np.round(q0).astype(int)[:, None] + offs[None, :]                     # (J, W)
+        Wn = len(offs)
+        qr = np.round(q0).astype(int)
+        q = qr[:, None] + offs[None, :]                                           # (C·J, W)
         n_wrap = np.floor_divide(q + N // 2, N)
         k = q + N // 2 - n_wrap * N
         R = x.shape[-1]
-        P = np.empty((J, len(offs), R), dtype=np.float32)
+        P = np.empty((C * J, Wn, R), dtype=np.float32)
         for n in range(int(n_wrap.min()), int(n_wrap.max()) + 1):
-            n = int(n)
-            if n not in cache:
-                y = self.beams(x, n)
-                cache[n] = (y, (y.real ** 2 + y.imag ** 2))
             sel = n_wrap == n
+            if not sel.any():
+                continue
             js, ws = np.nonzero(sel)
-            P[js, ws, :] = cache[n][1][k[js, ws], js, :]
+            P[js, ws, :] = self._power(x, int(n), cache)[k[js, ws], jrow[js], :]
         if "noise" not in cache:  # per-bin median power (every 2nd Doppler and range bin: the floor, cheaply)
-            cache["noise"] = np.median(cache[int(n_wrap.min())][1][::2, :, ::2], axis=(0, 2))  # (J,)
-        noise = cache["noise"]
-        core = P[:, 1:-1, :]
-        w = np.argmax(core, axis=1) + 1                                           # (J, R) window index
+            cache["noise"] = np.median(self._power(x, int(n_wrap.min()), cache)[::2, :, ::2], axis=(0, 2))  # (J,)
+        noise = cache["noise"][jrow]
+        w = np.argmax(P[:, 1:-1, :], axis=1) + 1                                  # (C·J, R) window index
         ji, ri = np.indices(w.shape)
         p0, pm, pp = P[ji, w, ri], P[ji, w - 1, ri], P[ji, w + 1, ri]
         qs, ks, ns = q[ji, w], k[ji, w], n_wrap[ji, w]
-        ok = (pm < p0) & (pp < p0) & (pm > 0) & (pp > 0) & (w > 1) & (w < len(offs) - 2)
+        ok = (pm < p0) & (pp < p0) & (pm > 0) & (pp > 0) & (w > 1) & (w < Wn - 2)
         ok &= np.abs(ks - N // 2) > st.dc_guard_bins                             # DC-removed zero Doppler
-        ok &= self.az_valid[:, None]
+        ok &= self.az_valid[jrow][:, None]
         snr = p0 / np.maximum(noise[:, None], 1e-30)
         ok &= snr >= 10 ** (st.min_snr_db / 10)
-        # local maximum in azimuth and range at the peak's Doppler bin (one cell per scatterer): range
-        # neighbours share the window; azimuth neighbours are read from their own window where it holds q
-        qr = np.round(q0).astype(int)
 
+        # local maximum in azimuth and range at the peak's Doppler bin (one cell per scatterer): range
+        # neighbours share the window; azimuth neighbours (same candidate) are read from their own window
+        # where it holds q, else from the beam power
         def azimuth_neighbour(step: int) -> np.ndarray:
-            jn = ji + step
+            jn = jrow[ji] + step
             inside = (jn >= 0) & (jn < J)
-            jc = np.clip(jn, 0, J - 1)
-            wn = w + qr[ji] - qr[jc]
-            here = inside & (wn >= 0) & (wn < len(offs))
-            out = np.where(here, P[jc, np.clip(wn, 0, len(offs) - 1), ri], 0.0)
+            rn = np.clip(ji + step, 0, C * J - 1)
+            wn = w + qr[ji] - qr[rn]
+            here = inside & (wn >= 0) & (wn < Wn)
+            out = np.where(here, P[rn, np.clip(wn, 0, Wn - 1), ri], 0.0)
             miss = inside & ~here & ok
             if miss.any():  # rare: the neighbour's window does not reach q
                 for n in range(int(ns[miss].min()), int(ns[miss].max()) + 1):
                     m = miss & (ns == n)
-                    if not m.any():
-                        continue
-                    if n not in cache:
-                        y = self.beams(x, n)
-                        cache[n] = (y, (y.real ** 2 + y.imag ** 2))
-                    out[m] = cache[n][1][ks[m], jc[m], ri[m]]
+                    if m.any():
+                        out[m] = self._power(x, int(n), cache)[ks[m], jn[m], ri[m]]
             return out
 
-        am, ap = azimuth_neighbour(-1), azimuth_neighbour(1)
-        ok &= (am < p0) & (ap < p0) & (am > 0) & (ap > 0)
+        ok &= p0 > 0
+        am = azimuth_neighbour(-1)
+        ok &= (am < p0) & (am > 0)
+        ap = azimuth_neighbour(1)
+        ok &= (ap < p0) & (ap > 0)
         if st.range_peaks:
-            rm = np.concatenate([np.zeros((J, 1), np.float32), P[ji[:, 1:], w[:, 1:], ri[:, :-1]]], axis=1)
-            rp = np.concatenate([P[ji[:, :-1], w[:, :-1], ri[:, 1:]], np.zeros((J, 1), np.float32)], axis=1)
-            ok &= (rm <= p0) & (rp <= p0)
-        j_sel, r_sel = np.nonzero(ok)
-        if len(j_sel) == 0:
-            return np.zeros((0, 3)), np.zeros(0), np.zeros(0)
+            ok[:, 1:] &= P[ji[:, 1:], w[:, 1:], ri[:, :-1]] <= p0[:, 1:]
+            ok[:, :-1] &= P[ji[:, :-1], w[:, :-1], ri[:, 1:]] <= p0[:, :-1]
+        row_sel, r_sel = np.nonzero(ok)
+        empty = (np.zeros((0, 3)), np.zeros(0), np.zeros(0))
+        if len(row_sel) == 0:
+            return [empty] * C
 
         def vertex(a, b, c):
             la, lb, lc = np.log(a), np.log(b), np.log(c)
             den = la - 2 * lb + lc
             return np.clip(np.where(den < 0, 0.5 * (la - lc) / np.where(den < 0, den, -1.0), 0.0), -0.5, 0.5)
 
-        sel = (j_sel, r_sel)
-        dd = vertex(pm[sel].astype(np.float64), p0[sel].astype(np.float64), pp[sel].astype(np.float64))
+        sel = (row_sel, r_sel)
+        j_sel = jrow[row_sel]
+        b0 = p0[sel].astype(np.float64)
+        dd = vertex(pm[sel].astype(np.float64), b0, pp[sel].astype(np.float64))
         d = (qs[sel] + dd) * self.dv
-        da = vertex(am[sel].astype(np.float64), p0[sel].astype(np.float64), ap[sel].astype(np.float64))
+        da = vertex(am[sel].astype(np.float64), b0, ap[sel].astype(np.float64))
         uy = 2.0 * (j_sel + self.az_first + da - self.n_az_full // 2) / self.n_az_full
         uz = np.zeros_like(uy)
+        ns_sel, ks_sel = ns[sel], ks[sel]
         if self.mono is not None:                                                 # elevation by monopulse
             lo, hi = self.mono
-            for n in range(int(ns[sel].min()), int(ns[sel].max()) + 1):
-                n = int(n)
-                m = ns[sel] == n
-                a = self._steering(n)[j_sel[m]]                                   # (M, G)
-                xs = x[ks[sel][m], :, r_sel[m]]                                   # (M, G)
-                y_lo = np.sum(a[:, lo] * xs[:, lo], axis=1)
-                y_hi = np.sum(a[:, hi] * xs[:, hi], axis=1)
+            for n in np.unique(ns_sel):
+                m = ns_sel == n
+                a = self._steering(int(n))[j_sel[m]]                              # (M, G)
+                xs = x[ks_sel[m], :, r_sel[m]]                                    # (M, G)
+                y_lo = np.einsum("mg,mg->m", a[:, lo], xs[:, lo])
+                y_hi = np.einsum("mg,mg->m", a[:, hi], xs[:, hi])
                 uz[m] = np.angle(y_hi * np.conj(y_lo)) / (np.pi * self.row_step)
             uz = np.clip(uz, -st.max_elevation_sine, st.max_elevation_sine)
         r2 = uy ** 2 + uz ** 2
         good = r2 < 1.0
         u = np.stack([np.sqrt(np.clip(1.0 - r2, 0.0, None)), uy, uz], axis=-1)
-        return u[good], d[good], np.minimum(snr[sel][good], 10 ** (st.max_snr_db / 10))
+        snr_c = np.minimum(snr[sel], 10 ** (st.max_snr_db / 10))
+        c_sel = crow[row_sel]
+        out = []
+        for c in range(C):
+            m = good & (c_sel == c)
+            out.append((u[m], d[m], snr_c[m]))
+        return out
 
     def search(self, x: np.ndarray, v0: np.ndarray, cov0: np.ndarray, cache: dict) -> list[np.ndarray]:
         """Coarse-to-fine grid search of ``(v_x, v_y)`` (``v_z`` from the prior) for the static-world score
@@ -371,11 +398,12 @@ class SpectralRefiner:
 
         V, sc = scores(v0, half, half / st.search_steps)
         picks: list[np.ndarray] = []
-        for b in np.argsort(-sc)[:400]:                 # the best few, at least 4 Doppler bins apart
-            if all(np.abs(V[b, :2] - p[:2]).max() > 4 * dv for p in picks):
-                picks.append(V[b])
-            if len(picks) == st.search_candidates:
-                break
+        top = V[np.argsort(-sc)[:400]]                  # the best few, at least 4 Doppler bins apart
+        free = np.ones(len(top), dtype=bool)
+        while free.any() and len(picks) < st.search_candidates:
+            b = int(np.argmax(free))
+            picks.append(top[b])
+            free &= np.abs(top[:, :2] - top[b, :2]).max(axis=1) > 4 * dv
         out: list[np.ndarray] = []
         for p in picks:                                 # each refined on a local grid at Δv/2, duplicates dropped
             Vf, sf = scores(p, 2 * half / st.search_steps, np.full(2, 0.5 * dv))
@@ -385,26 +413,81 @@ class SpectralRefiner:
         return out
 
     def _irls(self, u: np.ndarray, d: np.ndarray, w0: np.ndarray, v: np.ndarray,
-              iterations: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+              iterations: int | None = None, final: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Cauchy IRLS from ``v``: the iterations solve the 3×3 normal equations inline (no per-call overhead);
+        with ``final`` the last one goes through :func:`unrio.geometry.wls_velocity` (covariance, condition
+        check). :class:`EstimationError` for an ill-conditioned system."""
         st = self.settings
-        rho = np.ones_like(d)
         cov = np.eye(3)
-        for _ in range(st.irls_iterations if iterations is None else iterations):
+        n_it = st.irls_iterations if iterations is None else iterations
+        w = w0 / w0.mean()
+        for i in range(n_it):
             r = d + u @ v
             s = max(1.4826 * float(np.median(np.abs(r))), st.min_residual_scale_mps)
-            rho = 1.0 / (1.0 + (r / (CAUCHY_C * s)) ** 2)
-            w = w0 * rho
+            w = w0 / (1.0 + (r / (CAUCHY_C * s)) ** 2)
             w = w / w.mean()
-            v, cov = wls_velocity(d[None], -np.log(w)[None], u[None], max_condition=st.max_condition)
+            if final and i == n_it - 1:
+                v, cov = wls_velocity(d[None], -np.log(w)[None], u[None], max_condition=st.max_condition)
+            else:
+                wu = u * w[:, None]
+                A = wu.T @ u
+                ev = np.linalg.eigvalsh(A)
+                if not (ev[0] > 0 and ev[-1] <= st.max_condition * ev[0]):
+                    raise EstimationError(f"SpectralRefiner: field 'cells': expected a well-conditioned DᵀWD "
+                                          f"(≤ {st.max_condition:g}), found eigenvalues {ev.tolist()}")
+                v = np.linalg.solve(A, -(wu.T @ d))
         return v, cov, w
 
     # ---- the refinement ------------------------------------------------------------------------------
-    def refine(self, cube: np.ndarray, v0: np.ndarray, cov0: np.ndarray, dc: np.ndarray | None = None) -> RefineResult:
+    def _support(self, found, starts: np.ndarray) -> list[tuple[float, bool, np.ndarray]]:
+        """Per start ``(inlier weight, clearly consistent, v after 2 IRLS iterations)`` from its cells."""
+        st = self.settings
+        out = []
+        for (u, d, snr), c in zip(found, starts, strict=True):
+            if len(d) < st.min_cells:
+                out.append((-1.0, False, c))
+                continue
+            try:
+                w0 = snr ** st.weight_power
+                vc, _, _ = self._irls(u, d, w0, c, 2, final=False)
+            except EstimationError:
+                out.append((-1.0, False, c))
+                continue
+            inl = np.abs(d + u @ vc) < st.inlier_mps
+            out.append((float(np.sum(w0[inl])), bool(inl.mean() >= st.accept_fraction
+                                                      and inl.sum() >= 4 * st.min_cells), vc))
+        return out
+
+    def priors(self, v0: np.ndarray, cov0: np.ndarray, track: tuple[np.ndarray, np.ndarray] | None
+               ) -> list[tuple[str, np.ndarray, np.ndarray]]:
+        """The start hypotheses ``(name, v, cov)``: the network prior; with a tracked prior ``(v_t, Σ_t)`` also
+        the track (``track``) and, when the two lie more than one ambiguity interval ``2·v_max`` apart along
+        the boresight, the intervals between (``between``: the track shifted by whole intervals toward the
+        network prior). A track within 2 Doppler bins of the network prior adds nothing."""
+        out = [("network", v0, cov0)]
+        if track is None:
+            return out
+        vt, ct = (np.asarray(a, dtype=np.float64) for a in track)
+        if np.abs(vt - v0).max() <= 2 * self.dv:
+            return out
+        out.append(("track", vt, ct))
+        step = self.dv * self.n_doppler                                  # one ambiguity interval (2·v_max)
+        m = int(np.round((v0[0] - vt[0]) / step))
+        for i in range(1, abs(m)):
+            out.append(("between", vt + np.sign(m) * i * step * np.array([1.0, 0.0, 0.0]), ct))
+        return out
+
+    def refine(self, cube: np.ndarray, v0: np.ndarray, cov0: np.ndarray, dc: np.ndarray | None = None,
+               track: tuple[np.ndarray, np.ndarray] | None = None) -> RefineResult:
         """Refine ``v0 (3,)`` m/s with covariance ``cov0 (3, 3)`` against ``cube (D, E, A, R)``; ``dc
-        (n_tx, n_rx, R)`` (optional: the zero-Doppler content DC removal took out) enables the at-rest test."""
+        (n_tx, n_rx, R)`` (optional: the zero-Doppler content DC removal took out) enables the at-rest test.
+        ``track``: a tracked prior ``(v (3,), cov (3, 3))`` (:class:`PriorTrack`), a second start whose
+        ambiguity interval competes with the network prior's on inlier support; the winner (``prior`` of the
+        result) is the prior of the gate and the fusion."""
         st = self.settings
         v0 = np.asarray(v0, dtype=np.float64).reshape(3)
         cov0 = np.asarray(cov0, dtype=np.float64).reshape(3, 3)
+        pv, pc = v0, cov0   # the prior that won
 
         def keep(reason: str, n: int = 0, m2: float = float("nan"), frac: float = float("nan"),
                  spread: float = float("nan")) -> RefineResult:
@@ -413,33 +496,35 @@ class SpectralRefiner:
 
         if not (np.isfinite(v0).all() and np.isfinite(cov0).all()):
             return keep("nonfinite_prior")
+        if track is not None and not (np.isfinite(track[0]).all() and np.isfinite(track[1]).all()):
+            track = None
         cube = np.asarray(cube)
         if not np.isfinite(cube).all():
             return keep("nonfinite_cube")
         x = self.virtual_array(cube)
         cache: dict = {}
-        v, half = v0, None
+        v, half, won = v0, None, "network"
         u = d = w = None
-        if st.search:  # candidates: the prior (its window) and the search maxima; keep the best supported
-            best = (-1.0, v0)
-            cands, searched = [v0], False
-            while cands:
-                c = cands.pop(0)
-                accept = False
-                u, d, snr = self.cells(x, c, cov0, st.min_half_window + 1, cache)
-                if len(d) >= st.min_cells:
-                    try:
-                        vc, _, _ = self._irls(u, d, snr ** st.weight_power, c, 2)
-                        inl = np.abs(d + u @ vc) < st.inlier_mps
-                        support = float(np.sum((snr ** st.weight_power)[inl]))
-                        if support > best[0]:
-                            best = (support, vc)
-                        accept = inl.mean() >= st.accept_fraction and inl.sum() >= 4 * st.min_cells
-                    except EstimationError:
-                        pass
-                if not searched and not accept:  # the prior is not clearly right: search
-                    cands, searched = self.search(x, v0, cov0, cache), True
+        if st.search:  # starts: the priors (their windows), then the search maxima; keep the best supported
+            pri = self.priors(v0, cov0, track)
+            starts = np.stack([p[1] for p in pri])
+            sup = self._support(self.cells_many(x, starts, st.min_half_window + 1, cache), starts)
+            i_best = max(range(len(pri)), key=lambda i: sup[i][0])
+            best = (sup[i_best][0], sup[i_best][2], i_best)
+            ok_i = [i for i in range(len(pri)) if sup[i][1]]
+            if ok_i:  # the best supported of the clearly consistent priors: no search
+                i_best = max(ok_i, key=lambda i: sup[i][0])
+                best = (sup[i_best][0], sup[i_best][2], i_best)
+            else:  # no prior is clearly right: search around the best supported one, candidates in one pass
+                cands = self.search(x, pri[i_best][1], pri[i_best][2], cache)
+                if cands:
+                    cs = np.stack(cands)
+                    for s_ in self._support(self.cells_many(x, cs, st.min_half_window + 1, cache), cs):
+                        if s_[0] > best[0]:
+                            best = (s_[0], s_[2], i_best)
             v, half = best[1], st.min_half_window
+            won, pv, pc = pri[best[2]]
+            self.prior_counts[won] += 1
         Ainv = np.eye(3)
         n_in, frac, spread = 0, float("nan"), float("nan")
         try:
@@ -465,8 +550,8 @@ class SpectralRefiner:
             spread = float(np.sqrt(np.sum(wi * (u[inl, 1] - np.sum(wi * u[inl, 1])) ** 2))) if n_in else 0.0
         # at rest the static world sits in the zero-Doppler bin DC removal took out: v = 0
         if dc is not None and self.dc_ratio(dc, x) >= st.rest_ratio:
-            return self._finish(np.zeros(3), st.rest_sigma_mps ** 2 * np.eye(3), v0, cov0, "at_rest", n, frac,
-                                spread, keep)
+            return self._finish(np.zeros(3), st.rest_sigma_mps ** 2 * np.eye(3), pv, pc, "at_rest", n, frac,
+                                spread, keep, won)
         if n < st.min_cells:
             return keep("too_few_cells", n)
         if n_in < st.min_cells or frac < st.min_inlier_fraction or spread < st.min_azimuth_spread:
@@ -474,9 +559,9 @@ class SpectralRefiner:
         s2 = float(np.sum(w * r * r) / max(n - 3, 1))
         cov = st.cov_scale * s2 * Ainv + st.sigma_floor_mps ** 2 * np.eye(3)
         cov = 0.5 * (cov + cov.T)
-        return self._finish(v, cov, v0, cov0, "refined", n, frac, spread, keep)
+        return self._finish(v, cov, pv, pc, "refined", n, frac, spread, keep, won)
 
-    def _finish(self, v, cov, v0, cov0, reason, n, frac, spread, keep) -> RefineResult:
+    def _finish(self, v, cov, v0, cov0, reason, n, frac, spread, keep, prior="network") -> RefineResult:
         """The consistency gate against the prior and the optional fusion with it."""
         st = self.settings
         if not (np.isfinite(v).all() and np.isfinite(cov).all()):
@@ -497,7 +582,7 @@ class SpectralRefiner:
             except np.linalg.LinAlgError:
                 return keep("ill_conditioned", n, m2)
         self.counts[reason] += 1
-        return RefineResult(v, cov, True, reason, n, m2, frac, spread)
+        return RefineResult(v, cov, True, reason, n, m2, frac, spread, prior)
 
     def dc_ratio(self, dc: np.ndarray, x: np.ndarray) -> float:
         """Energy in the zero-Doppler bin over the energy in all other bins (range bins ≥ ``min_range_bin``):
@@ -509,3 +594,71 @@ class SpectralRefiner:
         xd = dc[self.cell_tx, self.cell_rx, self.r0:] * (0.5 if self.settings.doppler_window else 1.0)
         e_dc = float(np.sum(np.abs(xd) ** 2))
         return e_dc / max(float(np.sum(np.abs(x) ** 2)), 1e-30)
+
+
+@dataclass(frozen=True)
+class TrackSettings:
+    """Settings of :class:`PriorTrack` (the tracked prior of the refined read-outs)."""
+
+    accel_mps2: float = 10.0   #: acceleration bound a_max: the track's σ grows by a_max·Δt per axis
+    max_age_s: float = 0.5     #: a track older than this is dropped (at 10 m/s² its σ is then 5 m/s)
+
+    def __post_init__(self) -> None:
+        if not (self.accel_mps2 > 0 and self.max_age_s > 0):
+            raise ConfigError(f"TrackSettings: fields 'accel_mps2', 'max_age_s': expected > 0, found "
+                              f"{self.accel_mps2}, {self.max_age_s}")
+
+
+class PriorTrack:
+    """The last accepted refined velocity of one trace, propagated as a prior for the next frame.
+
+    Velocity is continuous: between frames ``Δt`` apart it changes by at most ``a_max·Δt``, so the track's
+    prior is ``(v_last, Σ_last + (a_max·Δt)² I)``. :meth:`prior` gives it (or None) and resets the track, with
+    the reason counted in :attr:`counts`, when the trace key changes (``trace_change``), time goes backwards
+    (``time_backwards``) or the track is older than ``max_age_s`` (``too_old``). :meth:`accept` stores an
+    accepted answer (refined, or at rest: that re-anchors it at v = 0). One instance per front end and trace;
+    deterministic (no randomness, no wall clock).
+    """
+
+    def __init__(self, settings: TrackSettings | None = None) -> None:
+        self.settings = settings or TrackSettings()
+        self.key: object = None
+        self.t_s: float | None = None
+        self.v: np.ndarray | None = None
+        self.cov: np.ndarray | None = None
+        self.counts: Counter[str] = Counter()
+
+    def reset(self, reason: str | None = None) -> None:
+        """Forget the track (``reason`` counted when given)."""
+        if reason is not None:
+            self.counts[reason] += 1
+        self.t_s, self.v, self.cov = None, None, None
+
+    def prior(self, t_s: float, key: object = None) -> tuple[np.ndarray, np.ndarray] | None:
+        """The propagated prior ``(v (3,) m/s, cov (3, 3) (m/s)²)`` at time ``t_s`` of trace ``key``, or None."""
+        t_s = float(t_s)
+        if key != self.key:
+            self.reset("trace_change" if self.key is not None else None)
+            self.key = key
+            return None
+        if self.t_s is None:
+            return None
+        dt = t_s - self.t_s
+        if dt < 0:
+            self.reset("time_backwards")
+            return None
+        if dt > self.settings.max_age_s:
+            self.reset("too_old")
+            return None
+        self.counts["used"] += 1
+        return self.v.copy(), self.cov + (self.settings.accel_mps2 * dt) ** 2 * np.eye(3)
+
+    def accept(self, t_s: float, v: np.ndarray, cov: np.ndarray, key: object = None) -> None:
+        """Store an accepted answer at ``t_s`` (the trace ``key`` must be the one :meth:`prior` last saw)."""
+        if key != self.key:
+            self.reset("trace_change" if self.key is not None else None)
+            self.key = key
+        v = np.asarray(v, dtype=np.float64).reshape(3)
+        cov = np.asarray(cov, dtype=np.float64).reshape(3, 3)
+        if np.isfinite(v).all() and np.isfinite(cov).all():
+            self.t_s, self.v, self.cov = float(t_s), v.copy(), cov.copy()
