@@ -460,19 +460,20 @@ class SpectralRefiner:
 
     def priors(self, v0: np.ndarray, cov0: np.ndarray, track: tuple[np.ndarray, np.ndarray] | None
                ) -> list[tuple[str, np.ndarray, np.ndarray]]:
-        """The start hypotheses ``(name, v, cov)``: the network prior; with a tracked prior ``(v_t, Σ_t)`` also
-        the track (``track``) and, when the two lie more than one ambiguity interval ``2·v_max`` apart along
-        the boresight, the intervals between (``between``: the track shifted by whole intervals toward the
-        network prior). A track within 2 Doppler bins of the network prior adds nothing."""
+        """The start hypotheses ``(name, v, cov)``: the network prior; with a tracked prior ``(v_t, Σ_t)`` whose
+        ambiguity interval differs from the network prior's (along the boresight, ``m = round((v_t,x −
+        v0,x) / 2·v_max) ≠ 0``) also the track (``track``) and the intervals between (``between``: the track
+        shifted by whole intervals ``2·v_max`` toward the network prior). Within one interval the network prior
+        and the search decide alone (a track that inherited a wrong lock must not override them)."""
         out = [("network", v0, cov0)]
         if track is None:
             return out
         vt, ct = (np.asarray(a, dtype=np.float64) for a in track)
-        if np.abs(vt - v0).max() <= 2 * self.dv:
-            return out
-        out.append(("track", vt, ct))
         step = self.dv * self.n_doppler                                  # one ambiguity interval (2·v_max)
         m = int(np.round((v0[0] - vt[0]) / step))
+        if m == 0:
+            return out
+        out.append(("track", vt, ct))
         for i in range(1, abs(m)):
             out.append(("between", vt + np.sign(m) * i * step * np.array([1.0, 0.0, 0.0]), ct))
         return out
@@ -487,12 +488,14 @@ class SpectralRefiner:
         st = self.settings
         v0 = np.asarray(v0, dtype=np.float64).reshape(3)
         cov0 = np.asarray(cov0, dtype=np.float64).reshape(3, 3)
-        pv, pc = v0, cov0   # the prior that won
+        pv, pc, won = v0, cov0, "network"   # the prior that won
 
         def keep(reason: str, n: int = 0, m2: float = float("nan"), frac: float = float("nan"),
                  spread: float = float("nan")) -> RefineResult:
+            # the prior that won the starts is kept: the network prior, or a tracked prior whose interval the
+            # spectrum supported better (its covariance grown by a_max·Δt: honest, and it is never fed back)
             self.counts[reason] += 1
-            return RefineResult(v0.copy(), cov0.copy(), False, reason, n, m2, frac, spread)
+            return RefineResult(pv.copy(), pc.copy(), False, reason, n, m2, frac, spread, won)
 
         if not (np.isfinite(v0).all() and np.isfinite(cov0).all()):
             return keep("nonfinite_prior")
@@ -503,7 +506,7 @@ class SpectralRefiner:
             return keep("nonfinite_cube")
         x = self.virtual_array(cube)
         cache: dict = {}
-        v, half, won = v0, None, "network"
+        v, half = v0, None
         u = d = w = None
         if st.search:  # starts: the priors (their windows), then the search maxima; keep the best supported
             pri = self.priors(v0, cov0, track)
