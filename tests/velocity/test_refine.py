@@ -169,3 +169,68 @@ def test_network_refined_readout_reuses_the_pass_and_reports_the_gate(tmp_path):
         np.testing.assert_array_equal(m.v_radar, raw.v_radar)
     fe = NetworkFrontEnd(est, "refined")
     assert fe.name == "net:velocity:refined" and "refine" in fe.describe()
+
+
+def ride(ref: SpectralRefiner, track, vs, priors, dt: float = 0.1, key="trace-a", t0: float = 0.0):
+    """Feed a sequence of closed-form frames (true ``vs``, network ``priors``) through ``ref`` with the tracked
+    prior ``track`` (None: per frame), updating it as the network read-out does. Returns the results."""
+    out = []
+    for i, (v, p) in enumerate(zip(vs, priors, strict=True)):
+        cube, dc = frame(np.asarray(v), seed=20 + i)
+        t = t0 + i * dt
+        tp = track.prior(t, key) if track is not None else None
+        r = ref.refine(cube, p, np.diag([0.2, 0.2, 0.05]) ** 2, dc, track=tp)
+        if track is not None and r.ok:
+            track.accept(t, r.v, r.cov, key)
+        out.append(r)
+    return out
+
+
+def test_tracking_recovers_an_aliased_ride_with_the_prior_in_the_wrong_interval():
+    from unrio.velocity.refine import PriorTrack
+
+    step = 2 * CFG.max_velocity_mps                    # one ambiguity interval
+    vs = [np.array([2.8 + 0.05 * i, 0.1, 0.0]) for i in range(6)]
+    # the network prior is right for 2 frames, then one interval low (what it does on outdoor-fast)
+    priors = [v + [0.1, 0.05, 0.0] - ([step, 0.0, 0.0] if i >= 2 else 0.0) for i, v in enumerate(vs)]
+    ref, track = refiner(), PriorTrack()
+    res = ride(ref, track, vs, priors)
+    err = [np.abs(r.v[:2] - v[:2]).max() for r, v in zip(res, vs, strict=True)]
+    assert max(err) < 0.05
+    assert all(r.prior == "track" for r in res[2:]) and ref.prior_counts["track"] == 4
+    # per frame (no track) the wrong-interval prior is not recovered
+    flat = ride(refiner(), None, vs, priors)
+    assert all(np.abs(r.v[0] - v[0]) > 1.0 for r, v in zip(flat[2:], vs[2:], strict=True))
+
+
+def test_track_resets_on_trace_change_time_reversal_and_age():
+    from unrio.velocity.refine import PriorTrack, TrackSettings
+
+    tr = PriorTrack(TrackSettings(accel_mps2=10.0, max_age_s=0.5))
+    assert tr.prior(1.0, "a") is None
+    tr.accept(1.0, np.array([3.0, 0.0, 0.0]), 0.01 * np.eye(3), "a")
+    v, cov = tr.prior(1.1, "a")
+    np.testing.assert_allclose(v, [3.0, 0.0, 0.0])
+    np.testing.assert_allclose(np.diag(cov), 0.01 + (10.0 * 0.1) ** 2)  # σ grows by a_max·Δt
+    assert tr.prior(1.2, "b") is None and tr.counts["trace_change"] == 1   # next trace: never the last one's
+    tr.accept(2.0, np.zeros(3), 0.01 * np.eye(3), "b")
+    assert tr.prior(1.5, "b") is None and tr.counts["time_backwards"] == 1
+    tr.accept(3.0, np.zeros(3), 0.01 * np.eye(3), "b")
+    assert tr.prior(3.6, "b") is None and tr.counts["too_old"] == 1
+    assert tr.prior(3.7, "b") is None                                      # and stays reset until accepted
+    with pytest.raises(ConfigError, match="accel_mps2"):
+        TrackSettings(accel_mps2=0.0)
+
+
+def test_shared_estimator_never_carries_a_track_into_the_next_trace(tmp_path):
+    from unrio.velocity.network import NetworkFrontEnd, NetworkVelocityEstimator, random_checkpoint
+
+    est = NetworkVelocityEstimator("velocity", random_checkpoint("velocity", CFG, directory=tmp_path), CFG)
+    fe = NetworkFrontEnd(est, "refined")
+    iq = point_targets_iq(CFG, static_scene_targets(60, 1, [1.0, 0.2, 0.0]), noise_std=0.05, seed=1)
+    out = est.infer(iq[None])
+    fe.track.accept(0.0, np.array([3.0, 0.0, 0.0]), 0.01 * np.eye(3), "trace-a")  # a track on trace a
+    m = est.measurement(0.05, out, 0, "refined", fe.track, "trace-b")
+    assert m.info["refine_tracked"] is False and fe.track.counts["trace_change"] == 1
+    assert fe.track.key == "trace-b"
+    assert "track" in fe.describe() and "refine_prior" in fe.describe()
