@@ -69,6 +69,16 @@ from unrio.radar.config import RadarConfig
 CAUCHY_C = 2.385
 
 
+def _median(a: np.ndarray) -> float:
+    """``np.median`` of a 1-D array without its per-call overhead (same value)."""
+    n = len(a)
+    h = n // 2
+    if n % 2:
+        return float(np.partition(a, h)[h])
+    p = np.partition(a, (h - 1, h))
+    return float(0.5 * (p[h - 1] + p[h]))
+
+
 @dataclass(frozen=True)
 class RefineSettings:
     """Settings of :class:`SpectralRefiner` (defaults measured on validation scenes, benchmarks/RESULTS_refine.md)."""
@@ -269,38 +279,46 @@ class SpectralRefiner:
         n_wrap = np.floor_divide(q + N // 2, N)
         k = q + N // 2 - n_wrap * N
         R = x.shape[-1]
-        P = np.empty((C * J, Wn, R), dtype=np.float32)
-        for n in range(int(n_wrap.min()), int(n_wrap.max()) + 1):
-            sel = n_wrap == n
-            if not sel.any():
-                continue
-            js, ws = np.nonzero(sel)
-            P[js, ws, :] = self._power(x, int(n), cache)[k[js, ws], jrow[js], :]
+        n_lo, n_hi = int(n_wrap.min()), int(n_wrap.max())
+        if n_lo == n_hi:                                                           # one wrap (the usual case)
+            P = self._power(x, n_lo, cache)[k, jrow[:, None], :]                 # (C·J, W, R)
+        else:
+            P = np.empty((C * J, Wn, R), dtype=np.float32)
+            for n in range(n_lo, n_hi + 1):
+                sel = n_wrap == n
+                if sel.any():
+                    js, ws = np.nonzero(sel)
+                    P[js, ws, :] = self._power(x, n, cache)[k[js, ws], jrow[js], :]
         if "noise" not in cache:  # per-bin median power (every 2nd Doppler and range bin: the floor, cheaply)
-            cache["noise"] = np.median(self._power(x, int(n_wrap.min()), cache)[::2, :, ::2], axis=(0, 2))  # (J,)
+            cache["noise"] = np.median(self._power(x, n_lo, cache)[::2, :, ::2], axis=(0, 2))  # (J,)
         noise = cache["noise"][jrow]
+
+        def at(A: np.ndarray, idx: np.ndarray) -> np.ndarray:  # A[row, idx[row, r], r]
+            return np.take_along_axis(A, idx[:, None, :], axis=1)[:, 0, :]
+
         w = np.argmax(P[:, 1:-1, :], axis=1) + 1                                  # (C·J, R) window index
-        ji, ri = np.indices(w.shape)
-        p0, pm, pp = P[ji, w, ri], P[ji, w - 1, ri], P[ji, w + 1, ri]
-        qs, ks, ns = q[ji, w], k[ji, w], n_wrap[ji, w]
+        p0, pm, pp = at(P, w), at(P, w - 1), at(P, w + 1)
+        qs, ks, ns = (np.take_along_axis(a_, w, axis=1) for a_ in (q, k, n_wrap))
         ok = (pm < p0) & (pp < p0) & (pm > 0) & (pp > 0) & (w > 1) & (w < Wn - 2)
         ok &= np.abs(ks - N // 2) > st.dc_guard_bins                             # DC-removed zero Doppler
         ok &= self.az_valid[jrow][:, None]
         snr = p0 / np.maximum(noise[:, None], 1e-30)
         ok &= snr >= 10 ** (st.min_snr_db / 10)
+        rows = np.arange(C * J)
 
         # local maximum in azimuth and range at the peak's Doppler bin (one cell per scatterer): range
         # neighbours share the window; azimuth neighbours (same candidate) are read from their own window
         # where it holds q, else from the beam power
         def azimuth_neighbour(step: int) -> np.ndarray:
-            jn = jrow[ji] + step
+            jn = np.broadcast_to((jrow + step)[:, None], w.shape)
             inside = (jn >= 0) & (jn < J)
-            rn = np.clip(ji + step, 0, C * J - 1)
-            wn = w + qr[ji] - qr[rn]
+            rn = np.clip(rows + step, 0, C * J - 1)
+            wn = w + (qr - qr[rn])[:, None]
             here = inside & (wn >= 0) & (wn < Wn)
-            out = np.where(here, P[rn, np.clip(wn, 0, Wn - 1), ri], 0.0)
+            out = np.where(here, at(P[rn], np.clip(wn, 0, Wn - 1)), 0.0)
             miss = inside & ~here & ok
             if miss.any():  # rare: the neighbour's window does not reach q
+                ri = np.broadcast_to(np.arange(R)[None, :], w.shape)
                 for n in range(int(ns[miss].min()), int(ns[miss].max()) + 1):
                     m = miss & (ns == n)
                     if m.any():
@@ -313,8 +331,8 @@ class SpectralRefiner:
         ap = azimuth_neighbour(1)
         ok &= (ap < p0) & (ap > 0)
         if st.range_peaks:
-            ok[:, 1:] &= P[ji[:, 1:], w[:, 1:], ri[:, :-1]] <= p0[:, 1:]
-            ok[:, :-1] &= P[ji[:, :-1], w[:, :-1], ri[:, 1:]] <= p0[:, :-1]
+            ok[:, 1:] &= at(P[:, :, :-1], w[:, 1:]) <= p0[:, 1:]
+            ok[:, :-1] &= at(P[:, :, 1:], w[:, :-1]) <= p0[:, :-1]
         row_sel, r_sel = np.nonzero(ok)
         empty = (np.zeros((0, 3)), np.zeros(0), np.zeros(0))
         if len(row_sel) == 0:
@@ -423,7 +441,7 @@ class SpectralRefiner:
         w = w0 / w0.mean()
         for i in range(n_it):
             r = d + u @ v
-            s = max(1.4826 * float(np.median(np.abs(r))), st.min_residual_scale_mps)
+            s = max(1.4826 * _median(np.abs(r)), st.min_residual_scale_mps)
             w = w0 / (1.0 + (r / (CAUCHY_C * s)) ** 2)
             w = w / w.mean()
             if final and i == n_it - 1:
@@ -505,6 +523,11 @@ class SpectralRefiner:
         if not np.isfinite(cube).all():
             return keep("nonfinite_cube")
         x = self.virtual_array(cube)
+        # at rest the static world sits in the zero-Doppler bin DC removal took out: v = 0 (decided before any
+        # cell is looked at, so a frame at rest costs only the virtual array)
+        if dc is not None and self.dc_ratio(dc, x) >= st.rest_ratio:
+            return self._finish(np.zeros(3), st.rest_sigma_mps ** 2 * np.eye(3), pv, pc, "at_rest", 0,
+                                float("nan"), float("nan"), keep, won)
         cache: dict = {}
         v, half = v0, None
         u = d = w = None
@@ -540,9 +563,7 @@ class SpectralRefiner:
         except EstimationError:
             d = None
         if d is None:
-            d = np.zeros(0)
-            if dc is None or self.dc_ratio(dc, x) < st.rest_ratio:
-                return keep("ill_conditioned")
+            return keep("ill_conditioned")
         n = len(d)
         if n >= st.min_cells:
             r = d + u @ v
@@ -551,10 +572,6 @@ class SpectralRefiner:
             frac = n_in / max(n, 1)
             wi = w[inl] / max(float(w[inl].sum()), 1e-300)
             spread = float(np.sqrt(np.sum(wi * (u[inl, 1] - np.sum(wi * u[inl, 1])) ** 2))) if n_in else 0.0
-        # at rest the static world sits in the zero-Doppler bin DC removal took out: v = 0
-        if dc is not None and self.dc_ratio(dc, x) >= st.rest_ratio:
-            return self._finish(np.zeros(3), st.rest_sigma_mps ** 2 * np.eye(3), pv, pc, "at_rest", n, frac,
-                                spread, keep, won)
         if n < st.min_cells:
             return keep("too_few_cells", n)
         if n_in < st.min_cells or frac < st.min_inlier_fraction or spread < st.min_azimuth_spread:
