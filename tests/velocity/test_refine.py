@@ -234,3 +234,15 @@ def test_shared_estimator_never_carries_a_track_into_the_next_trace(tmp_path):
     assert m.info["refine_tracked"] is False and fe.track.counts["trace_change"] == 1
     assert fe.track.key == "trace-b"
     assert "track" in fe.describe() and "refine_prior" in fe.describe()
+
+
+def test_refined_z_sigma_has_the_val_floor():
+    """Two elevation rows barely see v_z: the refined answer claims at least z_sigma_floor_mps there."""
+    v = np.array([1.0, 0.3, 0.0])
+    cube, dc = frame(v)
+    wide_z = np.diag([0.15, 0.15, 1.0]) ** 2            # a prior that knows nothing of v_z
+    r = refiner().refine(cube, v + [0.05, 0.05, 0.0], wide_z, dc)
+    assert r.ok and r.reason == "refined"
+    assert np.sqrt(r.cov[2, 2]) >= 0.045                 # floor 0.05 fused with the σ_z = 1 prior
+    r0 = refiner(z_sigma_floor_mps=0.0).refine(cube, v + [0.05, 0.05, 0.0], wide_z, dc)
+    assert np.sqrt(r0.cov[2, 2]) < np.sqrt(r.cov[2, 2])

@@ -113,6 +113,9 @@ class RefineSettings:
     gate_chi2: float = 25.0                   #: Mahalanobis² of v − v0 under Σ0 + Σ above → keep the prior
     cov_scale: float = 1.0                    #: covariance calibration (fitted per read-out on val scenes)
     sigma_floor_mps: float = 0.003            #: added to each axis' σ (quadrature)
+    #: floor of the refined answer's σ_z before the fusion: two elevation rows barely see v_z (monopulse), and
+    #: the spectrum's own (DᵀWD)⁻¹ claims far too little there (val: z 1σ coverage 0.43–0.47 without it)
+    z_sigma_floor_mps: float = 0.05
     #: zero-Doppler / other-bins energy above → at rest (val: ≥ 400 at rest, ≤ 2.1 moving in static scenes;
     #: a large mover in front of a radar at rest keeps it ~1)
     rest_ratio: float = 20.0
@@ -579,6 +582,7 @@ class SpectralRefiner:
         s2 = float(np.sum(w * r * r) / max(n - 3, 1))
         cov = st.cov_scale * s2 * Ainv + st.sigma_floor_mps ** 2 * np.eye(3)
         cov = 0.5 * (cov + cov.T)
+        cov[2, 2] += max(st.z_sigma_floor_mps ** 2 - cov[2, 2], 0.0)   # adds to the diagonal: stays PD
         return self._finish(v, cov, pv, pc, "refined", n, frac, spread, keep, won)
 
     def _finish(self, v, cov, v0, cov0, reason, n, frac, spread, keep, prior="network") -> RefineResult:
