@@ -48,7 +48,18 @@ range increasing; Doppler bin ``k`` (fftshifted) ↔ ``(k − N/2)·Δv``. Steps
    - an ill-conditioned system (``max_condition``), or a non-finite result;
    - a result whose Mahalanobis² to ``v0`` under ``Σ0 + Σ`` exceeds ``gate_chi2`` (``prior_disagreement``).
 9. With ``fuse_prior``, the answer is the product of the refined and the prior Gaussians (the spectrum barely
-   sees ``v_z`` of a planar scene; there the prior stays).
+   sees ``v_z`` of a planar scene; the refined σ_z is floored at ``z_sigma_floor_mps`` first, so the prior
+   keeps it).
+10. **Tracked prior** (:class:`PriorTrack`, optional ``track`` of :meth:`SpectralRefiner.refine`): velocity is
+   continuous, so the last accepted answer, its covariance grown by ``(a_max·Δt)²``, is a second prior. When
+   it lies in another ambiguity interval than the network prior, it (and the intervals between) compete with
+   the network prior as starts on inlier support (one batched :meth:`SpectralRefiner.cells_many` pass); the
+   winner (``RefineResult.prior``, counted in ``prior_counts``) is the prior of the search, the gate, the
+   fusion and of a kept frame. This resolves aliased Doppler the network puts in the wrong interval.
+
+Cost: the at-rest test runs first (a frame at rest costs the virtual array only); the starts and the search
+candidates are each one vectorised ``cells_many`` pass over all hypotheses' azimuth rows; the IRLS
+iterations solve the 3×3 normal equations inline, the last one through :func:`unrio.geometry.wls_velocity`.
 
 Pure numpy. The cost per Doppler wrap in use is ``D·J·G·R`` complex multiply-adds for the beams (``J`` fine
 azimuth bins inside ±``max_azimuth_sine``), plus one ``cells`` pass per candidate and pass.
