@@ -636,7 +636,7 @@ class TrackSettings:
     """Settings of :class:`PriorTrack` (the tracked prior of the refined read-outs)."""
 
     accel_mps2: float = 10.0   #: acceleration bound a_max: the track's σ grows by a_max·Δt per axis
-    max_age_s: float = 0.5     #: a track older than this is dropped (at 10 m/s² its σ is then 5 m/s)
+    max_age_s: float = 1.0     #: a track older than this is dropped (val: 0.5 → 1.0 s outdoor-fast x 1.14 → 0.91 m/s, 2 s same as 1)
 
     def __post_init__(self) -> None:
         if not (self.accel_mps2 > 0 and self.max_age_s > 0):
