@@ -32,13 +32,7 @@ def held_out_iq():
     return radar, ordinary, ood
 
 
-DOPPLER_UNC_XFAIL = pytest.mark.xfail(
-    strict=True, reason="the shipped Doppler weights predate the OOD negatives: measured smallest-axis σ on noise / "
-    "random-int16 I/Q = 0.5–0.9× typical; ship a Doppler stage 3 trained on the stream with OOD negatives "
-    "(experiments/train_stream.sh) and drop this mark")
-
-
-@pytest.mark.parametrize("branch", ["velocity", pytest.param("doppler-unc", marks=DOPPLER_UNC_XFAIL)])
+@pytest.mark.parametrize("branch", ["velocity", "doppler-unc"])
 def test_sigma_grows_tenfold_on_inputs_unlike_training(branch, held_out_iq):
     from unrio.velocity.network import NetworkVelocityEstimator
 
