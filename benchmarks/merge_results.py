@@ -12,7 +12,7 @@ import re
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-PARTS = ["spectrum", "sim", "realism", "datasets", "baselines", "backend", "model", "eval", "reliability"]
+PARTS = ["spectrum", "sim", "realism", "datasets", "baselines", "backend", "model", "refine", "eval", "reliability"]
 
 
 def _demote(text: str) -> tuple[str, str]:

@@ -246,3 +246,19 @@ def test_refined_z_sigma_has_the_val_floor():
     assert np.sqrt(r.cov[2, 2]) >= 0.045                 # floor 0.05 fused with the σ_z = 1 prior
     r0 = refiner(z_sigma_floor_mps=0.0).refine(cube, v + [0.05, 0.05, 0.0], wide_z, dc)
     assert np.sqrt(r0.cov[2, 2]) < np.sqrt(r.cov[2, 2])
+
+
+def test_readout_refined_refines_on_the_velocity_branch_too():
+    """``readout(out, 'refined')`` on the velocity branch refines (it returned the raw head before): on a synthetic
+    static world the refined velocity is closer to the truth than the network's own."""
+    from unrio.velocity.network import NetworkVelocityEstimator
+
+    cfg = preset("iq1m-indoor")
+    est = NetworkVelocityEstimator("velocity", radar_cfg=cfg)
+    v = np.array([0.6, 0.3, 0.0]) * cfg.max_velocity_mps
+    out = est.infer(point_targets_iq(cfg, static_scene_targets(200, 0, v), noise_std=0.05)[None])
+    raw, _ = est.readout(out, "default")
+    ref, cov = est.readout(out, "refined")
+    assert not np.allclose(ref, raw)
+    assert np.linalg.norm(ref[0, :2] - v[:2]) < 0.5 * np.linalg.norm(raw[0, :2] - v[:2])
+    assert np.linalg.norm(ref[0, :2] - v[:2]) < 0.02

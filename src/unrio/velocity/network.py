@@ -282,17 +282,17 @@ class NetworkVelocityEstimator:
         if kind not in self.readouts():
             raise ConfigError(f"{self.weights}: field 'readout': expected one of {self.readouts()} for branch "
                               f"'{self.branch}', found {kind!r}")
-        if self.spec.weighting is None:
-            v = out["velocity_mps"]
-            if self.branch == "grt":
-                return v, np.broadcast_to(np.eye(3) * GRT_COV_MPS2, v.shape[:-1] + (3, 3)).copy()
-            return v, np.exp(out["velocity_logvar"])[..., None] * np.eye(3)
-        if kind in ("refined", "unc-refined"):
+        if kind in ("refined", "unc-refined"):  # before the velocity-head return: every UNRIO branch refines
             prior = "default" if kind == "refined" else "unc"
             v0, c0 = self.readout(out, prior)
             ref = self.refiner(prior)
             res = [ref.refine(out["cube"][b], v0[b], c0[b], out["dc"][b]) for b in range(v0.shape[0])]
             return np.stack([r.v for r in res]), np.stack([r.cov for r in res])
+        if self.spec.weighting is None:
+            v = out["velocity_mps"]
+            if self.branch == "grt":
+                return v, np.broadcast_to(np.eye(3) * GRT_COV_MPS2, v.shape[:-1] + (3, 3)).copy()
+            return v, np.exp(out["velocity_logvar"])[..., None] * np.eye(3)
         dop, dirs, vis = out["doppler_mps"], self.dirs.double().numpy(), self.visible.numpy()
         if kind == "uniform":
             v, _ = wls_velocity(dop, np.zeros_like(dop), dirs, vis)
