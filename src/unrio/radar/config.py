@@ -170,6 +170,14 @@ class RadarConfig(BaseModel):
         return len(self.tx_order)
 
     @property
+    def tx_slot(self) -> np.ndarray:
+        """``(n_tx,)`` int: the TDM slot in which each PHYSICAL tx (the IQ tx axis) fires (inverse of
+        ``tx_order``)."""
+        slot = np.empty(self.n_tx, dtype=np.int64)
+        slot[list(self.tx_order)] = np.arange(self.n_tx)
+        return slot
+
+    @property
     def n_rx(self) -> int:
         return self.rx_count
 

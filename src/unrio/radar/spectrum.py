@@ -122,10 +122,7 @@ def tdm_phase(cfg: RadarConfig) -> np.ndarray:
     """
     n_d = cfg.chirp_loops
     k = np.arange(n_d) - n_d // 2
-    slot = np.empty(cfg.n_tx)
-    for s, tx in enumerate(cfg.tx_order):
-        slot[tx] = s
-    ph = np.exp(-2j * np.pi * k[:, None] * slot[None, :] / (n_d * cfg.n_tx))
+    ph = np.exp(-2j * np.pi * k[:, None] * cfg.tx_slot[None, :] / (n_d * cfg.n_tx))
     return ph[:, :, None, None].astype(np.complex64)
 
 

@@ -37,12 +37,9 @@ def point_targets_iq(cfg: RadarConfig, targets: Sequence[Mapping[str, float]], n
     ``azimuth_rad``, ``elevation_rad`` (default 0) and ``amplitude`` (default 1; complex allowed).
     ``noise_std`` is the standard deviation of each of I and Q. The tx axis is the physical TX.
     """
-    n_c, n_t, n_r, n_s = cfg.iq_shape
+    n_c, _, n_r, n_s = cfg.iq_shape
     t_s = cfg.adc_start_time_s + np.arange(n_s) / cfg.adc_sample_rate_hz            # (sample,)
-    slot = np.empty(n_t)
-    for m, tx in enumerate(cfg.tx_order):
-        slot[tx] = m
-    t_chirp = np.arange(n_c)[:, None] * cfg.chirp_period_s + slot[None, :] * cfg.single_chirp_time_s
+    t_chirp = np.arange(n_c)[:, None] * cfg.chirp_period_s + cfg.tx_slot[None, :] * cfg.single_chirp_time_s
     virt = cfg.antenna.virtual_positions()                                           # (tx, rx, 2)
     iq = np.zeros(cfg.iq_shape, dtype=np.complex128)
     for i, tgt in enumerate(targets):

@@ -187,11 +187,8 @@ def _cis(cycles: np.ndarray) -> np.ndarray:
 
 def chirp_times(cfg: RadarConfig, t_frame_start: float) -> np.ndarray:
     """``(chirp_loops, n_tx)`` chirp start times, indexed by the PHYSICAL tx (the IQ tx axis)."""
-    slot = np.empty(cfg.n_tx)
-    for s, tx in enumerate(cfg.tx_order):
-        slot[tx] = s
     loops = np.arange(cfg.chirp_loops)
-    return t_frame_start + loops[:, None] * cfg.chirp_period_s + slot[None, :] * cfg.single_chirp_time_s
+    return t_frame_start + loops[:, None] * cfg.chirp_period_s + cfg.tx_slot[None, :] * cfg.single_chirp_time_s
 
 
 # ---- exact synthesis: type-1 non-uniform FFT per chirp --------------------------------------------------

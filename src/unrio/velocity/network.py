@@ -238,9 +238,8 @@ class NetworkVelocityEstimator:
         branch also ``cube (B, D, E, A, R)`` complex64, the spectrum the refined read-outs work on, and ``dc
         (B, tx, rx, R)`` complex64, the range FFT of the chirp sum (what DC removal took out: the at-rest test)."""
         g = self.geometry
-        with torch.no_grad():
-            cube = self.frontend(iq_batch)
-            x = torch.view_as_real(cube)
+        x = self.spectrum(iq_batch)
+        cube = torch.view_as_complex(x)
         with torch.no_grad(), torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.dtype == "bf16"):
             o = self.model({"spectrum": x}, heads=self.spec.heads)
         o = {k: v.float().cpu() for k, v in o.items()}

@@ -75,6 +75,7 @@ from scipy.ndimage import maximum_filter1d
 from unrio.errors import ConfigError, EstimationError
 from unrio.geometry import wls_velocity
 from unrio.radar.config import RadarConfig
+from unrio.radar.spectrum import tdm_phase
 
 #: Cauchy IRLS tuning constant (95 % efficiency at the Gaussian)
 CAUCHY_C = 2.385
@@ -173,9 +174,6 @@ class SpectralRefiner:
         self.cube_shape = (D, E, A, R)
         self.n_doppler, self.dv = D, float(radar.velocity_resolution_mps)
         # occupied grid cells ("later wins" like the spectrum's virtual array) and their TX slot
-        slot_of_tx = np.empty(radar.n_tx, dtype=np.int64)
-        for s, tx in enumerate(radar.tx_order):
-            slot_of_tx[tx] = s
         winner: dict[tuple[int, int], int] = {}
         rx_of: dict[tuple[int, int], int] = {}
         for t in range(radar.n_tx):
@@ -187,7 +185,7 @@ class SpectralRefiner:
         self.cell_rx = np.array([rx_of[c] for c in cells])
         self.cell_rows = np.array([c[0] for c in cells])
         self.cell_cols = np.array([c[1] for c in cells])
-        self.cell_slot = slot_of_tx[[winner[c] for c in cells]]
+        self.cell_slot = radar.tx_slot[self.cell_tx]
         st = self.settings
         if n_cols > st.fine_azimuth:
             raise ConfigError(f"RefineSettings: field 'fine_azimuth': expected ≥ the array's {n_cols} columns, "
@@ -214,8 +212,7 @@ class SpectralRefiner:
                 hi = np.flatnonzero((self.cell_rows == r_hi) & np.isin(self.cell_cols, shared))
                 self.mono, self.row_step = (lo, hi), r_hi - r_lo
         self.r0 = min(st.min_range_bin, R - 1)
-        k = np.arange(D) - D // 2                                  # TDM factors (D, G), as spectrum.tdm_phase
-        tdm = np.exp(-2j * np.pi * k[:, None] * self.cell_slot[None, :] / (D * radar.n_tx))
+        tdm = tdm_phase(radar)[:, self.cell_tx, 0, 0].astype(np.complex128)  # the cube's TDM factors (D, G)
         self.hann_m = (tdm * np.conj(np.roll(tdm, 1, axis=0)))[:, :, None].astype(np.complex64)
         self.hann_p = (tdm * np.conj(np.roll(tdm, -1, axis=0)))[:, :, None].astype(np.complex64)
         # inverse of the cube's fftshifted, zero-padded angle DFT at the occupied cells: (G, E·A)
