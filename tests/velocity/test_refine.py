@@ -262,3 +262,42 @@ def test_readout_refined_refines_on_the_velocity_branch_too():
     assert not np.allclose(ref, raw)
     assert np.linalg.norm(ref[0, :2] - v[:2]) < 0.5 * np.linalg.norm(raw[0, :2] - v[:2])
     assert np.linalg.norm(ref[0, :2] - v[:2]) < 0.02
+
+
+def _offset_frames(b: float, v, n_frames: int = 4):
+    """Closed-form static frames whose elevated TX carries a phase offset: every monopulse sine reads ``+b``
+    (what the channels' residual phase errors do to the two rows' partial beams)."""
+    el_tx = int(np.argmax(np.array(CFG.antenna.tx)[:, 1]))
+    for seed in range(n_frames):
+        iq = point_targets_iq(CFG, static_scene_targets(80, seed, v, el_deg=20.0), noise_std=0.05, seed=seed)
+        iq[:, el_tx] *= np.exp(-1j * np.pi * b)   # the elevated row's phase is −π·u_z (sim.radar convention)
+        yield spectrum_cube(iq, CFG, SPEC), dc_of(iq)
+
+
+def test_row_phase_offset_pitches_v_z_and_its_calibration_removes_it():
+    """The forward v_z bias of the refined read-out: a monopulse offset b reads as v_z ≈ b·v_x·⟨1/u_x⟩ (a shifted
+    elevation axis is a tilted radar); with the offset known (``elevation_offset_sine``) v_z is unbiased."""
+    v = np.array([1.1, 0.1, 0.0])
+    prior = np.diag([0.15, 0.15, 0.05]) ** 2
+
+    def vz(b: float, **kw) -> float:
+        ref = refiner(fuse_prior=False, z_sigma_floor_mps=0.0, **kw)
+        rs = [ref.refine(c, v + [0.05, 0.05, 0.0], prior, dc) for c, dc in _offset_frames(b, v)]
+        assert all(r.ok for r in rs)
+        return float(np.mean([r.v[2] for r in rs]))
+
+    assert vz(0.04) > 0.03 and vz(-0.04) < -0.03                 # sign and size follow the offset
+    assert abs(vz(0.04, elevation_offset_sine=0.04)) < 0.01
+    assert abs(vz(0.0)) < 0.01
+
+
+def test_refined_sigma_z_carries_the_unknown_row_offset():
+    """Without a row calibration the refined σ_z includes σ_b·|∂v/∂b| (``monopulse_phase_sigma_deg``): an offset
+    of 1.5 σ_b lies within 2σ; the spectrum's own (DᵀWD)⁻¹ alone claims it is many σ away."""
+    v = np.array([1.1, 0.1, 0.0])
+    prior = np.diag([0.15, 0.15, 0.05]) ** 2
+    for kw, lo, hi in ((dict(), 0.0, 2.0), (dict(monopulse_phase_sigma_deg=0.0), 3.0, np.inf)):
+        ref = refiner(fuse_prior=False, z_sigma_floor_mps=0.0, **kw)
+        z = [abs(r.v[2] - v[2]) / np.sqrt(r.cov[2, 2]) for r in
+             (ref.refine(c, v + [0.05, 0.05, 0.0], prior, dc) for c, dc in _offset_frames(0.04, v))]
+        assert lo < np.median(z) < hi, (kw, z)

@@ -24,7 +24,7 @@ range increasing; Doppler bin ``k`` (fftshifted) ↔ ``(k − N/2)·Δv``. Steps
    interior, more than ``dc_guard_bins`` from the DC-removed zero-Doppler bin, ``SNR ≥ min_snr_db`` over the
    bin's median power, and a local maximum in azimuth and range at that Doppler bin (one cell per
    scatterer). Log-parabolic sub-bin offsets in Doppler and azimuth; the elevation sine by monopulse
-   between the two rows' shared columns.
+   between the two rows' shared columns, less a known row-phase calibration ``elevation_offset_sine``.
 4. **Robust WLS** over the cells: weights ``SNR^weight_power`` × Cauchy IRLS (scale from the median
    absolute residual), solved by the one numpy WLS core :func:`unrio.geometry.wls_velocity`.
 5. **Start.** The prior's own cells (window ±(h_min + 1)) are solved first. Unless they are clearly consistent
@@ -36,8 +36,12 @@ range increasing; Doppler bin ``k`` (fftshifted) ↔ ``(k − N/2)·Δv``. Steps
    search keeps the passes out of local minima when the prior is off by more than a few bins. Judging the
    candidates by per-cell inliers keeps them off constant-Doppler ridges that the range-summed score alone
    likes.
-6. **Covariance** ``cov_scale · σ̂² (DᵀWD)⁻¹ + σ_floor² I``, ``σ̂² = Σ w r² / (N − 3)`` (weights
+6. **Covariance** ``cov_scale · σ̂² (DᵀWD)⁻¹ + σ_floor² I + σ_b² J Jᵀ``, ``σ̂² = Σ w r² / (N − 3)`` (weights
    normalised to mean 1). ``cov_scale`` is fitted on validation scenes (:data:`unrio.velocity.network.REFINE_COV_SCALE`).
+   The last term is the unknown phase offset between the two rows (the channels' residual phase errors): it
+   shifts every monopulse sine by one ``b`` and pitches the answer by ``J·b ≈ (0, 0, v_x·⟨1/u_x⟩)·b``, which
+   no number of cells averages out — the forward ``v_z`` bias of the refined read-out (held-out indoor-forward:
+   the trace's simulated offset predicts the sign and size of its ``v_z`` bias, 2026-12-20).
 7. **At rest** (given ``dc``, the zero-Doppler content DC removal took out): zero-Doppler energy above
    ``rest_ratio`` × the other bins' → ``v = 0`` with σ ``rest_sigma_mps`` (reason ``at_rest``). A large mover
    in front of a radar at rest defeats this test.
@@ -98,6 +102,7 @@ class RefineSettings:
     fine_azimuth: int = 32                    #: A_f: zero-padded azimuth DFT size the cells live on
     max_azimuth_sine: float = 0.87            #: cells with |u_y| above (≈ 60°) are left out
     max_elevation_sine: float = 0.7           #: monopulse elevation sines clipped here
+    elevation_offset_sine: float = 0.0        #: known monopulse sine offset (the rows' phase calibration), taken off
     min_range_bin: int = 3                    #: range bins below are left out (TX→RX leakage, near field)
     range_peaks: bool = True                  #: keep only cells that are local maxima in range too
     window_sigmas: float = 3.0                #: k_σ: half window = k_σ · σ_d of the prior (in Doppler bins)
@@ -128,6 +133,10 @@ class RefineSettings:
     #: floor of the refined answer's σ_z before the fusion: two elevation rows barely see v_z (monopulse), and
     #: the spectrum's own (DᵀWD)⁻¹ claims far too little there (val: z 1σ coverage 0.43–0.47 without it)
     z_sigma_floor_mps: float = 0.05
+    #: 1σ of the phase offset between the two elevation rows' partial beams (4 channels each): the channels'
+    #: residual phase error 6.1° (real, benchmarks/RESULTS_realism.md; the simulator draws 7° × [0.7, 1.3] per
+    #: channel) over 4 channels per row → ≈ 5° → σ of the monopulse sine 0.027; see ``_offset_covariance``
+    monopulse_phase_sigma_deg: float = 5.0
     #: zero-Doppler / other-bins energy above → at rest (val: ≥ 400 at rest, ≤ 2.1 moving in static scenes;
     #: a large mover in front of a radar at rest keeps it ~1)
     rest_ratio: float = 20.0
@@ -202,6 +211,7 @@ class SpectralRefiner:
         self.steer = np.exp(-2j * np.pi * fa[:, None] * self.cell_cols[None, :] / st.fine_azimuth)  # (J, G)
         # monopulse elevation: cells of the top and bottom rows in the columns both rows share
         self.mono: tuple[np.ndarray, np.ndarray] | None = None
+        self._mono_phase = np.exp(-1j * np.pi * self.settings.elevation_offset_sine)
         self.row_step = 1
         rows = np.unique(self.cell_rows)
         if len(rows) >= 2:
@@ -371,7 +381,7 @@ class SpectralRefiner:
                 xs = x[ks_sel[m], :, r_sel[m]]                                    # (M, G)
                 y_lo = np.einsum("mg,mg->m", a[:, lo], xs[:, lo])
                 y_hi = np.einsum("mg,mg->m", a[:, hi], xs[:, hi])
-                uz[m] = np.angle(y_hi * np.conj(y_lo)) / (np.pi * self.row_step)
+                uz[m] = np.angle(y_hi * np.conj(y_lo) * self._mono_phase) / (np.pi * self.row_step)
             uz = np.clip(uz, -st.max_elevation_sine, st.max_elevation_sine)
         r2 = uy ** 2 + uz ** 2
         good = r2 < 1.0
@@ -589,9 +599,27 @@ class SpectralRefiner:
             return keep("weak_support", n, float("nan"), frac, spread)
         s2 = float(np.sum(w * r * r) / max(n - 3, 1))
         cov = st.cov_scale * s2 * Ainv + st.sigma_floor_mps ** 2 * np.eye(3)
+        cov = cov + self._offset_covariance(u, w, v)
         cov = 0.5 * (cov + cov.T)
         cov[2, 2] += max(st.z_sigma_floor_mps ** 2 - cov[2, 2], 0.0)   # adds to the diagonal: stays PD
         return self._finish(v, cov, pv, pc, "refined", n, frac, spread, keep, won)
+
+    def _offset_covariance(self, u: np.ndarray, w: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """``(3, 3)`` covariance of the answer from the unknown phase offset between the two rows' partial beams.
+
+        The channels' residual phase errors shift every monopulse sine by one ``b`` per radar; the cells'
+        directions then read ``u_z + b`` and ``u_x − b·u_z/u_x``, and the WLS answer moves by ``J·b``, ``J =
+        −(DᵀWD)⁻¹ DᵀW g``, ``g_i = ∂(u_i·v)/∂b = v_x·u_z/u_x − v_z``: about ``(0, 0, v_x·⟨1/u_x⟩)``, a pitch
+        of the velocity by ``b/u_x``. The Doppler cannot tell that pitch from a real ``v_z`` (a shifted
+        elevation axis is a tilted radar); ``σ_b = monopulse_phase_sigma_deg / (180°·Δrow)``."""
+        st = self.settings
+        if self.mono is None or st.monopulse_phase_sigma_deg <= 0 or len(u) < 3:
+            return np.zeros((3, 3))
+        sb = st.monopulse_phase_sigma_deg / (180.0 * self.row_step)
+        g = v[0] * u[:, 2] / np.maximum(u[:, 0], 1e-3) - v[2]
+        wu = u * w[:, None]
+        J = -np.linalg.solve(wu.T @ u, wu.T @ g)
+        return sb ** 2 * np.outer(J, J)
 
     def _finish(self, v, cov, v0, cov0, reason, n, frac, spread, keep, prior="network") -> RefineResult:
         """The consistency gate against the prior and the optional fusion with it."""
