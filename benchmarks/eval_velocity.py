@@ -40,6 +40,11 @@ GROUPS = {  # table row → suites
 METHODS = ("unrio-velocity", "unrio-doppler", "unrio-doppler-unc", "grt", "cfar-ransac")
 #: refined read-outs (unrio.velocity.refine) evaluated side by side with the raw read-out of the same pass
 REFINED = tuple(f"{m}:refined" for m in METHODS[:3])
+#: the shipped read-out of UNRIO-velocity (the methods table's default: ``unrio-velocity`` in ``unrio run``) and
+#: its raw network head (``unrio-velocity@raw`` there; plain ``unrio-velocity`` in this script)
+SHIPPED, RAW, BASELINE = "unrio-velocity:refined", "unrio-velocity", "cfar-ransac"
+#: refiner answers that are the refined read-out's own (every other ``reasons`` entry is a gate reason: the prior kept)
+_OWN_ANSWERS = ("refined", "at_rest")
 
 
 def nll(err: np.ndarray, sigma: np.ndarray) -> float:
@@ -76,7 +81,8 @@ def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int
     gt = tr.ground_truth()
     frames = [(int(f), k) for k, f in enumerate(gt.frame_index) if tr.valid[f]][::stride]
     v_gt = np.stack([gt.v_radar[k] for _, k in frames])
-    res = {"trace": str(path), "radar": tr.radar.name, "n": len(frames), "v_gt": v_gt.tolist(), "methods": {}}
+    res = {"trace": str(path), "radar": tr.radar.name, "n": len(frames), "v_gt": v_gt.tolist(),
+           "t_s": [float(tr.radar_t_s[f]) for f, _ in frames], "methods": {}}
     todo = []
     for name in methods:
         f = raw_dir / f"{path.name}__{name.replace(':', '_')}__s{stride}.json" if raw_dir else None
@@ -227,10 +233,16 @@ def generate_missing(data: Path, suites: list[str], n: int, duration_s: float, d
 
 
 def stream_test(n_frames: int, weights_dir: Path | None, cache: Path, stream_yaml: str | None,
-                cfar: bool = True) -> dict:
+                cfar: bool = True, refined: bool = True) -> dict:
     """Per radar preset × motion kind: every shipped checkpoint on ``n_frames`` frames of the training stream's
     TEST split (scene seeds and the held-out layout family never trained on; ``unrio.sim.stream``), and
-    CFAR/RANSAC on the same frames (their I/Q simulated again, deterministic) unless ``cfar`` is False."""
+    CFAR/RANSAC on the same frames (their I/Q simulated again, deterministic) unless ``cfar`` is False.
+
+    The network rows are the RAW read-outs (on the cached spectra). With ``refined`` (and ``cfar``: it needs the
+    same re-simulated I/Q) the shipped read-out of UNRIO-velocity is added as ``unrio-velocity:refined``:
+    :meth:`NetworkVelocityEstimator.infer` + the ``refined`` measurement on each frame, without a tracked prior
+    (a stream scene's frames are independent poses and motions, not a trace), with the refiner's answer shares
+    (``refined_share``, ``at_rest_share``, ``kept_prior``)."""
     import torch
 
     from unrio.cli.train import load_stream_config
@@ -238,7 +250,7 @@ def stream_test(n_frames: int, weights_dir: Path | None, cache: Path, stream_yam
     from unrio.model.data import SpectrumDataset, collate, stream_pool
     from unrio.model.training import velocity_metrics
     from unrio.model.training.calibration import predict_velocity
-    from unrio.velocity.network import default_weights, weight_file_name
+    from unrio.velocity.network import NetworkVelocityEstimator, default_weights, weight_file_name
 
     sc = load_stream_config(stream_yaml).for_split("test").model_copy(update={"ood_fraction": 0.0})
     first = next(iter(sc.presets))
@@ -282,24 +294,187 @@ def stream_test(n_frames: int, weights_dir: Path | None, cache: Path, stream_yam
                 from unrio.velocity.pointcloud import CfarVelocityEstimator
 
                 est = CfarVelocityEstimator(preset(e.meta["radar_preset"]))
+                net = NetworkVelocityEstimator("velocity", w, preset(e.meta["radar_preset"])) if refined else None
                 v = np.full((e.n, 3), np.nan)
+                v_r, sig_r = np.full((e.n, 3), np.nan), np.full((e.n, 3), np.nan)
+                why = np.full(e.n, "", dtype=object)
                 for i, k in enumerate(e.labels["frame_index"]):
-                    res = est(0.0, st.sample(int(k) // fps, int(k) % fps)["_iq"])
+                    iq = st.sample(int(k) // fps, int(k) % fps)["_iq"]
+                    res = est(0.0, iq)
                     if isinstance(res, VelocityMeasurement):
                         v[i] = res.v_radar
+                    if net is not None:
+                        res = net.measurement(0.0, net.infer(iq[None]), 0, "refined")
+                        if isinstance(res, VelocityMeasurement):
+                            v_r[i], sig_r[i] = res.v_radar, np.sqrt(np.diag(res.cov))
+                            why[i] = str(res.info.get("refine"))
                 ok = np.isfinite(v).all(1)
+                ok_r = np.isfinite(v_r).all(1)
                 e_c = v - e.labels["v_radar"]
+                e_r = v_r - e.labels["v_radar"]
                 for g, m in groups.items():
                     row_key = f"{e.meta['radar_preset']}: {g}"
                     if row_key in out and (m & ok).sum() >= 3:
                         out[row_key]["methods"]["cfar-ransac"] = {"answered": float(ok[m].mean()),
                                                               **velocity_metrics(e_c[m & ok])}
+                    if net is not None and row_key in out and (m & ok_r).sum() >= 3:
+                        w_m = why[m & ok_r]
+                        out[row_key]["methods"]["unrio-velocity:refined"] = {
+                            "answered": float(ok_r[m].mean()), **velocity_metrics(e_r[m & ok_r], sig_r[m & ok_r]),
+                            "refined_share": float(np.mean(w_m == "refined")),
+                            "at_rest_share": float(np.mean(w_m == "at_rest")),
+                            "kept_prior": int(np.sum(~np.isin(w_m, _OWN_ANSWERS)))}
     return out
 
 
+def _axis_limit(err: np.ndarray, sig: np.ndarray, reasons: np.ndarray) -> float:
+    """Half-height of one error panel: what the shipped read-out needs where it refined (the 99th percentile of
+    its errors on every frame it answered itself, refined or at rest, and the 95th percentile of its 2σ on the
+    refined frames), with a 30 % margin, at least 0.03 m/s. The raw head, the at-rest σ (0.04 m/s) and
+    kept-prior frames may exceed it: they are clipped to the edge (and counted in the panel)."""
+    own = np.isin(reasons, _OWN_ANSWERS) & np.isfinite(err)
+    e = np.abs(err[own])
+    s = sig[(reasons == "refined") & np.isfinite(sig)]
+    need = max(np.percentile(e, 99) if e.size else 0.0, 2 * np.percentile(s, 95) if s.size else 0.0)
+    return float(max(1.3 * need, 0.03))
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """Index ranges ``[i, j]`` of the True runs of ``mask``."""
+    edges = np.flatnonzero(np.diff(np.r_[0, mask.astype(int), 0]))
+    return [(int(i), int(j) - 1) for i, j in zip(edges[::2], edges[1::2], strict=True)]
+
+
+def _weights_id(path: str) -> str:
+    """File name and the first 10 hex digits of its SHA-256 (which weights a figure was made with)."""
+    import hashlib
+
+    p = Path(path)
+    if not p.is_file():
+        return p.name or "?"
+    return f"{p.name}, sha256 {hashlib.sha256(p.read_bytes()).hexdigest()[:10]}"
+
+
+def lateral_error_figure(r: dict, path: Path, tag: str = "") -> Path:
+    """Per-axis velocity error over time of one trace result of :func:`run_trace`: the shipped read-out
+    (:data:`SHIPPED`) with its ±1σ / ±2σ band, the raw network head and CFAR/RANSAC, the truth velocity in a top
+    panel, the frames the shipped read-out answered "at rest" shaded and those where the refiner kept the prior
+    marked with their gate reason. Each error panel's y-range is the one the shipped read-out needs
+    (:func:`_axis_limit`); curves beyond it are clipped to the edge and counted in the panel. 130 dpi; returns
+    ``path``. Raises ``ValueError`` naming the trace and field when the shipped read-out is missing."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    if SHIPPED not in r["methods"]:
+        raise ValueError(f"{r['trace']}: field 'methods': the lateral figure needs {SHIPPED!r} (run with "
+                         f"--methods {RAW} {SHIPPED} {BASELINE}), found {sorted(r['methods'])}")
+    gt = np.asarray(r["v_gt"], float)
+    n = len(gt)
+    if "t_s" in r:
+        t = np.asarray(r["t_s"], float) - float(r["t_s"][0])
+        xlabel = "time since the trace's first evaluated frame (s)"
+    else:  # results kept from before run_trace stored the frame times
+        t, xlabel = np.arange(n, dtype=float), "evaluated frame"
+    m = r["methods"][SHIPPED]
+    v_s = np.asarray(m["v"], float)
+    sig_s = np.sqrt(np.clip(np.diagonal(np.asarray(m["cov"], float), axis1=1, axis2=2), 0, None))
+    reasons = np.asarray([str(x) for x in (m.get("reasons") or ["refined"] * n)])
+    own = np.isin(reasons, _OWN_ANSWERS)
+    kept = sorted(set(reasons[~own]))
+    styles = [("X", "C3"), ("D", "C4"), ("s", "C5"), ("P", "C8"), ("v", "C9"), ("*", "C6")]
+    kept_style = {k: styles[i % len(styles)] for i, k in enumerate(kept)}
+    dt = float(np.median(np.diff(t))) if n > 1 else 1.0
+    rest_spans = [(t[i] - dt / 2, t[j] + dt / 2) for i, j in _runs(reasons == "at_rest")]
+    others = [(RAW, f"{RAW}@raw (network head)", "C1"), (BASELINE, "CFAR/RANSAC", "C2")]
+
+    fig, axes = plt.subplots(4, 1, figsize=(10, 10.5), sharex=True, gridspec_kw={"height_ratios": [1.1, 1, 1, 1]})
+    top = axes[0]
+    for i, (a, c) in enumerate(zip("xyz", ("tab:purple", "tab:brown", "tab:olive"), strict=True)):
+        top.plot(t, gt[:, i], color=c, lw=1.1, label=f"truth v_{a}")
+    top.plot(t, np.linalg.norm(gt, axis=1), color="k", lw=1.8, ls="--", label="truth speed |v|")
+    lo, hi = min(0.0, float(np.nanmin(gt))), max(0.0, float(np.nanmax(np.linalg.norm(gt, axis=1))))
+    top.set_ylim(lo - 0.1 * (hi - lo + 1e-3), hi + 0.55 * (hi - lo + 1e-3))  # room for the legend above
+    for reason in kept:
+        mk, c = kept_style[reason]
+        sel = reasons == reason
+        top.plot(t[sel], np.full(sel.sum(), lo), mk, color=c, ms=6, ls="none")
+    counts = ", ".join(f"{k} {int(np.sum(reasons == k))}" for k in kept) or "none"
+    top.set_title(f"truth; the shipped read-out's answer per frame: refined {int(np.sum(reasons == 'refined'))}, "
+                  f"at rest {int(np.sum(reasons == 'at_rest'))}, prior kept ({counts}) of {n} frames", fontsize=7.5,
+                  loc="left", pad=3)
+    top.set_ylabel("truth (m/s, radar frame)")
+    top.grid(alpha=0.3)
+    top.legend(fontsize=7.5, ncol=4, loc="upper left")
+    fig.suptitle(f"{Path(r['trace']).name}: velocity error over time{tag}\nweights: "
+                 f"{_weights_id(m.get('weights', ''))}", fontsize=10)
+
+    for i, a in enumerate("xyz"):
+        ax = axes[i + 1]
+        e_s = v_s[:, i] - gt[:, i]
+        lim = _axis_limit(e_s, sig_s[:, i], reasons)
+        for t0, t1 in rest_spans:
+            ax.axvspan(t0, t1, color="0.85", alpha=0.6, lw=0, zorder=0)
+        s = np.clip(sig_s[:, i], 0, 3 * lim)  # kept-prior / at-rest σ can exceed the panel: draw what it shows
+        ax.fill_between(t, -2 * s, 2 * s, color="C0", alpha=0.13, lw=0)
+        ax.fill_between(t, -s, s, color="C0", alpha=0.28, lw=0)
+        notes = []
+        for name, label, c in others:
+            if name not in r["methods"]:
+                continue
+            e = np.asarray(r["methods"][name]["v"], float)[:, i] - gt[:, i]
+            ok = np.isfinite(e)
+            out = ok & (np.abs(e) > lim)
+            ax.plot(t, np.clip(e, -lim, lim), color=c, lw=1.0, alpha=0.85)
+            if out.any():
+                ax.plot(t[out], np.sign(e[out]) * lim, "^" if c == "C1" else "v", color=c, ms=3.5, ls="none")
+            notes.append(f"{label.split(' (')[0]}: RMSE {np.sqrt(np.mean(e[ok] ** 2)):.3f}"
+                         + (f", {out.sum()} of {ok.sum()} frames beyond ±{lim:.2f} (clipped)" if out.any() else "")
+                         + ("" if ok.all() else f", {n - ok.sum()} unanswered"))
+        ok = np.isfinite(e_s)
+        out_s = ok & (np.abs(e_s) > lim)
+        ax.plot(t, np.clip(e_s, -lim, lim), color="C0", lw=1.4)
+        cov1 = np.mean(np.abs(e_s[ok]) < sig_s[ok, i]) if ok.any() else float("nan")
+        notes.insert(0, f"shipped: RMSE {np.sqrt(np.mean(e_s[ok] ** 2)):.3f}, ≤1σ {cov1:.2f}"
+                     + (f", {out_s.sum()} frames clipped" if out_s.any() else ""))
+        for reason in kept:
+            mk, c = kept_style[reason]
+            sel = reasons == reason
+            ax.plot(t[sel], np.clip(e_s[sel], -lim, lim), mk, color=c, ms=5.5, ls="none")
+        ax.axhline(0, color="k", lw=0.6)
+        ax.set_ylim(-1.1 * lim, 1.1 * lim)
+        ax.set_ylabel(f"error v_{a} (m/s)")
+        ax.grid(alpha=0.3)
+        ax.set_title("  ·  ".join(notes), fontsize=7.5, loc="left", pad=3)
+    axes[-1].set_xlabel(xlabel)
+    handles = [Line2D([], [], color="C0", lw=1.4, label="shipped: unrio-velocity (refined)"),
+               Patch(color="C0", alpha=0.28, lw=0, label="shipped ±1σ"),
+               Patch(color="C0", alpha=0.13, lw=0, label="shipped ±2σ"),
+               Line2D([], [], color="C1", lw=1, label=f"{RAW}@raw (network head)"),
+               Line2D([], [], color="C2", lw=1, label="CFAR/RANSAC"),
+               Line2D([], [], color="0.4", marker="^", ls="none", ms=4, label="clipped at the panel edge"),
+               Patch(color="0.85", alpha=0.6, lw=0, label="shipped answered 'at rest' (v = 0, σ 0.04)")]
+    handles += [Line2D([], [], color=kept_style[k][1], marker=kept_style[k][0], ls="none", ms=5.5,
+                       label=f"prior kept: {k}") for k in kept]
+    fig.legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, 0.018), ncol=4, fontsize=7.5,
+               frameon=False)
+    fig.text(0.5, 0.004, "error = estimate − truth (radar frame); band: the shipped read-out's own σ around zero; "
+             "each error panel's range is what the shipped read-out needs, curves beyond it are clipped",
+             fontsize=7, ha="center")
+    fig.tight_layout(rect=(0, 0.075, 1, 1))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
+
+
 def figures(results: list[dict], out: Path, tag: str = "") -> list[Path]:
-    """Reliability diagram (observed vs nominal per-axis coverage, IQ1M held-out suites pooled) and the per-axis
-    velocity error over time of the first held-out indoor-lateral trace."""
+    """Reliability diagram (observed vs nominal per-axis coverage, IQ1M held-out suites pooled; raw read-outs
+    dashed, refined = shipped read-outs solid) and :func:`lateral_error_figure` of the first held-out
+    indoor-lateral test trace (``lateral_error_heldout<tag>.png``)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -310,48 +485,35 @@ def figures(results: list[dict], out: Path, tag: str = "") -> list[Path]:
     paths = []
     levels = np.linspace(0.05, 0.99, 30)
     fig, ax = plt.subplots(figsize=(5, 5))
-    for name in ("unrio-velocity", "unrio-doppler", "unrio-doppler-unc", "grt"):
-        rows = [r for r in results if name in r["methods"] and r["radar"].startswith("iq1m")]
-        if not rows:
-            continue
-        v = np.concatenate([np.asarray(r["methods"][name]["v"]) for r in rows])
-        cov = np.concatenate([np.asarray(r["methods"][name]["cov"]) for r in rows])
-        gt = np.concatenate([np.asarray(r["v_gt"]) for r in rows])
-        ok = np.isfinite(v).all(1)
-        z = np.abs(v[ok] - gt[ok]) / np.sqrt(np.clip(np.diagonal(cov[ok], axis1=1, axis2=2), 1e-12, None))
-        ax.plot(levels, [np.mean(z < norm.ppf(0.5 + p / 2)) for p in levels], label=name)
+    for k, name in enumerate(("unrio-velocity", "unrio-doppler", "unrio-doppler-unc", "grt")):
+        for variant, ls in ((name, "--"), (f"{name}:refined", "-")):
+            rows = [r for r in results if variant in r["methods"] and r["radar"].startswith("iq1m")]
+            if not rows:
+                continue
+            v = np.concatenate([np.asarray(r["methods"][variant]["v"]) for r in rows])
+            cov = np.concatenate([np.asarray(r["methods"][variant]["cov"]) for r in rows])
+            gt = np.concatenate([np.asarray(r["v_gt"]) for r in rows])
+            ok = np.isfinite(v).all(1)
+            z = np.abs(v[ok] - gt[ok]) / np.sqrt(np.clip(np.diagonal(cov[ok], axis1=1, axis2=2), 1e-12, None))
+            label = f"{variant.split(':')[0]} (refined, shipped)" if variant != name else \
+                (f"{name}@raw" if name != "grt" else name)
+            ax.plot(levels, [np.mean(z < norm.ppf(0.5 + p / 2)) for p in levels], ls, color=f"C{k}", label=label)
     ax.plot([0, 1], [0, 1], "k:", lw=1)
     ax.set_xlabel("nominal coverage (Gaussian, per axis)")
     ax.set_ylabel("observed share of errors inside")
-    ax.set_title(f"reliability, held-out IQ1M suites{tag}")
-    ax.legend(fontsize=8)
+    iq1m = [r for r in results if r["radar"].startswith("iq1m")]
+    suites = sorted({Path(r["trace"]).parent.parent.name for r in iq1m})
+    ax.set_title(f"reliability, held-out IQ1M traces{tag} ({len(iq1m)} pooled)\n{', '.join(suites)}", fontsize=8.5)
+    ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     paths.append(out / f"model-reliability{tag.replace(' ', '-')}.png")
-    fig.savefig(paths[-1], dpi=120)
+    fig.savefig(paths[-1], dpi=130)
     plt.close(fig)
-    lat = sorted((r for r in results if "/indoor-lateral/test/" in r["trace"]), key=lambda r: r["trace"])
+    lat = sorted((r for r in results if "/indoor-lateral/test/" in r["trace"] and SHIPPED in r["methods"]),
+                 key=lambda r: r["trace"])
     if lat:
-        r = lat[0]
-        gt = np.asarray(r["v_gt"])
-        fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
-        for name, m in r["methods"].items():
-            e = np.asarray(m["v"]) - gt
-            for i in range(3):
-                axes[i].plot(e[:, i], label=name, lw=1)
-                if name == "unrio-velocity":
-                    sig = np.sqrt(np.clip(np.asarray(m["cov"])[:, i, i], 0, None))
-                    axes[i].fill_between(np.arange(len(e)), -2 * sig, 2 * sig, color="C0", alpha=0.15, lw=0)
-        for i, a in enumerate("xyz"):
-            axes[i].set_ylabel(f"error {a} (m/s)")
-            axes[i].grid(alpha=0.3)
-        axes[0].set_title(f"{Path(r['trace']).name}: velocity error (band: UNRIO-velocity ±2σ){tag}")
-        axes[-1].set_xlabel("frame")
-        axes[0].legend(fontsize=7, ncol=3)
-        fig.tight_layout()
-        paths.append(out / f"model-lateral-error{tag.replace(' ', '-')}.png")
-        fig.savefig(paths[-1], dpi=110)
-        plt.close(fig)
+        paths.append(lateral_error_figure(lat[0], out / f"lateral_error_heldout{tag.replace(' ', '-')}.png", tag))
     return paths
 
 
