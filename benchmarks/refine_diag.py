@@ -5,8 +5,10 @@
 Per moving frame: the true velocity, the network prior and its σ_z, the shipped refined read-out (tracked
 prior, as ``eval_velocity``) with its reason and σ_z, the unfused WLS ``v_z`` (no fusion, no σ_z floor, no gate),
 and the cells at the TRUE velocity (windows ±h_min): how many, how many within ``inlier_mps`` of the static-world
-relation, the median residual, and the same with the monopulse elevation ignored (``u_z = 0``), which separates
-the Doppler of a cell from its elevation. With ``--offset`` the simulated trace's row phase offset (the monopulse
+relation, how many within their own tolerance of the residual model (``inlier_mps·σ_i/σ_d``,
+:meth:`SpectralRefiner.cell_scale`, with the val σ_uy = 0.01, σ_uz = 0.13; off in the shipped settings), the
+median residual, and the same with the monopulse elevation ignored
+(``u_z = 0``), which separates the Doppler of a cell from its elevation. With ``--offset`` the simulated trace's row phase offset (the monopulse
 sine offset its channel phase errors make, from ``unrio.sim``) is printed: the unfused ``v_z`` bias follows
 ``b·v_x·⟨1/u_x⟩`` (benchmarks/RESULTS_refine.md, 2026-12-20).
 """
@@ -61,12 +63,15 @@ def main() -> None:
     st = ref.settings
     raw = SpectralRefiner(tr.radar, est.frontend.out_shape,
                           replace(st, fuse_prior=False, z_sigma_floor_mps=0.0, gate_chi2=1e12))
+    # the residual model with the σ measured on val (off in the shipped settings): its inlier count at the truth
+    model = SpectralRefiner(tr.radar, est.frontend.out_shape, replace(st, azimuth_sigma_sine=0.01,
+                                                                      elevation_sigma_sine=0.13))
     if args.offset:
         meta = json.loads((Path(args.trace) / "_sim" / "sim.json").read_text())
         print(f"row phase offset of the simulated trace: monopulse sine b = {row_offset(meta):+.4f}")
     track = PriorTrack()
     rows = []
-    print("frame |v_true| v_true | prior σz | refined reason v σz | unfused v_z | cells inl med_r | u_z=0: inl med_r")
+    print("frame |v_true| v_true | prior σz | refined reason v σz | unfused v_z | cells inl inl(model) med_r | u_z=0: inl med_r")
     for j, (f, k) in enumerate([(int(f), k) for k, f in enumerate(gt.frame_index) if tr.valid[f]][::args.stride]):
         t, vt = float(tr.radar_t_s[f]), gt.v_radar[k]
         out = est.infer(tr.iq(f)[None])
@@ -83,7 +88,8 @@ def main() -> None:
         res0 = d + u0 @ vt
         print(f"{j:4d} {np.linalg.norm(vt):5.2f} {np.array2string(vt, precision=2)} | {np.array2string(v0, precision=2)} "
               f"{np.sqrt(c0[2, 2]):.3f} | {r.reason[:12]:12s} {np.array2string(r.v, precision=3)} {np.sqrt(r.cov[2, 2]):.3f} | "
-              f"{rn.v[2]:+.3f} | {len(d):4d} {int(np.sum(np.abs(res) < st.inlier_mps)):4d} {med(res):+.3f} | "
+              f"{rn.v[2]:+.3f} | {len(d):4d} {int(np.sum(np.abs(res) < st.inlier_mps)):4d} "
+              f"{int(np.sum(model._inliers(u, d, vt))):4d} {med(res):+.3f} | "
               f"{int(np.sum(np.abs(res0) < st.inlier_mps)):4d} {med(res0):+.3f}")
         if r.reason == "refined":
             rows.append(np.r_[vt, r.v, rn.v, v0])

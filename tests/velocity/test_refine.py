@@ -301,3 +301,91 @@ def test_refined_sigma_z_carries_the_unknown_row_offset():
         z = [abs(r.v[2] - v[2]) / np.sqrt(r.cov[2, 2]) for r in
              (ref.refine(c, v + [0.05, 0.05, 0.0], prior, dc) for c, dc in _offset_frames(0.04, v))]
         assert lo < np.median(z) < hi, (kw, z)
+
+
+#: the residual model with the σ measured on val (RefineSettings: off by default)
+AT_SPEED = dict(azimuth_sigma_sine=0.01, elevation_sigma_sine=0.13)
+
+
+def test_cell_tolerance_follows_the_elevation_error_at_speed():
+    """A cell's monopulse sine errs by σ_uz ≈ 0.13 (mixed-elevation cells, val): at 6 m/s that moves its residual
+    by ≈ v_x·u_z·δu_z/u_x, so one fixed 0.03 m/s tolerance counts most cells out at the TRUE velocity; the
+    residual model keeps more of them and weights each by its σ, and at walking speed it changes (almost) nothing."""
+    rng = np.random.default_rng(0)
+    n = 400
+    uy = rng.uniform(-0.6, 0.6, n)
+    uz = rng.uniform(-0.25, 0.25, n)
+    u_true = np.stack([np.sqrt(1 - uy ** 2 - uz ** 2), uy, uz], -1)
+    uz_m = uz + rng.normal(0.0, 0.13, n)                                 # the monopulse's error
+    u_m = np.stack([np.sqrt(np.clip(1 - uy ** 2 - uz_m ** 2, 0, None)), uy, uz_m], -1)
+    ref, flat = refiner(**AT_SPEED), refiner()          # the residual model on / off (the shipped default)
+    for v, lo, hi in ((np.array([6.0, 0.1, 0.0]), 0.0, 0.45), (np.array([0.3, 0.1, 0.0]), 0.8, 1.0)):
+        d = -(u_true @ v) + rng.normal(0.0, 0.01, n)
+        fixed = float(np.mean(np.abs(d + u_m @ v) < 0.03))
+        model = float(np.mean(ref._inliers(u_m, d, v)))
+        assert float(np.mean(flat._inliers(u_m, d, v))) == fixed          # σ_uy = σ_uz = 0: the fixed tolerance
+        assert lo <= fixed <= hi
+        if v[0] > 1:   # at speed: more cells count (the tolerance is capped at one Doppler bin, 0.038 m/s here)
+            assert model > fixed + 0.04
+            # and the IRLS weight (σ_d/σ_i)² of a cell at |u_z| > 0.3 is a tenth of a horizontal one's or less
+            w = 1.0 / ref.cell_scale(u_m, v) ** 2
+            assert np.median(w[np.abs(uz_m) > 0.3]) < 0.1 * np.median(w[np.abs(uz_m) < 0.03])
+        else:
+            assert abs(model - fixed) < 0.05                              # walking speed: as before
+    np.testing.assert_array_equal(flat.cell_scale(u_m, np.array([6.0, 0.0, 0.0])), 1.0)
+
+
+def bounce_frame(v, seed=4, n=80, el_deg=25.0, image=1.0):
+    """A static world with a ground-bounce image of every scatterer (same range and Doppler, mirrored
+    elevation): the two rows see a mixture, the monopulse sines of those cells are off."""
+    t = static_scene_targets(n, seed, v, el_deg=el_deg)
+    t = t + [dict(s, elevation_rad=-s["elevation_rad"], amplitude=image * s["amplitude"]) for s in t]
+    iq = point_targets_iq(CFG, t, noise_std=0.05, seed=seed)
+    return spectrum_cube(iq, CFG, SPEC), dc_of(iq)
+
+
+def test_interval_test_resolves_an_aliased_frame_without_a_track():
+    """3.5·v_max, elevated scatterers and their ground-bounce images, the network prior one interval low with a
+    σ_x that does not let the search reach the truth: the interval hypotheses (one cells_many pass) find it
+    per frame, no track; without them the prior's interval is kept."""
+    step = 2 * CFG.max_velocity_mps
+    v = np.array([3.5 * CFG.max_velocity_mps, 0.1, 0.0])
+    prior, cov = v + [0.1 - step, 0.05, 0.0], np.diag([0.5, 0.3, 0.05]) ** 2
+    cube, dc = bounce_frame(v, seed=5)
+    ref = refiner(interval_top_speed_vmax=4.0, **AT_SPEED)   # an outdoor-like reach (iq1m-indoor's is 2·v_max)
+    r = ref.refine(cube, prior, cov, dc)
+    assert r.ok and r.reason == "refined" and r.prior == "interval"
+    assert abs(r.v[0] - v[0]) < 0.06 and abs(r.v[1] - v[1]) < 0.2   # the mixed elevations cost some v_y
+    assert ref.prior_counts["interval"] == 1
+    old = refiner(**AT_SPEED).refine(cube, prior, cov, dc)                  # no interval hypotheses
+    assert abs(old.v[0] - v[0]) > 1.0
+    old = refiner().refine(cube, prior, cov, dc)                            # the shipped defaults
+    assert abs(old.v[0] - v[0]) > 1.0
+
+
+def test_interval_hypotheses_only_where_the_prior_allows_them():
+    """A confident prior gets no interval hypothesis (no extra cost); a wide one gets the intervals its σ does
+    not rule out, along the boresight and its own direction, never above the preset's plausible top speed."""
+    ref = refiner(interval_top_speed_vmax=None)                          # the preset's top speed
+    step, top = 2 * CFG.max_velocity_mps, 2.0 * CFG.max_velocity_mps   # iq1m-indoor: 2·v_max
+    v0 = np.array([0.8, 0.6, 0.0])
+    assert ref.intervals(v0, np.diag([0.1, 0.1, 0.05]) ** 2) == []
+    hyp = ref.intervals(v0, np.diag([1.5, 1.5, 0.05]) ** 2)
+    assert hyp and all(name == "interval" and np.linalg.norm(v) <= top + 1e-9 for name, v, _ in hyp)
+    shifts = [v - v0 for _, v, _ in hyp]
+    assert any(np.allclose(s, [-step, 0.0, 0.0]) for s in shifts)      # along the boresight
+    assert any(np.allclose(s, -step * v0 / np.linalg.norm(v0)) for s in shifts)  # along the prior's direction
+    assert refiner().intervals(v0, np.diag([1.5, 1.5, 0.05]) ** 2) == []    # off by default
+
+
+def test_a_gated_interval_winner_keeps_the_network_prior():
+    """An interval hypothesis is no measurement: when the frame ends in the gate, the network prior is kept."""
+    rng = np.random.default_rng(1)
+    iq = (rng.normal(size=CFG.iq_shape) + 1j * rng.normal(size=CFG.iq_shape)).astype(np.complex64)
+    cube = spectrum_cube(iq, CFG, SPEC)
+    v0, cov = np.array([1.0, 0.2, 0.0]), np.diag([1.5, 1.5, 0.05]) ** 2
+    ref = refiner(interval_top_speed_vmax=None, **AT_SPEED)
+    r = ref.refine(cube, v0, cov, dc_of(iq))
+    assert ref.prior_counts["interval"] == 1 and not r.ok                 # a shifted start won, then the gate
+    np.testing.assert_array_equal(r.v, v0)
+    assert r.prior == "network" and ref.counts[r.reason] == 1

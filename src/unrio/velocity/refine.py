@@ -25,8 +25,14 @@ range increasing; Doppler bin ``k`` (fftshifted) ↔ ``(k − N/2)·Δv``. Steps
    bin's median power, and a local maximum in azimuth and range at that Doppler bin (one cell per
    scatterer). Log-parabolic sub-bin offsets in Doppler and azimuth; the elevation sine by monopulse
    between the two rows' shared columns, less a known row-phase calibration ``elevation_offset_sine``.
-4. **Robust WLS** over the cells: weights ``SNR^weight_power`` × Cauchy IRLS (scale from the median
-   absolute residual), solved by the one numpy WLS core :func:`unrio.geometry.wls_velocity`.
+4. **Robust WLS** over the cells: weights ``SNR^weight_power`` × ``(σ_d/σ_i)²`` × Cauchy IRLS on the
+   standardised residuals (scale from their median absolute value), solved by the one numpy WLS core
+   :func:`unrio.geometry.wls_velocity`. ``σ_i`` is the cell's residual σ (:meth:`SpectralRefiner.cell_scale`):
+   the Doppler term ``σ_d`` plus the measured direction's errors mapped through ``∂(u·v)/∂(u_y, u_z)`` — at
+   speed the monopulse elevation of mixed-elevation cells dominates (val outdoor-fast at ≥ 4.5 m/s: 29–40 % of
+   the cells within 0.03 m/s at the TRUE velocity, 46–60 % within their own tolerance ``inlier_mps·σ_i/σ_d``,
+   capped at ``max_inlier_bins`` Doppler bins). Every "within ``inlier_mps``" below is that per-cell tolerance.
+   Off by default (``σ_uy = σ_uz = 0``: ``σ_i = σ_d``, the shipped answers), see the settings.
 5. **Start.** The prior's own cells (window ±(h_min + 1)) are solved first. Unless they are clearly consistent
    (``accept_fraction`` of them within ``inlier_mps``), a coarse-to-fine grid search over ``(v_x, v_y)``
    within ±``search_sigmas``·σ of the prior (≤ ``max_search_mps``) proposes ``search_candidates`` maxima of
@@ -60,6 +66,13 @@ range increasing; Doppler bin ``k`` (fftshifted) ↔ ``(k − N/2)·Δv``. Steps
    the network prior as starts on inlier support (one batched :meth:`SpectralRefiner.cells_many` pass); the
    winner (``RefineResult.prior``, counted in ``prior_counts``) is the prior of the search, the gate, the
    fusion and of a kept frame. This resolves aliased Doppler the network puts in the wrong interval.
+11. **Interval test** (:meth:`SpectralRefiner.intervals`, per frame, no track needed): the network prior shifted
+   by whole intervals ``m·2v_max`` along the boresight and along its own direction — those its σ does not rule
+   out, up to the preset's plausible top speed (:data:`TOP_SPEED_VMAX`) — are starts in the same batched pass.
+   Off-boresight cells tell them apart (``2v_max·m·u·e`` is a whole number of intervals only at ``u·e = 1``), and
+   a wrong wrap mis-aligns the TX slots (:meth:`_steering`). A winning interval (``prior = "interval"``) is the
+   prior of the gate and the fusion; a frame the gate rejects keeps the network prior. Off by default
+   (``interval_top_speed_vmax = 0``; ``None`` takes the preset's top speed).
 
 Cost: the at-rest test runs first (a frame at rest costs the virtual array only); the starts and the search
 candidates are each one vectorised ``cells_many`` pass over all hypotheses' azimuth rows; the IRLS
@@ -83,6 +96,13 @@ from unrio.radar.spectrum import tdm_phase
 
 #: Cauchy IRLS tuning constant (95 % efficiency at the Gaussian)
 CAUCHY_C = 2.385
+
+#: plausible top speed per radar preset (× its v_max), the reach of the interval hypotheses: the training stream
+#: draws indoor rides to 1.5 v_max and outdoor rides to 3.5 v_max (configs/train/stream.yaml); held-out val
+#: outdoor-fast reaches 4.3 v_max (7.7 m/s), so outdoor gets 5; indoor 2 (val indoor-dynamic with 5·v_max: y RMSE
+#: 0.36 / 0.32 → 0.49 / 0.52 m/s on val-000 / 001, no frame there is that fast). Not listed: DEFAULT_TOP_SPEED_VMAX
+TOP_SPEED_VMAX = {"iq1m-indoor": 2.0, "iq1m-bike": 2.0, "iq1m-outdoor": 5.0}
+DEFAULT_TOP_SPEED_VMAX = 5.0
 
 
 def _median(a: np.ndarray) -> float:
@@ -118,10 +138,25 @@ class RefineSettings:
     max_search_mps: float = 4.0               #: … at most this, at least 2 Doppler bins
     search_steps: int = 20                    #: grid points per half-range (then a local search at Δv/2)
     search_candidates: int = 5                #: search maxima tried besides the prior; the one whose cells …
-    inlier_mps: float = 0.03                  #: … within this residual carry the most weight wins
+    inlier_mps: float = 0.03                  #: … within this residual (× the cell's σ ratio) carry the most weight wins
+    #: the cells' residual model (:meth:`SpectralRefiner.cell_scale`): σ_i² = σ_d² + (g_y·σ_uy)² + (g_z·σ_uz)², g =
+    #: ∂(u·v)/∂(u_y, u_z) = (v_y − v_x·u_y/u_x, v_z − v_x·u_z/u_x); a cell's inlier tolerance is inlier_mps·σ_i/σ_d and
+    #: its IRLS weight ∝ (σ_d/σ_i)². Gaussian ML on the cells at the true velocity (val, 4 suites, 2026-12-20): σ_d
+    #: 0.013–0.031, σ_uy 0.000–0.010, σ_uz 0.10–0.14 (the robust core, MAD per |g_z| bin: σ_uz ≈ 0.05–0.07). OFF by
+    #: default (σ_uy = σ_uz = 0: one fixed tolerance, the shipped answers): it raises the inliers at the truth and the
+    #: refined share at speed, but did not lower the RMSE robustly on val (benchmarks/RESULTS_refine.md, 2026-12-20 H3)
+    doppler_sigma_mps: float = 0.02
+    max_inlier_bins: float = 1.0              #: the per-cell tolerance at most this many Doppler bins (see _inliers)
+    azimuth_sigma_sine: float = 0.0           #: σ_uy (measured 0.01)
+    elevation_sigma_sine: float = 0.0         #: σ_uz (measured 0.13 Gaussian ML, 0.05–0.07 robust core)
     accept_fraction: float = 0.85             #: the prior's cells this consistent (and ≥ 4·min_cells): no search
     min_inlier_fraction: float = 0.3          #: final cells within inlier_mps: fewer (or < min_cells) → prior
     min_azimuth_spread: float = 0.15          #: weighted std of the inliers' u_y below (one moving object) → prior
+    #: interval hypotheses (:meth:`SpectralRefiner.intervals`): the network prior shifted by m·2v_max along the
+    #: boresight and along its own direction, up to this speed (× v_max; None: the preset's plausible top speed,
+    #: :data:`TOP_SPEED_VMAX`), compete with the other starts on inlier support; 0 → off (default: on val they won
+    #: the frames' intervals but the extra starts also won wrong locks, benchmarks/RESULTS_refine.md 2026-12-20 H3)
+    interval_top_speed_vmax: float | None = 0.0
     passes: int = 2                           #: ±h_min windows around the last solution (val: 3 gives the same RMSE)
     irls_iterations: int = 5                  #: per pass (candidates get 2)
     min_residual_scale_mps: float = 0.005     #: floor of the robust residual scale
@@ -163,7 +198,9 @@ class RefineResult:
     mahalanobis2: float = float("nan")
     inlier_fraction: float = float("nan")
     azimuth_spread: float = float("nan")  #: weighted std of the inliers' u_y (a static world spans azimuth)
-    prior: str = "network"  #: the start that won: ``network``, ``track`` or ``between`` (:meth:`SpectralRefiner.priors`)
+    #: the start that won: ``network``, ``track``, ``between`` (:meth:`SpectralRefiner.priors`) or ``interval``
+    #: (:meth:`SpectralRefiner.intervals`: the network prior shifted by whole ambiguity intervals)
+    prior: str = "network"
 
 
 class SpectralRefiner:
@@ -459,9 +496,11 @@ class SpectralRefiner:
         st = self.settings
         cov = np.eye(3)
         n_it = st.irls_iterations if iterations is None else iterations
+        sc = self.cell_scale(u, v)                       # per-cell σ ratio at the start (fixed in the call)
+        w0 = w0 / sc ** 2
         w = w0 / w0.mean()
         for i in range(n_it):
-            r = d + u @ v
+            r = (d + u @ v) / sc
             s = max(1.4826 * _median(np.abs(r)), st.min_residual_scale_mps)
             w = w0 / (1.0 + (r / (CAUCHY_C * s)) ** 2)
             w = w / w.mean()
@@ -476,6 +515,23 @@ class SpectralRefiner:
                                           f"(≤ {st.max_condition:g}), found eigenvalues {ev.tolist()}")
                 v = np.linalg.solve(A, -(wu.T @ d))
         return v, cov, w
+
+    def cell_scale(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """``(N,)`` ratio ``σ_i / σ_d`` of each cell's residual σ to the Doppler-only σ at velocity ``v``.
+
+        A cell's direction is measured: its azimuth sine to ``σ_uy`` (sub-bin interpolation, mixed scatterers)
+        and its monopulse elevation sine to ``σ_uz`` (cells that mix ground-bounce images or floor and ceiling).
+        The residual ``d + u·v`` then has ``σ_i² = σ_d² + (g_y·σ_uy)² + (g_z·σ_uz)²`` with ``g = ∂(u·v)/∂(u_y,
+        u_z)`` at ``u_x = √(1 − u_y² − u_z²)``: ``g_z = v_z − v_x·u_z/u_x``. It grows with the speed: at 4.5 m/s
+        a cell at ``u_z = 0.3`` has ``σ_i ≈ 0.18`` m/s against ``σ_d ≈ 0.02``, and one fixed inlier tolerance
+        counts it out (val outdoor-fast: 21–62 % of the cells within 0.03 m/s at the TRUE velocity)."""
+        st = self.settings
+        if st.azimuth_sigma_sine <= 0 and st.elevation_sigma_sine <= 0:
+            return np.ones(len(u))
+        ux = np.maximum(u[:, 0], 1e-3)
+        gy = (v[1] - v[0] * u[:, 1] / ux) * st.azimuth_sigma_sine
+        gz = (v[2] - v[0] * u[:, 2] / ux) * st.elevation_sigma_sine
+        return np.sqrt(1.0 + (gy * gy + gz * gz) / st.doppler_sigma_mps ** 2)
 
     # ---- the refinement ------------------------------------------------------------------------------
     def _support(self, found, starts: np.ndarray) -> list[tuple[float, bool, np.ndarray]]:
@@ -492,10 +548,23 @@ class SpectralRefiner:
             except EstimationError:
                 out.append((-1.0, False, c))
                 continue
-            inl = np.abs(d + u @ vc) < st.inlier_mps
+            inl = self._inliers(u, d, vc)
             out.append((float(np.sum(w0[inl])), bool(inl.mean() >= st.accept_fraction
                                                       and inl.sum() >= 4 * st.min_cells), vc))
         return out
+
+    def _inliers(self, u: np.ndarray, d: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Cells within their tolerance ``inlier_mps·σ_i/σ_d`` (:meth:`cell_scale`), at most ``max_inlier_bins``
+        Doppler bins: a cell is the peak inside the hypothesis' window, so a tolerance near the window's width
+        counts every cell and wrong locks gain support (val: a cap at 2 bins let them win more often than 1).
+
+        Support stays the SNR-weighted inlier count, not information-weighted: weighting by ``(σ_d/σ_i)²``
+        penalises the fast hypotheses, whose cells are less certain (val outdoor-fast-val-002 at 7.7 m/s, the
+        truth against its boresight aliases m = −3…−1: won 85 of 86 frames unweighted, 54 weighted, 82 with
+        the fixed 0.03 m/s tolerance)."""
+        st = self.settings
+        tol = np.minimum(st.inlier_mps * self.cell_scale(u, v), max(st.inlier_mps, st.max_inlier_bins * self.dv))
+        return np.abs(d + u @ v) < tol
 
     def priors(self, v0: np.ndarray, cov0: np.ndarray, track: tuple[np.ndarray, np.ndarray] | None
                ) -> list[tuple[str, np.ndarray, np.ndarray]]:
@@ -517,6 +586,37 @@ class SpectralRefiner:
             out.append(("between", vt + np.sign(m) * i * step * np.array([1.0, 0.0, 0.0]), ct))
         return out
 
+    def intervals(self, v0: np.ndarray, cov0: np.ndarray) -> list[tuple[str, np.ndarray, np.ndarray]]:
+        """The interval hypotheses ``("interval", v, Σ0)``: ``v0 + m·2v_max·e``, ``m ≠ 0``, for ``e`` the boresight
+        and ``v0``'s own direction (when it is 10° or more off the boresight and ``|v0|`` ≥ a quarter interval).
+        Kept: ``|v| ≤`` the plausible top speed (``interval_top_speed_vmax``·v_max) and the shifted interval's near
+        edge within ``search_sigmas`` of the prior's σ along ``e`` — the network's σ_x covers its wrong-interval
+        frames (val: 111 of 112 frames off by more than v_max have 3σ_x ≥ v_max), and a confident prior costs no
+        extra start. A static scatterer at ``u`` sees the shift as ``m·2v_max·(u·e)``, a whole number of
+        intervals only at ``u·e = 1``: the off-boresight cells (and the TX slot phases of the wrap,
+        :meth:`_steering`) tell the hypotheses apart in one :meth:`cells_many` pass."""
+        st = self.settings
+        k = st.interval_top_speed_vmax
+        if k is None:
+            k = TOP_SPEED_VMAX.get(self.radar.name, DEFAULT_TOP_SPEED_VMAX)
+        top = k * self.radar.max_velocity_mps
+        if top <= 0:
+            return []
+        step = self.dv * self.n_doppler
+        dirs = [np.array([1.0, 0.0, 0.0])]
+        sp = float(np.linalg.norm(v0))
+        if sp >= 0.25 * step and v0[0] / sp < np.cos(np.radians(10.0)):
+            dirs.append(v0 / sp)
+        M = int(np.ceil((top + sp) / step))
+        out = []
+        for e in dirs:
+            reach = st.search_sigmas * float(np.sqrt(max(e @ cov0 @ e, 0.0)))   # what the prior does not rule out
+            for m in range(-M, M + 1):
+                v = v0 + m * step * e
+                if m != 0 and np.linalg.norm(v) <= top and (abs(m) - 0.5) * step <= reach:
+                    out.append(("interval", v, cov0))
+        return out
+
     def refine(self, cube: np.ndarray, v0: np.ndarray, cov0: np.ndarray, dc: np.ndarray | None = None,
                track: tuple[np.ndarray, np.ndarray] | None = None) -> RefineResult:
         """Refine ``v0 (3,)`` m/s with covariance ``cov0 (3, 3)`` against ``cube (D, E, A, R)``; ``dc
@@ -532,8 +632,11 @@ class SpectralRefiner:
         def keep(reason: str, n: int = 0, m2: float = float("nan"), frac: float = float("nan"),
                  spread: float = float("nan")) -> RefineResult:
             # the prior that won the starts is kept: the network prior, or a tracked prior whose interval the
-            # spectrum supported better (its covariance grown by a_max·Δt: honest, and it is never fed back)
+            # spectrum supported better (its covariance grown by a_max·Δt: honest, and it is never fed back); an
+            # interval hypothesis is no measurement of its own: without a refined answer the network prior stays
             self.counts[reason] += 1
+            if won == "interval":
+                return RefineResult(v0.copy(), cov0.copy(), False, reason, n, m2, frac, spread, "network")
             return RefineResult(pv.copy(), pc.copy(), False, reason, n, m2, frac, spread, won)
 
         if not (np.isfinite(v0).all() and np.isfinite(cov0).all()):
@@ -553,7 +656,7 @@ class SpectralRefiner:
         v, half = v0, None
         u = d = w = None
         if st.search:  # starts: the priors (their windows), then the search maxima; keep the best supported
-            pri = self.priors(v0, cov0, track)
+            pri = self.priors(v0, cov0, track) + self.intervals(v0, cov0)
             starts = np.stack([p[1] for p in pri])
             sup = self._support(self.cells_many(x, starts, st.min_half_window + 1, cache), starts)
             i_best = max(range(len(pri)), key=lambda i: sup[i][0])
@@ -571,6 +674,10 @@ class SpectralRefiner:
                             best = (s_[0], s_[2], i_best)
             v, half = best[1], st.min_half_window
             won, pv, pc = pri[best[2]]
+            if won in ("network", "interval"):  # the prior of the gate and the fusion: the network prior's
+                # interval hypothesis nearest the answer (a start's IRLS may have left its interval)
+                cand = [p_ for p_ in pri if p_[0] in ("network", "interval")]
+                won, pv, pc = min(cand, key=lambda p_: float(np.sum((p_[1] - v) ** 2)))
             self.prior_counts[won] += 1
         Ainv = np.eye(3)
         n_in, frac, spread = 0, float("nan"), float("nan")
@@ -588,7 +695,7 @@ class SpectralRefiner:
         n = len(d)
         if n >= st.min_cells:
             r = d + u @ v
-            inl = np.abs(r) < st.inlier_mps
+            inl = self._inliers(u, d, v)
             n_in = int(inl.sum())
             frac = n_in / max(n, 1)
             wi = w[inl] / max(float(w[inl].sum()), 1e-300)
