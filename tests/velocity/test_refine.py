@@ -389,3 +389,35 @@ def test_a_gated_interval_winner_keeps_the_network_prior():
     assert ref.prior_counts["interval"] == 1 and not r.ok                 # a shifted start won, then the gate
     np.testing.assert_array_equal(r.v, v0)
     assert r.prior == "network" and ref.counts[r.reason] == 1
+
+
+def _walker(ranges=(1.8, 2.4), seed=7, amplitude=5.0):
+    """A walker 2 m in front of the radar: torso and limbs near boresight, receding at 0.6–1.4 m/s, each point
+    as strong as a static one at 0.6 m (in a room of 600 static points: ≈ 44 % of the frame's energy)."""
+    rng = np.random.default_rng(seed)
+    return [dict(range_m=float(rng.uniform(*ranges)), velocity_mps=float(rng.uniform(0.6, 1.4)),
+                 azimuth_rad=float(np.radians(rng.normal(0, 3))), elevation_rad=float(np.radians(rng.normal(0, 8))),
+                 amplitude=amplitude) for _ in range(10)]
+
+
+def test_radar_at_rest_with_a_walker_in_front_answers_zero_velocity():
+    """The walker outweighs the static world's zero-Doppler energy (the energy test fails); the cells it does not
+    dominate still peak at zero Doppler, so the frame is at rest — not the walker's velocity."""
+    iq = point_targets_iq(CFG, static_scene_targets(600, 1, np.zeros(3)) + _walker(), noise_std=0.05, seed=1)
+    cube, dc = spectrum_cube(iq, CFG, SPEC), dc_of(iq)
+    wide = np.diag([0.6, 0.6, 0.3]) ** 2               # the network's σ at rest is wide
+    energy_only = refiner(rest_cell_share=2.0)           # > 1: the per-cell test off
+    assert energy_only.dc_ratio(dc, energy_only.virtual_array(cube)) < energy_only.settings.rest_ratio
+    assert energy_only.refine(cube, np.array([0.05, 0.0, 0.0]), wide, dc).reason != "at_rest"
+    r = refiner().refine(cube, np.array([0.05, 0.0, 0.0]), wide, dc)
+    assert r.ok and r.reason == "at_rest" and np.abs(r.v).max() < 0.01
+
+
+def test_moving_radar_with_a_walker_is_not_at_rest():
+    v = np.array([0.8, 0.1, 0.0])
+    iq = point_targets_iq(CFG, static_scene_targets(600, 1, v) + _walker(), noise_std=0.05, seed=1)
+    cube, dc = spectrum_cube(iq, CFG, SPEC), dc_of(iq)
+    ref = refiner()
+    assert ref.rest_cell_share(dc, ref.virtual_array(cube)) < ref.settings.rest_cell_share
+    r = ref.refine(cube, v + [0.05, 0.05, 0.0], PRIOR_COV, dc)
+    assert r.reason != "at_rest" and np.abs(r.v[:2] - v[:2]).max() < 0.05

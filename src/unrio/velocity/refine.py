@@ -50,7 +50,14 @@ range increasing; Doppler bin ``k`` (fftshifted) ↔ ``(k − N/2)·Δv``. Steps
    the trace's simulated offset predicts the sign and size of its ``v_z`` bias, 2026-12-20).
 7. **At rest** (given ``dc``, the zero-Doppler content DC removal took out): zero-Doppler energy above
    ``rest_ratio`` × the other bins' → ``v = 0`` with σ ``rest_sigma_mps`` (reason ``at_rest``). A large mover
-   in front of a radar at rest defeats this test.
+   in front of a radar at rest defeats this energy test (a walker within a few metres carries more energy, through
+   its micro-Doppler and its range and azimuth sidelobes, than the whole static world's zero Doppler), so a second,
+   per-cell test also answers at rest (:meth:`SpectralRefiner.rest_cell_share`): the share of the occupied
+   (fine azimuth, range) beam cells whose zero-Doppler power is at least their strongest other Doppler bin's,
+   at or above ``rest_cell_share``. A mover takes the cells it dominates; the static world keeps the rest. The
+   share is taken range-windowed (Hann, as the 3-tap kernel on the range bins of both): unwindowed, the range
+   sidelobes of what is fixed to the radar (the TX→RX coupling tone) put zero-Doppler power into every range bin
+   of every frame, and moving frames reached 0.88 (indoor) to 0.98 (outdoor).
 8. **Gate.** The prior is kept, and the reason counted (:attr:`SpectralRefiner.counts`), for:
    - fewer than ``min_cells`` cells (``too_few_cells``);
    - weak support (``weak_support``): fewer than ``min_cells`` inliers, an inlier share below
@@ -175,6 +182,13 @@ class RefineSettings:
     #: zero-Doppler / other-bins energy above → at rest (val: ≥ 400 at rest, ≤ 2.1 moving in static scenes;
     #: a large mover in front of a radar at rest keeps it ~1)
     rest_ratio: float = 20.0
+    #: … or: the share of occupied beam cells (over the floor by rest_floor_db) that peak at zero Doppler, range-
+    #: windowed, at or above this → at rest (:meth:`SpectralRefiner.rest_cell_share`; training stream's val split,
+    #: first 1,000 frames: at rest with a walker in view 0.69–1.00 indoors (12 frames), 0.51–0.99 outdoors (7), 1.00
+    #: without walkers (60); moving ≥ 0.1 m/s at most 0.33 indoors (531), 0.56 outdoors (346); held-out val suites,
+    #: stride 2: ≥ 0.81 at rest on indoor-dynamic, ≤ 0.23 moving on all four); > 1 → off
+    rest_cell_share: float = 0.6
+    rest_floor_db: float = 15.0               #: a beam cell is occupied this far over the median beam power
     rest_sigma_mps: float = 0.04              #: σ per axis of the at-rest answer v = 0 (≈ one Doppler bin)
     fuse_prior: bool = True                   #: return the product of the refined and the prior Gaussians
 
@@ -649,10 +663,12 @@ class SpectralRefiner:
         x = self.virtual_array(cube)
         # at rest the static world sits in the zero-Doppler bin DC removal took out: v = 0 (decided before any
         # cell is looked at, so a frame at rest costs only the virtual array)
-        if dc is not None and self.dc_ratio(dc, x) >= st.rest_ratio:
-            return self._finish(np.zeros(3), st.rest_sigma_mps ** 2 * np.eye(3), pv, pc, "at_rest", 0,
-                                float("nan"), float("nan"), keep, won)
         cache: dict = {}
+        rest_cov = st.rest_sigma_mps ** 2 * np.eye(3)
+        if dc is not None and (self.dc_ratio(dc, x) >= st.rest_ratio or (
+                st.rest_cell_share <= 1 and self.rest_cell_share(dc, x, cache) >= st.rest_cell_share)):
+            return self._finish(np.zeros(3), rest_cov, pv, pc, "at_rest", 0,
+                                float("nan"), float("nan"), keep, won)
         v, half = v0, None
         u = d = w = None
         if st.search:  # starts: the priors (their windows), then the search maxima; keep the best supported
@@ -750,6 +766,37 @@ class SpectralRefiner:
                 return keep("ill_conditioned", n, m2)
         self.counts[reason] += 1
         return RefineResult(v, cov, True, reason, n, m2, frac, spread, prior)
+
+    def rest_cell_share(self, dc: np.ndarray, x: np.ndarray, cache: dict | None = None) -> float:
+        """Share of the occupied beam cells (fine azimuth bin, range bin ≥ ``min_range_bin``) whose zero-Doppler
+        power is at least the strongest other Doppler bin's: ``dc (n_tx, n_rx, R)`` beamformed like ``x`` (the
+        windowed virtual array; its wrap-0 beams are the ones the cells use, kept in ``cache``), both with a Hann
+        window in range (the exact 3-tap kernel (−¼, ½, −¼) on the range bins; the first and last bin dropped).
+        Occupied: the larger of the two ``rest_floor_db`` over the median beam power. At rest every static cell
+        peaks at zero Doppler, and a mover only takes the cells it dominates (the energy ratio :meth:`dc_ratio` it
+        takes whole); moving, only cells perpendicular to ``v`` do. Without the range window the range sidelobes
+        (rectangular: −13 dB, falling as 1/k) of the zero-Doppler returns fixed to the radar light every range bin."""
+        dc = np.asarray(dc)
+        want = (self.radar.n_tx, self.radar.n_rx, self.cube_shape[3])
+        if dc.shape != want:
+            raise EstimationError(f"SpectralRefiner: field 'dc': expected {want}, found {dc.shape}")
+        cache = {} if cache is None else cache
+        self._power(x, 0, cache)
+        y = cache[0][0]                                                       # (D, J, R') wrap-0 beams
+
+        def hann_range(a: np.ndarray) -> np.ndarray:
+            return 0.5 * a[..., 1:-1] - 0.25 * (a[..., :-2] + a[..., 2:])
+
+        yr = hann_range(y)
+        xd = dc[self.cell_tx, self.cell_rx, self.r0:].astype(np.complex64) * (
+            0.5 if self.settings.doppler_window else 1.0)
+        yd = self._steering(0) @ hann_range(xd)                               # (J, R' − 2) zero-Doppler beams
+        p_dc = yd.real ** 2 + yd.imag ** 2
+        P = yr.real ** 2 + yr.imag ** 2
+        p_max = P.max(axis=0)
+        floor = 10 ** (self.settings.rest_floor_db / 10) * float(np.median(P[::2, :, ::2]))
+        occ = np.maximum(p_dc, p_max) > floor                                 # an empty (all-zero) frame: none
+        return float(np.mean(p_dc[occ] >= p_max[occ])) if occ.any() else 0.0
 
     def dc_ratio(self, dc: np.ndarray, x: np.ndarray) -> float:
         """Energy in the zero-Doppler bin over the energy in all other bins (range bins ≥ ``min_range_bin``):
