@@ -57,12 +57,13 @@ log = logging.getLogger(__name__)
 Readout = Literal["default", "uniform", "unc", "refined", "unc-refined"]
 
 #: covariance scale of the refined read-outs ((branch, prior read-out) → ``RefineSettings.cov_scale``), fitted
-#: on the VALIDATION split only (indoor-forward/-lateral/-dynamic and outdoor-fast, ``val`` trace 0 of each,
-#: 8 s, every 2nd radar frame, every 2nd frame evaluated; ``benchmarks/eval_velocity.py --split val``): the
-#: robust fit median(e²/σ²) / median(χ²₁) over x, y of the frames the refiner answered ("refined"), pooled over
-#: the four suites, with scale 1; see benchmarks/RESULTS_refine.md
-REFINE_COV_SCALE = {("velocity", "default"): 4.48, ("doppler", "default"): 6.28, ("doppler", "unc"): 6.49,
-                    ("doppler-unc", "default"): 6.49}
+#: on the VALIDATION split only (``benchmarks/eval_velocity.py --split val --stride 2`` over indoor-forward,
+#: indoor-lateral, indoor-dynamic (val traces 0–3: 8 s + 3 × 15 s) and outdoor-fast (0–2: 8 s + 2 × 20 s), every
+#: 2nd radar frame, every 2nd frame evaluated): the robust fit median(e²/σ²) / median(χ²₁) over x, y of the frames
+#: the refiner answered ("refined"), pooled over the four suites; refitted 2026-12-20 for the weights of that date
+#: and the refiner of that date (factors 1.89 / 1.60 / 1.63 over 4.48 / 6.28 / 6.49); see benchmarks/RESULTS_refine.md
+REFINE_COV_SCALE = {("velocity", "default"): 8.44, ("doppler", "default"): 10.04, ("doppler", "unc"): 10.56,
+                    ("doppler-unc", "default"): 10.56}
 
 
 @dataclass(frozen=True)
