@@ -155,6 +155,14 @@ def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int
     return res
 
 
+def _pooled(rows: list[dict], name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Method ``name``'s per-frame ``v (N, 3)``, ``cov (N, 3, 3)`` and the truth ``v_gt (N, 3)``, pooled over the
+    trace results ``rows`` (each of :func:`run_trace`)."""
+    return (np.concatenate([np.asarray(r["methods"][name]["v"]) for r in rows]),
+            np.concatenate([np.asarray(r["methods"][name]["cov"]) for r in rows]),
+            np.concatenate([np.asarray(r["v_gt"]) for r in rows]))
+
+
 def summarise(results: list[dict]) -> dict:
     from unrio.model.training import velocity_metrics
 
@@ -171,9 +179,7 @@ def summarise(results: list[dict]) -> dict:
             have = [r for r in rows if name in r["methods"]]
             if not have:
                 continue
-            v = np.concatenate([np.asarray(r["methods"][name]["v"]) for r in have])
-            cov = np.concatenate([np.asarray(r["methods"][name]["cov"]) for r in have])
-            gt = np.concatenate([np.asarray(r["v_gt"]) for r in have])
+            v, cov, gt = _pooled(have, name)
             ok = np.isfinite(v).all(1)
             e = v[ok] - gt[ok]
             m = {"answered": float(ok.mean())}
@@ -490,9 +496,7 @@ def figures(results: list[dict], out: Path, tag: str = "") -> list[Path]:
             rows = [r for r in results if variant in r["methods"] and r["radar"].startswith("iq1m")]
             if not rows:
                 continue
-            v = np.concatenate([np.asarray(r["methods"][variant]["v"]) for r in rows])
-            cov = np.concatenate([np.asarray(r["methods"][variant]["cov"]) for r in rows])
-            gt = np.concatenate([np.asarray(r["v_gt"]) for r in rows])
+            v, cov, gt = _pooled(rows, variant)
             ok = np.isfinite(v).all(1)
             z = np.abs(v[ok] - gt[ok]) / np.sqrt(np.clip(np.diagonal(cov[ok], axis1=1, axis2=2), 1e-12, None))
             label = f"{variant.split(':')[0]} (refined, shipped)" if variant != name else \

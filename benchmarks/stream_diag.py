@@ -228,6 +228,16 @@ def _cov(e: np.ndarray, s: np.ndarray, k: float) -> str:
     return " / ".join(f"{np.mean(np.abs(e[:, a]) <= k * s[:, a]):.2f}" for a in range(3)) if len(e) else "–"
 
 
+def _cuts(mask: np.ndarray, x: np.ndarray, edges: tuple[float, ...], labels: tuple[str, ...]
+          ) -> list[tuple[str, np.ndarray]]:
+    """``(label, mask & bin)`` per bin of ``x`` cut at ``edges``: ``x < e₀``, ``e₀ ≤ x < e₁``, …, ``x ≥ e_last``
+    (NaN in none)."""
+    lo = (-np.inf, *edges)
+    hi = (*edges, None)
+    return [(lab, mask & (x >= a) & (x < b) if b is not None else mask & (x >= a))
+            for lab, a, b in zip(labels, lo, hi, strict=True)]
+
+
 def table(d: dict[str, np.ndarray], threshold: float, title: str = "") -> str:
     """Failure rate (refined error > ``threshold`` on any axis), refined and raw RMSE and the refined 2σ
     coverage, per attribute bin; unaliased frames only (speed < v_max), as the issue's headline rows."""
@@ -249,25 +259,19 @@ def table(d: dict[str, np.ndarray], threshold: float, title: str = "") -> str:
     bins += [("|yaw rate| = 0", un & (yaw == 0)), ("|yaw rate| 0–0.5 rad/s", un & (yaw > 0) & (yaw < 0.5)),
              ("|yaw rate| ≥ 0.5 rad/s", un & (yaw >= 0.5))]
     sp = d["speed"]
-    bins += [("speed < 0.1 m/s", un & (sp < 0.1)), ("speed 0.1–0.3", un & (sp >= 0.1) & (sp < 0.3)),
-             ("speed 0.3–0.6", un & (sp >= 0.3) & (sp < 0.6)), ("speed ≥ 0.6", un & (sp >= 0.6))]
+    bins += _cuts(un, sp, (0.1, 0.3, 0.6), ("speed < 0.1 m/s", "speed 0.1–0.3", "speed 0.3–0.6", "speed ≥ 0.6"))
     vz = np.abs(d["v_gt"][:, 2])
-    bins += [("|v_z| < 0.1", un & (vz < 0.1)), ("|v_z| 0.1–0.3", un & (vz >= 0.1) & (vz < 0.3)),
-             ("|v_z| ≥ 0.3", un & (vz >= 0.3))]
+    bins += _cuts(un, vz, (0.1, 0.3), ("|v_z| < 0.1", "|v_z| 0.1–0.3", "|v_z| ≥ 0.3"))
     fr = d["inlier_frac"]
-    bins += [("inlier share < 0.5", un & (fr < 0.5)), ("inlier share 0.5–0.7", un & (fr >= 0.5) & (fr < 0.7)),
-             ("inlier share ≥ 0.7", un & (fr >= 0.7))]
+    bins += _cuts(un, fr, (0.5, 0.7), ("inlier share < 0.5", "inlier share 0.5–0.7", "inlier share ≥ 0.7"))
     spd = d["az_spread"]
-    bins += [("azimuth spread < 0.25", un & (spd < 0.25)), ("azimuth spread 0.25–0.35", un & (spd >= 0.25) & (spd < 0.35)),
-             ("azimuth spread ≥ 0.35", un & (spd >= 0.35))]
+    bins += _cuts(un, spd, (0.25, 0.35), ("azimuth spread < 0.25", "azimuth spread 0.25–0.35",
+                                          "azimuth spread ≥ 0.35"))
     nc = d["n_cells"]
-    bins += [("n_cells < 60", un & (nc < 60)), ("n_cells 60–150", un & (nc >= 60) & (nc < 150)),
-             ("n_cells ≥ 150", un & (nc >= 150))]
+    bins += _cuts(un, nc, (60, 150), ("n_cells < 60", "n_cells 60–150", "n_cells ≥ 150"))
     m2 = d["m2"]
-    bins += [("Mahalanobis² < 2", un & (m2 < 2)), ("Mahalanobis² 2–8", un & (m2 >= 2) & (m2 < 8)),
-             ("Mahalanobis² ≥ 8", un & (m2 >= 8))]
-    bins += [("network σ_x < 0.05", un & (sig0x < 0.05)), ("network σ_x 0.05–0.1", un & (sig0x >= 0.05) & (sig0x < 0.1)),
-             ("network σ_x ≥ 0.1", un & (sig0x >= 0.1))]
+    bins += _cuts(un, m2, (2, 8), ("Mahalanobis² < 2", "Mahalanobis² 2–8", "Mahalanobis² ≥ 8"))
+    bins += _cuts(un, sig0x, (0.05, 0.1), ("network σ_x < 0.05", "network σ_x 0.05–0.1", "network σ_x ≥ 0.1"))
     lost = d["support_answer"] > d["support_truth"]
     bins += [("answer out-supports the truth", un & lost & (d["reason"] == "refined")),
              ("truth out-supports the answer", un & ~lost & (d["reason"] == "refined"))]

@@ -776,10 +776,7 @@ class SpectralRefiner:
         peaks at zero Doppler, and a mover only takes the cells it dominates (the energy ratio :meth:`dc_ratio` it
         takes whole); moving, only cells perpendicular to ``v`` do. Without the range window the range sidelobes
         (rectangular: −13 dB, falling as 1/k) of the zero-Doppler returns fixed to the radar light every range bin."""
-        dc = np.asarray(dc)
-        want = (self.radar.n_tx, self.radar.n_rx, self.cube_shape[3])
-        if dc.shape != want:
-            raise EstimationError(f"SpectralRefiner: field 'dc': expected {want}, found {dc.shape}")
+        xd = self._dc_cells(dc).astype(np.complex64)
         cache = {} if cache is None else cache
         self._power(x, 0, cache)
         y = cache[0][0]                                                       # (D, J, R') wrap-0 beams
@@ -788,8 +785,6 @@ class SpectralRefiner:
             return 0.5 * a[..., 1:-1] - 0.25 * (a[..., :-2] + a[..., 2:])
 
         yr = hann_range(y)
-        xd = dc[self.cell_tx, self.cell_rx, self.r0:].astype(np.complex64) * (
-            0.5 if self.settings.doppler_window else 1.0)
         yd = self._steering(0) @ hann_range(xd)                               # (J, R' − 2) zero-Doppler beams
         p_dc = yd.real ** 2 + yd.imag ** 2
         P = yr.real ** 2 + yr.imag ** 2
@@ -798,14 +793,19 @@ class SpectralRefiner:
         occ = np.maximum(p_dc, p_max) > floor                                 # an empty (all-zero) frame: none
         return float(np.mean(p_dc[occ] >= p_max[occ])) if occ.any() else 0.0
 
-    def dc_ratio(self, dc: np.ndarray, x: np.ndarray) -> float:
-        """Energy in the zero-Doppler bin over the energy in all other bins (range bins ≥ ``min_range_bin``):
-        ``dc (n_tx, n_rx, R)`` is the range FFT of the chirp sum, ``x`` the (windowed) virtual array."""
+    def _dc_cells(self, dc: np.ndarray) -> np.ndarray:
+        """The zero-Doppler content ``dc (n_tx, n_rx, R)`` at the occupied virtual-array cells ``(G, R')`` (range
+        bins ≥ ``min_range_bin``), scaled like the virtual array's Hann centre tap; the shape is checked."""
         dc = np.asarray(dc)
         want = (self.radar.n_tx, self.radar.n_rx, self.cube_shape[3])
         if dc.shape != want:
             raise EstimationError(f"SpectralRefiner: field 'dc': expected {want}, found {dc.shape}")
-        xd = dc[self.cell_tx, self.cell_rx, self.r0:] * (0.5 if self.settings.doppler_window else 1.0)
+        return dc[self.cell_tx, self.cell_rx, self.r0:] * (0.5 if self.settings.doppler_window else 1.0)
+
+    def dc_ratio(self, dc: np.ndarray, x: np.ndarray) -> float:
+        """Energy in the zero-Doppler bin over the energy in all other bins (range bins ≥ ``min_range_bin``):
+        ``dc (n_tx, n_rx, R)`` is the range FFT of the chirp sum, ``x`` the (windowed) virtual array."""
+        xd = self._dc_cells(dc)
         e_dc = float(np.sum(np.abs(xd) ** 2))
         return e_dc / max(float(np.sum(np.abs(x) ** 2)), 1e-30)
 
