@@ -5,9 +5,10 @@
 # machine leaves), each capped at M2 minutes (the cosine LR schedule anneals to the cap), then stage 3 of both from
 # their best held-out stage-2 checkpoints (M3 minutes). Every run resumes exactly with `unrio train --resume RUN`.
 # Run from anywhere: setsid nohup bash experiments/campaign_2026-12-20.sh > runs-train/campaign.log 2>&1 &
+# (R=DIR puts the runs in DIR instead of runs-train; a second campaign continues from the files it shipped.)
 cd "$(dirname "$0")/.." || exit 1
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
-U=.venv/bin/unrio; PY=.venv/bin/python; W=src/unrio/weights; R=runs-train
+U=.venv/bin/unrio; PY=.venv/bin/python; W=src/unrio/weights; R=${R:-runs-train}
 POOL=${POOL:-12000}; M2=${M2:-95}; M3=${M3:-12}
 mkdir -p $R
 echo "pool start $(date)"
