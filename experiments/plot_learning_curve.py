@@ -1,5 +1,8 @@
 """Learning curves of stream-training runs: held-out RMSE per axis and 1σ coverage against frames seen and
-CPU-hours, from each run's ``log.jsonl`` (one record per held-out evaluation).
+CPU-hours, from each run's ``log.jsonl`` (one record per held-out evaluation). Both axes are cumulative over
+the chain of runs the shipped files come from: a run's frames are offset by the frames its init checkpoint had
+recorded (``compute.total − compute.run`` in the run's ``last.safetensors``), and ``cpu_hours`` is logged cumulative.
+Runs that continue one another (``runs-train/s2-velocity runs-train/1220b/s2-velocity``) join into one curve.
 
     .venv/bin/python experiments/plot_learning_curve.py runs-train/stream-s2-velocity runs-train/stream-s2-doppler \\
         --out benchmarks/figures/learning_curve.png
@@ -27,6 +30,18 @@ def _prefix(val: dict) -> str:
     return ""
 
 
+def recorded_before(run: Path) -> int:
+    """Frames the run's init checkpoint had seen (0 when its metadata has no compute record)."""
+    from unrio.model.checkpoint import read_metadata
+
+    f = run / "last.safetensors"
+    if not f.is_file():
+        return 0
+    comp = read_metadata(f).get("compute") or {}
+    tot, this = comp.get("total") or {}, comp.get("run") or {}
+    return int((tot.get("frames_seen") or 0) - (this.get("frames_seen") or 0))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("runs", nargs="+", type=Path)
@@ -40,21 +55,23 @@ def main() -> None:
             print(f"{run}: no held-out evaluation yet")
             continue
         p = _prefix(recs[-1]["val"])
-        frames = [r.get("frames_seen", 0) for r in recs]
+        before = recorded_before(run)
+        name = run.name if run.parent.name in ("runs-train", "") else f"{run.parent.name}/{run.name}"
+        frames = [before + r.get("frames_seen", 0) for r in recs]
         cpu = [r.get("cpu_hours", 0.0) for r in recs]
         for col, x in enumerate((frames, cpu)):
             for a, style in zip("xyz", ("-", "--", ":"), strict=True):
-                axes[0, col].plot(x, [r["val"].get(f"{p}rmse_{a}_mps") for r in recs], style, label=f"{run.name} {a}")
+                axes[0, col].plot(x, [r["val"].get(f"{p}rmse_{a}_mps") for r in recs], style, label=f"{name} {a}")
                 if f"{p}cov1_{a}" in recs[-1]["val"]:
-                    axes[1, col].plot(x, [r["val"].get(f"{p}cov1_{a}") for r in recs], style, label=f"{run.name} {a}")
+                    axes[1, col].plot(x, [r["val"].get(f"{p}cov1_{a}") for r in recs], style, label=f"{name} {a}")
         last = recs[-1]
-        print(f"{run}: step {last['step']}, frames {last.get('frames_seen')}, CPU-h {last.get('cpu_hours', 0):.2f}: "
+        print(f"{run}: step {last['step']}, frames {last.get('frames_seen')} (cumulative {frames[-1]}), CPU-h {last.get('cpu_hours', 0):.2f}: "
               + ", ".join(f"{k}={last['val'][k]:.3f}" for k in sorted(last["val"])
                           if k.startswith((f"{p}rmse_", f"{p}bias_", f"{p}cov1_", f"{p}cov2_", f"{p}nll"))))
     axes[0, 0].set_ylabel("held-out RMSE (m/s)")
     axes[1, 0].set_ylabel("held-out 1σ coverage")
-    axes[1, 0].set_xlabel("frames seen")
-    axes[1, 1].set_xlabel("CPU-hours")
+    axes[1, 0].set_xlabel("frames seen (cumulative, recorded)")
+    axes[1, 1].set_xlabel("CPU-hours (cumulative, recorded)")
     for ax in axes[1]:
         ax.axhspan(0.60, 0.76, color="0.9")
     for ax in axes.ravel():
