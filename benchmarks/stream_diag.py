@@ -6,6 +6,7 @@
     PYTHONPATH=<other tree>/src .venv/bin/python benchmarks/stream_diag.py rerun --from runs/h4/before \
         --keep-iq runs/h4/iq --out runs/h4/after [--set max_snr_db=25 …]
     .venv/bin/python benchmarks/stream_diag.py table --out runs/h4/before [--threshold 0.1]
+    .venv/bin/python benchmarks/stream_diag.py compare runs/h4/before runs/h4/after [...]
 
 ``collect`` walks the first ``--frames`` frames of the stream's test split (``--split test``: the frames of
 ``benchmarks/eval_velocity.py --stream-test N``: same stream config, ``ood_fraction`` 0, the same cached pool
@@ -287,6 +288,39 @@ def table(d: dict[str, np.ndarray], threshold: float, title: str = "") -> str:
     return "\n".join(lines)
 
 
+def compare(runs: list[Path], threshold: float) -> str:
+    """Headline rows of several runs of the same frames side by side (e.g. a ``rerun`` before → after): refined
+    x / y / z RMSE and failure rate of the unaliased frames, moving (motion not ``static``) with and without a walker
+    in view, at rest, and of the aliased frames (speed ≥ v_max); the x MSE share of moving frames with a walker."""
+    ds = [load(p) for p in runs]
+    k0 = ds[0]["k"]
+    for p, d in zip(runs, ds, strict=True):
+        if len(d["k"]) != len(k0) or (d["k"] != k0).any():
+            raise ValueError(f"{p / 'frames.jsonl'}: field 'k': not the frames of {runs[0] / 'frames.jsonl'}")
+    d = ds[0]
+    un = d["speed_vmax"] < 1.0
+    mv = d["motion"] != "static"
+    walk = d["n_ped_view"] > 0
+    rows = [("unaliased", un), ("unaliased, moving, walker in view", un & mv & walk),
+            ("unaliased, moving, no walker in view", un & mv & ~walk), ("unaliased, at rest", un & ~mv),
+            ("aliased (speed ≥ v_max)", ~un)]
+    lines = ["| frames | n | " + " | ".join(f"{p} x / y / z (fail)" for p in runs) + " |",
+             "|---|---|" + "---|" * len(runs)]
+    for name, m in rows:
+        if m.sum() == 0:
+            continue
+        cells = []
+        for e in (x["v_ref"] - x["v_gt"] for x in ds):
+            cells.append(f"{_rmse(e[m])} ({np.mean(np.abs(e[m]).max(1) > threshold):.2f})")
+        lines.append(f"| {name} | {int(m.sum())} | " + " | ".join(cells) + " |")
+    shares = []
+    for x in ds:
+        e2 = (x["v_ref"][:, 0] - x["v_gt"][:, 0]) ** 2
+        shares.append(f"{e2[un & mv & walk].sum() / max(e2[un].sum(), 1e-30):.2f}")
+    lines.append(f"\nx MSE share of unaliased moving frames with a walker in view: {' → '.join(shares)}")
+    return "\n".join(lines)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -308,11 +342,16 @@ def main() -> None:
     t = sub.add_parser("table")
     t.add_argument("--out", type=Path, required=True)
     t.add_argument("--threshold", type=float, default=0.1)
+    c2 = sub.add_parser("compare", help="headline rows of several runs of the same frames")
+    c2.add_argument("runs", type=Path, nargs="+")
+    c2.add_argument("--threshold", type=float, default=0.1)
     args = ap.parse_args()
     if args.cmd == "collect":
         collect(args)
     elif args.cmd == "rerun":
         rerun(args)
+    elif args.cmd == "compare":
+        print(compare(args.runs, args.threshold))
     else:
         print(table(load(args.out), args.threshold, str(args.out)))
 

@@ -421,3 +421,51 @@ def test_moving_radar_with_a_walker_is_not_at_rest():
     assert ref.rest_cell_share(dc, ref.virtual_array(cube)) < ref.settings.rest_cell_share
     r = ref.refine(cube, v + [0.05, 0.05, 0.0], PRIOR_COV, dc)
     assert r.reason != "at_rest" and np.abs(r.v[:2] - v[:2]).max() < 0.05
+
+
+def _cells_two_hypotheses(v, v_mover, seed=5):
+    """Hand-made cells: a static world of 80 weak cells (SNR 20 dB) spread over |u_y| ≤ 0.8, consistent with ``v``,
+    and a compact mover of 40 strong cells (SNR 30 dB) within 0.1 of u_y = 0.45, consistent with ``v_mover`` (a
+    walker within a few metres: its strong cells in one patch)."""
+    rng = np.random.default_rng(seed)
+    uy = np.concatenate([rng.uniform(-0.8, 0.8, 80), rng.uniform(0.4, 0.5, 40)])
+    uz = rng.uniform(-0.3, 0.3, 120)                        # elevation spread: v_z observable
+    u = np.stack([np.sqrt(1 - uy ** 2 - uz ** 2), uy, uz], -1)
+    d = np.concatenate([-(u[:80] @ v), -(u[80:] @ v_mover)]) + rng.normal(0, 0.005, 120)
+    snr = np.concatenate([np.full(80, 100.0), np.full(40, 1e3)])
+    return u, d, snr
+
+
+def test_azimuth_extent_support_prefers_the_static_world_over_a_compact_strong_mover():
+    """Raw inlier weight (support_power 1): the mover's 40 cells (40 × 31.6) outweigh the static world's 80
+    (80 × 10), so its hypothesis wins the starts. Σ over azimuth beams of √(inlier weight) counts the static world's
+    seven beams, not the mover's one: the static world wins."""
+    v, vm = np.array([0.8, 0.0, 0.0]), np.array([0.5, 0.35, 0.0])
+    u, d, snr = _cells_two_hypotheses(v, vm)
+    starts = np.stack([v, vm])
+    raw = refiner()._support([(u, d, snr)] * 2, starts)
+    assert raw[1][0] > raw[0][0]
+    ext = refiner(support_power=0.5)._support([(u, d, snr)] * 2, starts)
+    assert ext[0][0] > ext[1][0]
+    assert np.abs(ext[0][2][:2] - v[:2]).max() < 0.05     # (2 IRLS iterations: the strong mover still pulls a little)
+    assert [s[1] for s in ext] == [s[1] for s in raw]    # the "clearly consistent" rule is the same
+
+
+def test_range_windowed_cells_drop_a_strong_near_targets_range_sidelobes():
+    """A strong target 0.8 m away: unwindowed, its range sidelobes are local maxima at its azimuth and Doppler in
+    range bins all the way out (cells that fit any hypothesis through that azimuth); windowed (Hann in fast time),
+    far fewer remain."""
+    az = np.radians(10.0)
+    iq = point_targets_iq(CFG, [dict(range_m=0.8, velocity_mps=0.6, azimuth_rad=az, amplitude=30.0)],
+                          noise_std=0.05, seed=1)
+    ref = refiner()
+    x = ref.virtual_array(spectrum_cube(iq, CFG, SPEC))
+    V = (-0.6 * np.array([np.cos(az), np.sin(az), 0.0]))[None]
+    far = []
+    for w in (False, True):
+        rb = ref.cells_many(x, V, 3, {}, with_range=True, windowed=w)[0][3]
+        far.append(int(np.sum(rb > 25)))                    # the target sits at range bin 19
+    assert far[0] >= 30 and far[1] < far[0] / 2
+    # the windowed power is what range_window uses for every pass; the unwindowed answer stays the default
+    n_def = len(refiner().cells_many(x, V, 3, {})[0][1])
+    assert len(refiner(range_window=True).cells_many(x, V, 3, {})[0][1]) < n_def

@@ -41,7 +41,11 @@ range increasing; Doppler bin ``k`` (fftshifted) ↔ ``(k − N/2)·Δv``. Steps
    cells within ``inlier_mps`` carry the most weight starts the ``passes`` (3–4 with ±h_min windows). The
    search keeps the passes out of local minima when the prior is off by more than a few bins. Judging the
    candidates by per-cell inliers keeps them off constant-Doppler ridges that the range-summed score alone
-   likes.
+   likes. With ``support_range_window`` the starts' and candidates' cells come from range-windowed power (Hann
+   in fast time, the 3-tap kernel on the range bins): the front end's range FFT is unwindowed, and a strong near
+   mover's range sidelobes otherwise form a streak of cells at its azimuth and Doppler over every range bin, which
+   fits any hypothesis through that azimuth and out-supports the static world. ``support_power`` < 1 sums
+   (inlier weight)^p over azimuth beams instead of the raw weight (measured, off).
 6. **Covariance** ``cov_scale · σ̂² (DᵀWD)⁻¹ + σ_floor² I + σ_b² J Jᵀ``, ``σ̂² = Σ w r² / (N − 3)`` (weights
    normalised to mean 1). ``cov_scale`` is fitted on validation scenes (:data:`unrio.velocity.network.REFINE_COV_SCALE`).
    The last term is the unknown phase offset between the two rows (the channels' residual phase errors): it
@@ -164,6 +168,21 @@ class RefineSettings:
     #: :data:`TOP_SPEED_VMAX`), compete with the other starts on inlier support; 0 → off (default: on val they won
     #: the frames' intervals but the extra starts also won wrong locks, benchmarks/RESULTS_refine.md 2026-12-20 H3)
     interval_top_speed_vmax: float | None = 0.0
+    #: the starts' and search candidates' cells (the support, :meth:`_support`) from range-windowed beam power: the
+    #: front end's range FFT is unwindowed, so a strong near mover's range sidelobes are cells at its azimuth and
+    #: Doppler in every range bin (stream val, 2026-12-20: the wrong answers' inliers on walker frames are such
+    #: streaks), and they fit any hypothesis through that azimuth. The passes keep the unwindowed cells. Held-out
+    #: val: dynamic x / y 0.485 / 0.193 → 0.311 / 0.178, outdoor-fast x 4.09 → 3.51, forward and lateral identical,
+    #: scale fit unchanged; but test outdoor-fast x / y 3.74 / 0.40 → 4.07 / 0.58: off (RESULTS_refine.md 2026-12-20 H5)
+    support_range_window: bool = False
+    #: every pass's cells from range-windowed power (the support's too): held-out val dynamic x 0.485 → 0.296,
+    #: outdoor-fast 4.09 → 2.80, but forward y 0.012 → 0.015 and the covariance scale fit 0.41–0.99 against
+    #: 0.76–2.23 (REFINE_COV_SCALE would need a refit); off (RESULTS_refine.md 2026-12-20 H5)
+    range_window: bool = False
+    #: start support = Σ over azimuth beams (width 2/n_cols in sine, the array's resolution) of (inlier weight)^p; 1
+    #: is the raw inlier weight. 0.5 rewards angular extent; on the stream val frames it barely moved the walker
+    #: frames (indoor x 0.272 → 0.267) and not the interval test (outdoor-fast val x 3.86 → 3.99): off
+    support_power: float = 1.0
     passes: int = 2                           #: ±h_min windows around the last solution (val: 3 gives the same RMSE)
     irls_iterations: int = 5                  #: per pass (candidates get 2)
     min_residual_scale_mps: float = 0.005     #: floor of the robust residual scale
@@ -232,6 +251,7 @@ class SpectralRefiner:
             raise ConfigError(f"SpectralRefiner: field 'cube_shape': expected (D={radar.chirp_loops}, E ≥ {n_rows}, "
                               f"A ≥ {n_cols}, R) for radar '{radar.name}', found {tuple(cube_shape)}")
         self.cube_shape = (D, E, A, R)
+        self.n_cols = int(n_cols)
         self.n_doppler, self.dv = D, float(radar.velocity_resolution_mps)
         # occupied grid cells ("later wins" like the spectrum's virtual array) and their TX slot
         winner: dict[tuple[int, int], int] = {}
@@ -327,19 +347,30 @@ class SpectralRefiner:
         uy = self.az_sines
         return np.stack([np.sqrt(np.clip(1.0 - uy ** 2, 0.0, None)), uy, np.zeros_like(uy)], axis=-1)
 
-    def _power(self, x: np.ndarray, n: int, cache: dict) -> np.ndarray:
-        """Beam power ``(D, J, R)`` float32 of Doppler wrap ``n`` (cached per frame with the beams)."""
+    def _power(self, x: np.ndarray, n: int, cache: dict, windowed: bool = False) -> np.ndarray:
+        """Beam power ``(D, J, R)`` float32 of Doppler wrap ``n`` (cached per frame with the beams); ``windowed``:
+        of the range-windowed beams (Hann in fast time = the 3-tap kernel (−¼, ½, −¼) on the range bins)."""
         if n not in cache:
             y = self.beams(x, n)
             cache[n] = (y, (y.real ** 2 + y.imag ** 2))
-        return cache[n][1]
+        if not windowed:
+            return cache[n][1]
+        if ("w", n) not in cache:
+            y = cache[n][0]
+            yw = 0.5 * y
+            yw[..., 1:] -= 0.25 * y[..., :-1]
+            yw[..., :-1] -= 0.25 * y[..., 1:]
+            cache[("w", n)] = yw.real ** 2 + yw.imag ** 2
+        return cache[("w", n)]
 
-    def cells_many(self, x: np.ndarray, V: np.ndarray, half: int, cache: dict | None = None
-                   ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    def cells_many(self, x: np.ndarray, V: np.ndarray, half: int, cache: dict | None = None,
+                   with_range: bool = False, windowed: bool = False) -> list[tuple[np.ndarray, ...]]:
         """:meth:`cells` of ``C`` velocity hypotheses ``V (C, 3)`` at once (one vectorised pass over the ``C·J``
-        azimuth rows, window ±``half`` bins): a list of ``C`` ``(u, d, snr)``."""
+        azimuth rows, window ±``half`` bins): a list of ``C`` ``(u, d, snr)``, with ``with_range`` ``(u, d, snr,
+        range bin)`` (the cube's range bin of each cell, for :meth:`_support`)."""
         st, N = self.settings, self.n_doppler
         cache = {} if cache is None else cache
+        windowed = windowed or st.range_window
         J, C = self.n_az, len(V)
         jrow = np.tile(np.arange(J), C)                                           # (C·J,) azimuth bin per row
         crow = np.repeat(np.arange(C), J)                                         # candidate per row
@@ -353,17 +384,18 @@ class SpectralRefiner:
         R = x.shape[-1]
         n_lo, n_hi = int(n_wrap.min()), int(n_wrap.max())
         if n_lo == n_hi:                                                           # one wrap (the usual case)
-            P = self._power(x, n_lo, cache)[k, jrow[:, None], :]                 # (C·J, W, R)
+            P = self._power(x, n_lo, cache, windowed)[k, jrow[:, None], :]                 # (C·J, W, R)
         else:
             P = np.empty((C * J, Wn, R), dtype=np.float32)
             for n in range(n_lo, n_hi + 1):
                 sel = n_wrap == n
                 if sel.any():
                     js, ws = np.nonzero(sel)
-                    P[js, ws, :] = self._power(x, n, cache)[k[js, ws], jrow[js], :]
-        if "noise" not in cache:  # per-bin median power (every 2nd Doppler and range bin: the floor, cheaply)
-            cache["noise"] = np.median(self._power(x, n_lo, cache)[::2, :, ::2], axis=(0, 2))  # (J,)
-        noise = cache["noise"][jrow]
+                    P[js, ws, :] = self._power(x, n, cache, windowed)[k[js, ws], jrow[js], :]
+        nk = ("noise", windowed)
+        if nk not in cache:  # per-bin median power (every 2nd Doppler and range bin: the floor, cheaply)
+            cache[nk] = np.median(self._power(x, n_lo, cache, windowed)[::2, :, ::2], axis=(0, 2))  # (J,)
+        noise = cache[nk][jrow]
 
         def at(A: np.ndarray, idx: np.ndarray) -> np.ndarray:  # A[row, idx[row, r], r]
             return np.take_along_axis(A, idx[:, None, :], axis=1)[:, 0, :]
@@ -394,7 +426,7 @@ class SpectralRefiner:
                 for n in range(int(ns[miss].min()), int(ns[miss].max()) + 1):
                     m = miss & (ns == n)
                     if m.any():
-                        out[m] = self._power(x, int(n), cache)[ks[m], jn[m], ri[m]]
+                        out[m] = self._power(x, int(n), cache, windowed)[ks[m], jn[m], ri[m]]
             return out
 
         ok &= p0 > 0
@@ -406,7 +438,7 @@ class SpectralRefiner:
             ok[:, 1:] &= at(P[:, :, :-1], w[:, 1:]) <= p0[:, 1:]
             ok[:, :-1] &= at(P[:, :, 1:], w[:, :-1]) <= p0[:, :-1]
         row_sel, r_sel = np.nonzero(ok)
-        empty = (np.zeros((0, 3)), np.zeros(0), np.zeros(0))
+        empty = (np.zeros((0, 3)), np.zeros(0), np.zeros(0)) + ((np.zeros(0, dtype=int),) if with_range else ())
         if len(row_sel) == 0:
             return [empty] * C
 
@@ -440,9 +472,10 @@ class SpectralRefiner:
         snr_c = np.minimum(snr[sel], 10 ** (st.max_snr_db / 10))
         c_sel = crow[row_sel]
         out = []
+        rb = r_sel + self.r0
         for c in range(C):
             m = good & (c_sel == c)
-            out.append((u[m], d[m], snr_c[m]))
+            out.append((u[m], d[m], snr_c[m]) + ((rb[m],) if with_range else ()))
         return out
 
     def search(self, x: np.ndarray, v0: np.ndarray, cov0: np.ndarray, cache: dict) -> list[np.ndarray]:
@@ -549,9 +582,12 @@ class SpectralRefiner:
 
     # ---- the refinement ------------------------------------------------------------------------------
     def _support(self, found, starts: np.ndarray) -> list[tuple[float, bool, np.ndarray]]:
-        """Per start ``(inlier weight, clearly consistent, v after 2 IRLS iterations)`` from its cells."""
+        """Per start ``(support, clearly consistent, v after 2 IRLS iterations)`` from its cells: support = the
+        inlier weight, or with ``support_power`` p < 1 the sum over azimuth beams (``2/n_cols`` wide in sine) of the
+        beam's inlier weight to the p; "clearly consistent" counts the inliers as before."""
         st = self.settings
         out = []
+        width = 2.0 / self.n_cols
         for (u, d, snr), c in zip(found, starts, strict=True):
             if len(d) < st.min_cells:
                 out.append((-1.0, False, c))
@@ -563,7 +599,12 @@ class SpectralRefiner:
                 out.append((-1.0, False, c))
                 continue
             inl = self._inliers(u, d, vc)
-            out.append((float(np.sum(w0[inl])), bool(inl.mean() >= st.accept_fraction
+            if st.support_power == 1.0:
+                sup = float(np.sum(w0[inl]))
+            else:
+                W = np.bincount(np.floor((u[inl, 1] + 1.0) / width).astype(int), weights=w0[inl])
+                sup = float(np.sum(W ** st.support_power))
+            out.append((sup, bool(inl.mean() >= st.accept_fraction
                                                       and inl.sum() >= 4 * st.min_cells), vc))
         return out
 
@@ -674,7 +715,8 @@ class SpectralRefiner:
         if st.search:  # starts: the priors (their windows), then the search maxima; keep the best supported
             pri = self.priors(v0, cov0, track) + self.intervals(v0, cov0)
             starts = np.stack([p[1] for p in pri])
-            sup = self._support(self.cells_many(x, starts, st.min_half_window + 1, cache), starts)
+            sup = self._support(self.cells_many(x, starts, st.min_half_window + 1, cache,
+                                                windowed=st.support_range_window), starts)
             i_best = max(range(len(pri)), key=lambda i: sup[i][0])
             best = (sup[i_best][0], sup[i_best][2], i_best)
             ok_i = [i for i in range(len(pri)) if sup[i][1]]
@@ -685,7 +727,8 @@ class SpectralRefiner:
                 cands = self.search(x, pri[i_best][1], pri[i_best][2], cache)
                 if cands:
                     cs = np.stack(cands)
-                    for s_ in self._support(self.cells_many(x, cs, st.min_half_window + 1, cache), cs):
+                    for s_ in self._support(self.cells_many(x, cs, st.min_half_window + 1, cache,
+                                                            windowed=st.support_range_window), cs):
                         if s_[0] > best[0]:
                             best = (s_[0], s_[2], i_best)
             v, half = best[1], st.min_half_window
