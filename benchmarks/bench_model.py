@@ -3,6 +3,17 @@
     .venv/bin/python benchmarks/bench_model.py [--repeat 30] [--threads 1] [--radar iq1m-indoor]
     .venv/bin/python benchmarks/bench_model.py --feed [--batches 12] [--workers 0 1 2] [--preset cpu]
 
+    .venv/bin/python benchmarks/bench_model.py --refine TRACE [--branch doppler] [--frames 100] [--skip 60]
+                                               [--profile 20] [--against OTHER/refine.py]
+
+``--refine``: the spectral refiner of a refined read-out (issue #12), replayed on a trace's frames. The front end
+runs on frames 0 … skip + frames − 1 as in ``unrio run`` (tracked prior included); the refiner's inputs of the last
+``frames`` are kept and replayed (min of ``--repeat`` runs per frame), with the path each frame took (at rest,
+prior accepted, searched — the grid search runs when no start's own cells are clearly consistent). ``--profile N``:
+cProfile's top N (internal time) over the replays. ``--against FILE``: another ``refine.py`` (e.g. a patch in a
+private tree) replayed on the same inputs, alternating with this checkout's frame by frame in the same process:
+the time ratio and whether the answers are bit-identical.
+
 ``--feed``: what feeds the optimiser faster on this machine — frames simulated on the fly by the training
 stream (:class:`unrio.sim.stream.SimStream`, DataLoader with 0/1/2 worker processes) or frames read from a
 pre-generated pool of the same stream (:func:`unrio.model.data.stream_pool`, float16 memmap + augmentation).
@@ -20,6 +31,8 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
+
+import numpy as np
 
 from unrio.timing import time_calls_ms
 
@@ -40,8 +53,19 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=16, help="--feed: frames per batch")
     ap.add_argument("--workers", type=int, nargs="*", default=[0, 1, 2], help="--feed: DataLoader worker counts")
     ap.add_argument("--preset", default="cpu", help="--feed: model preset")
+    ap.add_argument("--refine", metavar="TRACE", help="replay the refiner of --branch's refined read-out (see above)")
+    ap.add_argument("--branch", default="doppler", help="--refine: network branch")
+    ap.add_argument("--frames", type=int, default=100, help="--refine: frames replayed")
+    ap.add_argument("--skip", type=int, default=60, help="--refine: frames run before (the track, the static start)")
+    ap.add_argument("--profile", type=int, default=0, help="--refine: print cProfile's top N")
+    ap.add_argument("--against", help="--refine: another refine.py to replay on the same inputs")
     args = ap.parse_args()
     import torch
+
+    if args.refine:
+        torch.set_num_threads(args.threads)
+        refine_replay(args)
+        return
 
     if args.feed:
         torch.set_num_threads(args.threads)
@@ -91,6 +115,102 @@ def main() -> None:
     print("|---|---|---|---|---|---|")
     for name, dtype, med, p90 in rows:
         print(f"| {name} | {dtype} | {med:.1f} | {p90:.1f} | {100 * med / period_ms:.0f}% | {med / base:.2f} |")
+
+
+def _record_refine(args) -> tuple[object, list[dict]]:
+    """Run the refined read-out of ``args.branch`` over the trace; the refiner and the inputs of the timed frames."""
+    from unrio.datasets.registry import open_trace
+    from unrio.datasets.sync import Synchronizer
+    from unrio.errors import ConfigError
+    from unrio.velocity.measurement import Frame
+    from unrio.velocity.network import NetworkFrontEnd, NetworkVelocityEstimator
+
+    tr = open_trace(args.refine)
+    sync = Synchronizer(tr, skip_invalid=True)
+    if len(sync) < args.skip + args.frames:
+        raise ConfigError(f"{args.refine}: field 'frames': expected ≥ {args.skip + args.frames} radar frames "
+                          f"(--skip {args.skip} + --frames {args.frames}), found {len(sync)}")
+    est = NetworkVelocityEstimator(args.branch, None, tr.radar)
+    fe = NetworkFrontEnd(est, "refined")
+    ref = est.refiner("default")
+    run, rec = ref.refine, []
+
+    def keep(cube, v0, cov0, dc=None, track=None):
+        r = run(cube, v0, cov0, dc, track=track)
+        if len(rec) < args.frames and k >= args.skip:
+            rec.append({"args": (np.array(cube), np.array(v0), np.array(cov0), np.array(dc)), "index": k,
+                        "track": None if track is None else tuple(np.array(a) for a in track)})
+        return r
+
+    ref.refine = keep
+    for k, b in enumerate(sync):
+        if k >= args.skip + args.frames:
+            break
+        fe(Frame(tr, b))
+    del ref.refine
+    return ref, rec
+
+
+def refine_replay(args) -> None:
+    import cProfile
+    import importlib.util
+    import io
+    import pstats
+    import sys
+    import time
+    from collections import Counter
+
+    ref, rec = _record_refine(args)
+    other = None
+    if args.against:
+        spec = importlib.util.spec_from_file_location("refine_against", args.against)
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules["refine_against"] = mod
+        spec.loader.exec_module(mod)
+        other = mod.SpectralRefiner(ref.radar, ref.cube_shape, mod.RefineSettings(**ref.settings.__dict__))
+    ts = np.full((2, len(rec)), np.inf)
+    paths, same, dv, dcov = [], True, 0.0, 0.0
+    for rep in range(args.repeat):
+        for i, r in enumerate(rec):
+            out = [None, None]
+            for which in ((0, 1) if (i + rep) % 2 else (1, 0)) if other is not None else (0,):
+                obj = (ref, other)[which]
+                searched = []
+                if which == 0 and rep == 0:
+                    obj.search = lambda *a, _s=searched, _f=type(obj).search.__get__(obj): (_s.append(1), _f(*a))[1]
+                t0 = time.perf_counter()
+                out[which] = obj.refine(*r["args"], track=r["track"])
+                ts[which, i] = min(ts[which, i], time.perf_counter() - t0)
+                if which == 0 and rep == 0:
+                    del obj.search
+                    paths.append("at rest" if out[0].reason == "at_rest" else "searched" if searched
+                                 else "prior accepted")
+            if other is not None:
+                a, b = out
+                same &= bool(np.array_equal(a.v, b.v) and np.array_equal(a.cov, b.cov) and a.reason == b.reason)
+                dv, dcov = max(dv, float(np.abs(a.v - b.v).max())), max(dcov, float(np.abs(a.cov - b.cov).max()))
+    t = 1e3 * ts[0]
+    load = os.getloadavg()[0]
+    print(f"{args.refine}: {args.branch} refined read-out, {len(rec)} frames after {args.skip}, min of {args.repeat} "
+          f"replays per frame, torch threads {args.threads}, load average {load:.1f} on {os.cpu_count()} CPUs")
+    print("| path | frames | refine median ms | mean ms | p95 ms |")
+    print("|---|---:|---:|---:|---:|")
+    for p, n in [*Counter(paths).most_common(), ("all", len(paths))]:
+        m = np.array([q == p or p == "all" for q in paths])
+        print(f"| {p} | {n} | {np.median(t[m]):.2f} | {t[m].mean():.2f} | {np.percentile(t[m], 95):.2f} |")
+    if other is not None:
+        print(f"\nagainst {args.against}: sum of refine times {ts[1].sum() / ts[0].sum():.3f} × this checkout's "
+              f"(median frame {np.median(ts[1]) * 1e3:.2f} vs {np.median(t):.2f} ms); answers bit-identical: {same} "
+              f"(max |Δv| {dv:.3g} m/s, max |Δcov| {dcov:.3g})")
+    if args.profile:
+        pr = cProfile.Profile()
+        pr.enable()
+        for r in rec:
+            ref.refine(*r["args"], track=r["track"])
+        pr.disable()
+        buf = io.StringIO()
+        pstats.Stats(pr, stream=buf).sort_stats("tottime").print_stats(args.profile)
+        print(buf.getvalue())
 
 
 def feed(args) -> None:

@@ -65,10 +65,10 @@ def test_ablate(trace, tmp_path):
     assert "Covariance, velocity branch" in text and (tmp_path / "ablation.json").is_file()
 
 
-def test_bench():
-    text = _ok(["bench", "--weights", "random", "--random-model", "tiny", "--branch", "velocity", "--dtype", "fp32",
-                "--n", "2", "--threads", "1"])
-    assert "iq1m-indoor" in text and "PGO" in text
+def test_bench(trace):
+    text = _ok(["bench", "--trace", trace, "--weights", "random", "--random-model", "tiny", "--branch", "velocity",
+                "--dtype", "fp32", "--n", "2", "--warmup", "1", "--threads", "1", "--no-progress"])
+    assert "unrio-velocity" in text and "back end" in text and "2 frames" in text
 
 
 def test_demo(tmp_path):

@@ -1,37 +1,57 @@
-"""Per-frame runtime of the UNRIO pipeline stages (paper Table IV): FFT front end, network, spectral refinement,
-pose graph.
+"""Per-frame runtime of the UNRIO pipeline stages (paper Table IV, issue #12's budget of 25 ms per frame on one
+thread): FFT front end, network, spectral refinement, pose graph.
 
-Batch 1, one radar frame at a time, as the online system runs. The FFT front end is the estimator's torch
-spectrum (:class:`unrio.radar.spectrum_torch.TorchSpectrum`, fp32); "network" is the transformer forward pass plus
-the branch's read-out (velocity head, or Doppler image → WLS), in fp32 and under bf16 autocast; the pose
-graph is one :meth:`unrio.odometry.smoother.Odometry.step` with a full 3 s window (2-D mode, velocity factor
-every frame). Medians over ``n`` timed repetitions after ``warmup`` untimed ones. The FFT and network cost does
-not depend on the frame content, so a synthetic point-target frame (:mod:`unrio.radar.synth`) is used. The
-refinement (``refined`` read-out, :mod:`unrio.velocity.refine`; what the UNRIO methods use) does depend on it: it
-is timed on a synthetic static world seen by a moving radar (200 scatterers, 0.6·v_max forward + 0.3·v_max
-lateral) with the network's own prior, so the row is indicative; held-out traces measure 6–15 ms
-(``benchmarks/RESULTS_refine.md``).
+Two ways, batch 1, one radar frame at a time as the online system runs:
+
+* :func:`bench_trace` (``unrio bench``): each method as ``unrio run`` builds it, over ``frames`` consecutive frames
+  of a trace after ``warmup`` untimed ones, every stage timed per frame (mean / median / p95) and the refiner's
+  path per frame (at rest / prior accepted / searched, and the frames it kept the prior on). The refiner's cost
+  depends on the frame: the grid search runs when no start's own cells are clearly consistent — on the held-out
+  indoor-forward test trace every moving frame (the network prior's inlier share median 0.53 against the 0.85
+  needed), on indoor-lateral 1–3 of 120 (2026-12-20, ``benchmarks/RESULTS_model.md`` H6).
+* :func:`bench_runtime` (``unrio bench --synthetic``): the paper's table layout on one synthetic frame. The FFT
+  front end is the estimator's torch spectrum (:class:`unrio.radar.spectrum_torch.TorchSpectrum`, fp32);
+  "network" is the transformer forward pass plus the branch's read-out (velocity head, or Doppler image → WLS),
+  in fp32 and under bf16 autocast; the pose graph is one :meth:`unrio.odometry.smoother.Odometry.step` with a
+  full 3 s window (2-D mode, velocity factor every frame). Medians over ``n`` timed repetitions after ``warmup``
+  untimed ones on a synthetic point-target frame (:mod:`unrio.radar.synth`); the refinement on a synthetic static
+  world seen by a moving radar (200 scatterers, 0.6·v_max forward + 0.3·v_max lateral) with the network's own
+  prior — one frame, so that row is indicative only.
 """
 
 from __future__ import annotations
 
+import os
 import platform
 import statistics
+import tempfile
 import time
+from collections import Counter
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 
 import numpy as np
 from tqdm.auto import tqdm
 
 from unrio.constants import GRAVITY_MPS2
-from unrio.errors import ModelError
+from unrio.datasets.registry import open_trace
+from unrio.datasets.sync import Synchronizer
+from unrio.datasets.trace import Trace
+from unrio.errors import ConfigError, ModelError
 from unrio.eval.tables import markdown_table
+from unrio.odometry.backend import make_backend
+from unrio.odometry.imu import imu_params
 from unrio.odometry.smoother import Odometry, PoseGraphConfig
 from unrio.radar.config import RadarConfig, preset
 from unrio.radar.synth import example_targets, point_targets_iq, static_scene_targets
+from unrio.runner.config import RunConfig
+from unrio.runner.frontends import build_frontend
+from unrio.runner.loop import default_imu_preset, resolve_mode, trace_name
+from unrio.runner.methods import method as method_named
+from unrio.sim.suites import load_suite, simulate_trace
 from unrio.timing import time_calls_ms
 from unrio.types import ImuSamples
-from unrio.velocity.measurement import VelocityMeasurement
+from unrio.velocity.measurement import Frame, VelocityMeasurement
 from unrio.velocity.network import (
     NetworkVelocityEstimator,
     random_checkpoint,
@@ -173,3 +193,279 @@ def runtime_markdown(rep: RuntimeReport) -> str:
         f"spectrum front end (fp32); Network = transformer + read-out (Doppler: WLS); Refine = the spectral "
         f"refinement of that read-out (the methods' default; synthetic static world, indicative); PGO = one fixed-lag "
         f"pose-graph step (3 s window, 2-D)."))
+
+
+# ---- over the frames of a trace ----------------------------------------------------------------------------
+#: the default trace of :func:`bench_trace`: a simulated held-out-style indoor-forward trace (static start, then
+#: 0.3–1.8 m/s along the boresight), simulated once per duration into the temp folder
+DEFAULT_BENCH_SUITE = "indoor-forward"
+#: stage names in table order (a method shows the ones its pipeline has)
+STAGES = ("input gate", "FFT", "network", "refine", "CFAR/RANSAC", "back end")
+#: the refiner's paths per frame, in table order (:func:`_refine_path`)
+REFINE_PATHS = ("at rest", "prior accepted", "searched")
+
+
+class _Probe:
+    """Wraps one bound method of one instance: adds each call's wall time to :attr:`s`, counts the calls and keeps
+    the last return value (reset per frame). Installed as an instance attribute, so the class is untouched."""
+
+    def __init__(self, obj: object, name: str) -> None:
+        self.fn = getattr(obj, name)
+        self.s, self.calls, self.last = 0.0, 0, None
+        setattr(obj, name, self)
+
+    def __call__(self, *args, **kwargs):
+        t0 = time.perf_counter()
+        try:
+            self.last = self.fn(*args, **kwargs)
+            return self.last
+        finally:
+            self.s += time.perf_counter() - t0
+            self.calls += 1
+
+    def reset(self) -> None:
+        self.s, self.calls, self.last = 0.0, 0, None
+
+
+def _stats(ms: np.ndarray) -> dict:
+    a = np.asarray(ms, dtype=float)
+    return {"mean_ms": float(a.mean()), "median_ms": float(np.median(a)), "p95_ms": float(np.percentile(a, 95))}
+
+
+@dataclass
+class TraceStageTimes:
+    """One method's per-frame stage times (ms) over ``frames`` timed frames of a trace (frame indices
+    ``frame_index``), the refiner's path per frame (``refine_path``: ``at rest`` / ``prior accepted`` /
+    ``searched``, "" without a refiner) and its answer (``refine_reason``: ``refined``, ``at_rest`` or why it kept
+    the prior)."""
+
+    method: str
+    dtype: str
+    trace: str
+    frame_period_ms: float
+    weights: str
+    warmup: int
+    frame_index: list[int] = field(default_factory=list)
+    stages: dict[str, list[float]] = field(default_factory=dict)
+    refine_path: list[str] = field(default_factory=list)
+    refine_reason: list[str] = field(default_factory=list)
+
+    @property
+    def frames(self) -> int:
+        return len(self.frame_index)
+
+    def total_ms(self) -> np.ndarray:
+        """Per-frame sum of the stages ``(frames,)``."""
+        return np.sum([np.asarray(v) for v in self.stages.values()], axis=0)
+
+    def path_counts(self) -> dict[str, int]:
+        return {p: self.refine_path.count(p) for p in REFINE_PATHS}
+
+    def kept_counts(self) -> dict[str, int]:
+        """Frames whose refiner kept the prior, by reason."""
+        return dict(Counter(r for r in self.refine_reason if r and r not in ("refined", "at_rest")))
+
+    def path_refine_ms(self) -> dict[str, float]:
+        """Median refine ms per path (NaN for a path no frame took)."""
+        ref = np.asarray(self.stages.get("refine", []))
+        out = {}
+        for p in REFINE_PATHS:
+            m = np.array([q == p for q in self.refine_path], dtype=bool)
+            out[p] = float(np.median(ref[m])) if len(ref) and m.any() else float("nan")
+        return out
+
+    def to_dict(self) -> dict:
+        return {**asdict(self), "frames": self.frames,
+                "stats": {**{s: _stats(v) for s, v in self.stages.items()}, "total": _stats(self.total_ms())},
+                "refine_paths": self.path_counts(), "refine_kept": self.kept_counts(),
+                "refine_ms_by_path": self.path_refine_ms()}
+
+
+@dataclass
+class TraceRuntimeReport:
+    rows: list[TraceStageTimes] = field(default_factory=list)
+    threads: int = 1
+    device: str = "cpu"
+    cpu: str = ""
+    trace: str = ""
+    load_average: tuple[float, float] = (float("nan"), float("nan"))   #: 1-min load average before and after
+    blas_threads: str = ""
+
+    def to_dict(self) -> dict:
+        return {"rows": [r.to_dict() for r in self.rows], "threads": self.threads, "device": self.device,
+                "cpu": self.cpu, "trace": self.trace, "load_average": list(self.load_average),
+                "blas_threads": self.blas_threads}
+
+
+def default_bench_trace(n_frames: int, directory: str | Path | None = None) -> Path:
+    """The default trace of :func:`bench_trace`: :data:`DEFAULT_BENCH_SUITE`, test split, index 0, seed 0, long
+    enough for ``n_frames`` radar frames (+ 1 s), simulated once into ``directory`` (default: the temp folder)."""
+    suite = load_suite(DEFAULT_BENCH_SUITE)
+    dur = float(np.ceil(n_frames * preset(suite.radar_preset).frame_period_s + 1.0))
+    root = Path(directory or tempfile.gettempdir()) / "unrio-bench-trace" / f"{dur:.0f}s"
+    path = root / suite.name / "test" / f"{suite.name}-test-000"
+    if (path / "_sim" / "complete.json").is_file():
+        return path
+    return simulate_trace(root, suite, split="test", index=0, seed=0, duration_s=dur, force=True)
+
+
+def _unwrap(fe: object) -> object:
+    while hasattr(fe, "inner"):   # SanityGate, ConstantCovariance
+        fe = fe.inner
+    return fe
+
+
+def _refine_path(result, searched: bool) -> str:
+    """Which way the refiner went on a frame: ``at rest`` (the at-rest test answered, before any cell),
+    ``searched`` (no start was clearly consistent: the grid search ran), else ``prior accepted`` (a prior's own
+    cells were clearly consistent: no search). A frame it kept the prior on is counted by its gate reason too."""
+    if result is not None and result.reason == "at_rest":
+        return "at rest"
+    return "searched" if searched else "prior accepted"
+
+
+def bench_trace(trace: Trace | str | Path | None = None, methods=("unrio-velocity", "unrio-doppler"),
+                dtypes=("fp32",), *, frames: int = 100, warmup: int = 60, weights=None, threads: int | None = 1,
+                device: str = "cpu", random_model: str = "tiny", config: RunConfig | None = None,
+                progress: bool = True) -> TraceRuntimeReport:
+    """Per-frame stage times of ``methods`` (names of :data:`unrio.runner.methods.METHODS`) over ``frames``
+    consecutive frames of ``trace`` (None: :func:`default_bench_trace`), after ``warmup`` untimed frames from the
+    trace's start (default 60 = the pose graph's 3 s window at 20 Hz: the timed steps have a full window).
+
+    Each method runs as in ``unrio run`` — its front end from :func:`unrio.runner.frontends.build_frontend`
+    (input gate, network or CFAR/RANSAC, read-out, the refiner with its tracked prior) and its back end, fed the
+    frame's IMU and measurement — one method at a time, every frame's IQ read before any clock starts. Stages per
+    frame: ``input gate`` (:func:`unrio.velocity.sanity.iq_sanity`), ``FFT`` (the estimator's torch spectrum),
+    ``refine`` (:meth:`SpectralRefiner.refine`), ``network`` (the rest of the front end: the network pass, the
+    zero-Doppler FFT and the default read-out, Doppler: WLS), ``CFAR/RANSAC`` (the classical front end) and
+    ``back end`` (one step). ``weights``: None (shipped), 'random' (``random_model``), a path or ``{branch:
+    path}``. :class:`ConfigError` for an unknown method or a trace with fewer than ``warmup + frames`` frames."""
+    if frames < 1 or warmup < 0:
+        raise ConfigError(f"bench: fields 'frames', 'warmup': expected ≥ 1 and ≥ 0, found {frames}, {warmup}")
+    for d in dtypes:
+        if d not in ("fp32", "bf16"):
+            raise ConfigError(f"bench: field 'dtype': expected 'fp32' or 'bf16', found {d!r}")
+    ms = [method_named(m) for m in methods]
+    if trace is None:
+        trace = default_bench_trace(warmup + frames)
+    if not isinstance(trace, Trace):
+        p = Path(trace)
+        if not p.exists():
+            raise ConfigError(f"{p}: field 'trace': no such file or folder")
+        trace = open_trace(p)
+    if trace.radar is None and any(m.frontend != "gt" for m in ms):
+        raise ConfigError(f"{trace.path}: field 'radar': the bench times IQ front ends; the trace has no raw IQ")
+    sync = Synchronizer(trace, skip_invalid=True)
+    need = warmup + frames
+    if len(sync) < need:
+        raise ConfigError(f"{trace.path}: field 'frames': expected ≥ {need} radar frames (warm-up {warmup} + timed "
+                          f"{frames}), found {len(sync)}; pass fewer frames or a longer trace")
+    if threads:
+        set_torch_threads(threads)
+    base = config or RunConfig()
+    net = {"num_threads": threads, "device": device, "random_model": random_model}
+    if weights is not None:
+        net["weights"] = weights
+    period = 1e3 * trace.radar.frame_period_s if trace.radar is not None else float("nan")
+    rep = TraceRuntimeReport(threads=torch_threads(), device=device, cpu=platform.processor() or platform.machine(),
+                             trace=str(trace.path), blas_threads=os.environ.get("OMP_NUM_THREADS", "unset"))
+    load0 = os.getloadavg()[0]
+    jobs = [(m, d) for m in ms for d in (dtypes if m.frontend.startswith("net:") else ("fp32",))]
+    for m, d in tqdm(jobs, desc="bench", unit="method", disable=not progress):
+        data = base.model_dump(mode="json")
+        data["methods"] = [m.name]
+        data["frontends"]["network"].update({**net, "dtype": d})
+        cfg, _ = resolve_mode(trace, RunConfig.model_validate(data))
+        fe = build_frontend(cfg.resolved_methods()[0], trace, cfg, {}, {})
+        params = imu_params(cfg.backends.imu_preset or default_imu_preset(trace))
+        builtin = {"pgo": cfg.backends.pgo, "ekf": cfg.backends.ekf}
+        own = builtin[m.backend].model_copy(update={"imu_preset": params.name}) if m.backend in builtin else None
+        backend = make_backend(m.backend, own, trace.T_body_radar, params)
+        inner = _unwrap(fe)
+        est = getattr(inner, "estimator", None)
+        est = est if isinstance(est, NetworkVelocityEstimator) else None
+        fft = refine = search = None
+        if est is not None:
+            fft = _Probe(est, "spectrum")
+            if m.readout in ("refined", "unc-refined"):
+                ref = est.refiner("default" if m.readout == "refined" else "unc")
+                refine, search = _Probe(ref, "refine"), _Probe(ref, "search")
+        row = TraceStageTimes(m.name, d if est is not None else "fp32", trace_name(trace), period,
+                              str(est.weights) if est is not None else "", warmup)
+        stages: dict[str, list[float]] = {s: [] for s in STAGES}
+        for k, b in enumerate(sync):
+            if k >= need:
+                break
+            frame = Frame(trace, b)
+            if trace.has_iq:
+                frame.iq()   # read and decoded before the clocks start (I/O is not a stage)
+            for p in (fft, refine, search):
+                if p is not None:
+                    p.reset()
+            t0 = time.perf_counter()
+            meas = fe(frame)
+            t1 = time.perf_counter()
+            backend.step(b.imu, meas if isinstance(meas, VelocityMeasurement) else None, b.t_s)
+            t2 = time.perf_counter()
+            if k < warmup:
+                continue
+            gate = sum(v for key, v in frame.memo_s.items() if isinstance(key, tuple) and key[0] == "iq_sanity")
+            f_s = fft.s if fft is not None else 0.0
+            r_s = refine.s if refine is not None else 0.0
+            rest = (t1 - t0) - gate - f_s - r_s
+            stages["input gate"].append(1e3 * gate)
+            stages["FFT"].append(1e3 * f_s)
+            stages["refine"].append(1e3 * r_s)
+            stages["network"].append(1e3 * rest if est is not None else 0.0)
+            stages["CFAR/RANSAC"].append(0.0 if est is not None else 1e3 * rest)
+            stages["back end"].append(1e3 * (t2 - t1))
+            row.frame_index.append(int(b.index))
+            if refine is not None:
+                res = refine.last
+                row.refine_path.append(_refine_path(res, search.calls > 0) if refine.calls else "")
+                row.refine_reason.append(res.reason if res is not None else "")
+        keep = ["input gate"] + (["FFT", "network"] if est is not None else ["CFAR/RANSAC"])
+        keep += (["refine"] if refine is not None else []) + ["back end"]
+        row.stages = {s: stages[s] for s in keep}
+        rep.rows.append(row)
+    rep.load_average = (load0, os.getloadavg()[0])
+    return rep
+
+
+def trace_runtime_markdown(rep: TraceRuntimeReport) -> str:
+    """Per method: each stage's mean / median / p95 ms per frame and the per-frame total (its median as a share of
+    the frame period); then the refiner's paths (at rest / prior accepted / searched, frames it kept the prior on
+    by reason, median refine ms per path)."""
+    head = ["Method", "dtype", "Stage", "mean ms", "median ms", "p95 ms", "share of frame (median)"]
+    body = []
+    for r in rep.rows:
+        first = True
+        for s, v in [*r.stages.items(), ("**Total**", r.total_ms())]:
+            st = _stats(v)
+            bold = (lambda x: f"**{x}**") if s == "**Total**" else str
+            body.append([r.method if first else "", r.dtype if first else "", s,
+                         bold(f"{st['mean_ms']:.2f}"), bold(f"{st['median_ms']:.2f}"), bold(f"{st['p95_ms']:.2f}"),
+                         f"{100 * st['median_ms'] / r.frame_period_ms:.0f} %"])
+            first = False
+    out = markdown_table(head, body, align="lll" + "r" * 4)
+    ref = [r for r in rep.rows if r.refine_path]
+    if ref:
+        ph = ["Method", "dtype", "frames", *REFINE_PATHS, "kept the prior (reason)",
+              "refine median ms: " + " / ".join(REFINE_PATHS)]
+        pb = []
+        for r in ref:
+            c, kept, pm = r.path_counts(), r.kept_counts(), r.path_refine_ms()
+            kept_s = (f"{sum(kept.values())} (" + ", ".join(f"{k} {v}" for k, v in sorted(kept.items())) + ")"
+                      if kept else "0")
+            pb.append([r.method, r.dtype, str(r.frames), *(str(c[p]) for p in REFINE_PATHS), kept_s,
+                       " / ".join("—" if not np.isfinite(pm[p]) else f"{pm[p]:.1f}" for p in REFINE_PATHS)])
+        out += "\n\nRefiner paths per frame:\n\n" + markdown_table(ph, pb, align="ll" + "r" * (len(ph) - 2))
+    r0 = rep.rows[0] if rep.rows else None
+    frames = (f"{r0.frames} frames (indices {r0.frame_index[0]}–{r0.frame_index[-1]}) after {r0.warmup} untimed"
+              if r0 and r0.frames else "no frames")
+    out += (f"\n\nTrace {rep.trace}: {frames}; {rep.device} ({rep.cpu}), {rep.threads} torch thread(s), "
+            f"OMP_NUM_THREADS={rep.blas_threads}, load average {rep.load_average[0]:.1f} → {rep.load_average[1]:.1f}. "
+            f"Stages: input gate = IQ sanity; FFT = torch spectrum; network = the rest of the front end (network "
+            f"pass, zero-Doppler FFT, read-out; Doppler: WLS); refine = the spectral refinement (tracked prior); "
+            f"back end = one step (pose graph or EKF). Total = per-frame sum; IQ reading not included.")
+    return out
