@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 import torch
-from conftest import PointTrace
+from point_trace import PointTrace
 
 from unrio.model.checkpoint import load_checkpoint, read_metadata
 from unrio.model.data import build_cache
