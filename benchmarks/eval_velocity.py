@@ -14,7 +14,9 @@ against a constant per-axis σ fitted on training data (stored in the checkpoint
 ``<method>:refined`` evaluates that network method's spectrally refined read-out (:mod:`unrio.velocity.refine`)
 on the same pass, with the refinement's and the network pass's ms/frame, the refiner's answers (refined / at
 rest / prior kept) and the robust covariance-scale fit that ``--split val`` is for
-(``unrio.velocity.network.REFINE_COV_SCALE``). Note: the plain ``unrio-velocity`` etc. here are the RAW
+(``unrio.velocity.network.REFINE_COV_SCALE``): per suite, and pooled over all traces of the run per radar preset
+and over all (:func:`pooled_scale_fit`, the refit: the ``all`` line of the four IQ1M suites' val run is the
+``"default"`` entry). Note: the plain ``unrio-velocity`` etc. here are the RAW
 read-outs (``predict``), whatever the methods table's default read-out is.
 """
 
@@ -205,6 +207,44 @@ def summarise(results: list[dict]) -> dict:
             g["methods"][name] = m
         table[group] = g
     return table
+
+
+#: refined method → (branch, prior read-out) of its ``REFINE_COV_SCALE`` entry
+_SCALE_KEY = {"unrio-velocity:refined": ("velocity", "default"), "unrio-doppler:refined": ("doppler", "default"),
+              "unrio-doppler-unc:refined": ("doppler-unc", "default")}
+
+
+def pooled_scale_fit(results: list[dict]) -> dict[str, dict[str, dict]]:
+    """The covariance-scale refit ``REFINE_COV_SCALE`` is set from, per refined method and radar preset (and ``all``:
+    every trace of the run): factor = median(e²/σ²) / median(χ²₁) over x, y of the frames answered ``refined``,
+    pooled over the traces (not averaged per suite); ``scale`` = the run's scale (the table's, looked up as the
+    refiner does) × factor. Run ``--split val`` over the four IQ1M suites: ``all`` is the ``"default"`` entry; a
+    preset whose own pooled factor differs gets its own entry."""
+    from unrio.velocity.network import refine_cov_scale
+
+    out: dict[str, dict[str, dict]] = {}
+    for name in REFINED:
+        have = [r for r in results if name in r["methods"]]
+        if not have:
+            continue
+        z2: dict[str, list[np.ndarray]] = {}
+        for r in have:
+            v, cov, gt = _pooled([r], name)
+            why = np.asarray(r["methods"][name]["reasons"])
+            ok = (why == "refined") & np.isfinite(v).all(1)
+            sig = np.sqrt(np.clip(np.diagonal(cov[ok], axis1=1, axis2=2), 1e-12, None))
+            z = (((v[ok, :2] - gt[ok, :2]) / sig[:, :2]) ** 2).ravel()
+            for k in (r["radar"], "all"):
+                z2.setdefault(k, []).append(z)
+        out[name] = {}
+        for k, zs in z2.items():
+            z = np.concatenate(zs)
+            f = float(np.median(z) / 0.4549) if z.size else float("nan")
+            presets = sorted({r["radar"] for r in have}) if k == "all" else [k]
+            used = sorted({refine_cov_scale(*_SCALE_KEY[name], p) for p in presets})
+            out[name][k] = {"factor": f, "n": int(z.size), "scale_used": used,
+                            "scale": [round(u * f, 2) for u in used]}
+    return out
 
 
 def markdown(table: dict) -> str:
@@ -586,6 +626,10 @@ def main() -> None:
                       f"ms/frame (ratio {m['ms_refine'] / m['ms_network']:.2f}), refined {m['refined_share']:.0%}, "
                       f"at rest {m['at_rest_share']:.0%}, kept prior {m['kept_prior']}, scale fit "
                       f"median(e²/σ²)/0.455 (x, y, refined frames) {m['scale_fit']:.2f}")
+    for name, per in pooled_scale_fit(results).items():
+        for k, p in per.items():
+            print(f"pooled scale fit {name} [{k}]: factor {p['factor']:.3f} over {p['n']} (x, y of refined frames), "
+                  f"scale {p['scale_used']} → {p['scale']}")
 
 
 if __name__ == "__main__":

@@ -98,9 +98,9 @@ def test_radar_at_rest_answers_zero_velocity():
 
 
 def test_refined_covariance_covers_the_error():
-    from unrio.velocity.network import REFINE_COV_SCALE  # the scale fitted on validation scenes
+    from unrio.velocity.network import refine_cov_scale  # the scale fitted on validation scenes
 
-    ref = refiner(cov_scale=REFINE_COV_SCALE[("velocity", "default")])
+    ref = refiner(cov_scale=refine_cov_scale("velocity", "default", CFG.name))
     rng = np.random.default_rng(3)
     z = []
     for i in range(24):
@@ -169,6 +169,30 @@ def test_network_refined_readout_reuses_the_pass_and_reports_the_gate(tmp_path):
         np.testing.assert_array_equal(m.v_radar, raw.v_radar)
     fe = NetworkFrontEnd(est, "refined")
     assert fe.name == "net:velocity:refined" and "refine" in fe.describe()
+
+
+def test_refined_covariance_scale_is_per_radar_preset_with_a_default(tmp_path):
+    """ColoRadar's refined velocity read-out has its own fitted scale (its val fit differs from IQ1M's); read-outs and
+    presets without their own entry take the default table's, branches without a fit 1."""
+    from unrio.velocity.network import (
+        REFINE_COV_SCALE,
+        NetworkVelocityEstimator,
+        random_checkpoint,
+        refine_cov_scale,
+    )
+
+    default = REFINE_COV_SCALE["default"]
+    own = REFINE_COV_SCALE["coloradar"][("velocity", "default")]
+    assert own != default[("velocity", "default")]
+    assert refine_cov_scale("velocity", "default", "coloradar") == own
+    assert refine_cov_scale("doppler", "default", "coloradar") == default[("doppler", "default")]
+    for name in ("iq1m-indoor", "iq1m-outdoor", "a-preset-without-entry"):
+        assert refine_cov_scale("velocity", "default", name) == default[("velocity", "default")]
+    assert refine_cov_scale("grt", "default", "coloradar") == 1.0
+    for radar, want in ((CFG, default[("velocity", "default")]), (preset("coloradar"), own)):
+        est = NetworkVelocityEstimator("velocity", random_checkpoint("velocity", radar, directory=tmp_path / radar.name),
+                                       radar)
+        assert est.refiner("default").settings.cov_scale == want
 
 
 def ride(ref: SpectralRefiner, track, vs, priors, dt: float = 0.1, key="trace-a", t0: float = 0.0):
@@ -301,6 +325,52 @@ def test_refined_sigma_z_carries_the_unknown_row_offset():
         z = [abs(r.v[2] - v[2]) / np.sqrt(r.cov[2, 2]) for r in
              (ref.refine(c, v + [0.05, 0.05, 0.0], prior, dc) for c, dc in _offset_frames(0.04, v))]
         assert lo < np.median(z) < hi, (kw, z)
+
+
+def _azimuth_offset_frames(b: float, v, n_frames: int = 4):
+    """Closed-form static frames whose channels carry a linear phase slope across the azimuth columns (the LS-line
+    part of the channels' residual phase errors): every azimuth sine reads ``+b``."""
+    _, col, _, _ = CFG.antenna.grid_indices
+    for seed in range(n_frames):
+        iq = point_targets_iq(CFG, static_scene_targets(80, seed, v, el_deg=20.0), noise_std=0.05, seed=seed)
+        iq *= np.exp(1j * np.pi * b * col)[None, :, :, None]   # the spatial phase is +π·az·u_y (radar.synth)
+        yield spectrum_cube(iq, CFG, SPEC), dc_of(iq)
+
+
+def _unfused(b: float, v, **kw) -> tuple[np.ndarray, np.ndarray]:
+    """Mean refined error and σ per axis (the refiner's own answer, no fusion, no σ_z floor) over the frames."""
+    ref = refiner(fuse_prior=False, z_sigma_floor_mps=0.0, **kw)
+    rs = [ref.refine(c, np.asarray(v) + [0.05, 0.05, 0.0], PRIOR_COV, dc) for c, dc in _azimuth_offset_frames(b, v)]
+    assert all(r.ok for r in rs)
+    return (np.mean([r.v - v for r in rs], axis=0), np.mean([np.sqrt(np.diag(r.cov)) for r in rs], axis=0))
+
+
+def test_azimuth_phase_slope_yaws_forward_motion_and_sigma_y_carries_it():
+    """An azimuth sine offset b (one per radar) moves the forward answer's v_y by ≈ b·v_x·⟨u_y²/u_x⟩/⟨u_y²⟩, and a
+    lateral answer's v_x by ≈ −b·v_y, not its v_y; the refined σ_y carries σ_baz·|J_y| (``azimuth_phase_sigma_deg``):
+    it grows with v_x and is unchanged in pure lateral motion, where σ_x grows instead."""
+    b = 0.01
+    fwd = np.array([1.2, 0.05, 0.0])
+    e0, s_on = _unfused(0.0, fwd)
+    eb, _ = _unfused(b, fwd)
+    assert 0.8 * b * fwd[0] < eb[1] - e0[1] < 1.8 * b * fwd[0]                   # the yaw: v_y follows b·v_x
+    _, s_off = _unfused(0.0, fwd, azimuth_phase_sigma_deg=0.0)
+    extra = np.sqrt(s_on ** 2 - s_off ** 2)                                       # what the azimuth term adds
+    sb = refiner().azimuth_offset_sigma
+    assert 0.005 < sb < 0.007                                                     # 7° over the 12 cells' columns
+    assert 0.8 * sb * fwd[0] < extra[1] < 1.8 * sb * fwd[0]
+    # the shift b ≈ 1.8 σ_baz lies within 2.5σ with the term, many σ without it
+    assert (eb[1] - e0[1]) / s_on[1] < 2.5 < (eb[1] - e0[1]) / s_off[1]
+    _, s_half = _unfused(0.0, [0.6, 0.05, 0.0])
+    _, s_half_off = _unfused(0.0, [0.6, 0.05, 0.0], azimuth_phase_sigma_deg=0.0)
+    assert 0.35 < np.sqrt(s_half[1] ** 2 - s_half_off[1] ** 2) / extra[1] < 0.65   # ∝ v_x
+    lat = np.array([0.0, 0.8, 0.0])
+    l0, l_on = _unfused(0.0, lat)
+    lb, _ = _unfused(b, lat)
+    _, l_off = _unfused(0.0, lat, azimuth_phase_sigma_deg=0.0)
+    assert abs(lb[1] - l0[1]) < 0.2 * b * lat[1] and -1.5 * b * lat[1] < lb[0] - l0[0] < -0.7 * b * lat[1]
+    assert abs(l_on[1] - l_off[1]) < 0.1 * sb * lat[1]                            # no σ_y in lateral motion
+    assert l_on[0] ** 2 - l_off[0] ** 2 > (0.5 * sb * lat[1]) ** 2                # σ_x ∝ v_y instead
 
 
 #: the residual model with the σ measured on val (RefineSettings: off by default)
@@ -469,3 +539,35 @@ def test_range_windowed_cells_drop_a_strong_near_targets_range_sidelobes():
     # the windowed power is what range_window uses for every pass; the unwindowed answer stays the default
     n_def = len(refiner().cells_many(x, V, 3, {})[0][1])
     assert len(refiner(range_window=True).cells_many(x, V, 3, {})[0][1]) < n_def
+
+
+def test_pooled_scale_fit_pools_refined_frames_per_preset_and_over_the_run():
+    """eval_velocity's refit of REFINE_COV_SCALE: median(e²/σ²)/median(χ²₁) over x, y of the frames answered
+    'refined' only, pooled per radar preset and over all traces; the proposed scale is the table's × the factor."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
+    import eval_velocity as ev
+
+    from unrio.velocity.network import refine_cov_scale
+
+    rng = np.random.default_rng(0)
+
+    def trace(radar: str, k: float, n: int = 400) -> dict:   # errors k× the claimed σ = 0.01 on refined frames
+        gt = np.zeros((n, 3))
+        v = gt + rng.normal(0, k * 0.01, (n, 3))
+        reasons = ["refined"] * n
+        v[:40] += 5.0                                                   # kept-prior frames: left out of the fit
+        reasons[:40] = ["weak_support"] * 40
+        cov = np.broadcast_to(0.01 ** 2 * np.eye(3), (n, 3, 3)).tolist()
+        return {"radar": radar, "v_gt": gt.tolist(),
+                "methods": {ev.SHIPPED: {"v": v.tolist(), "cov": cov, "reasons": reasons}}}
+
+    fit = ev.pooled_scale_fit([trace("iq1m-indoor", 1.0), trace("coloradar", 2.0)])[ev.SHIPPED]
+    assert 0.85 < fit["iq1m-indoor"]["factor"] < 1.15 and 3.4 < fit["coloradar"]["factor"] < 4.6
+    assert fit["iq1m-indoor"]["factor"] < fit["all"]["factor"] < fit["coloradar"]["factor"]
+    assert fit["coloradar"]["n"] == 2 * 360 and fit["all"]["n"] == 4 * 360
+    used = refine_cov_scale("velocity", "default", "coloradar")
+    assert fit["coloradar"]["scale_used"] == [used]
+    assert fit["coloradar"]["scale"] == [round(used * fit["coloradar"]["factor"], 2)]

@@ -56,14 +56,34 @@ log = logging.getLogger(__name__)
 
 Readout = Literal["default", "uniform", "unc", "refined", "unc-refined"]
 
-#: covariance scale of the refined read-outs ((branch, prior read-out) → ``RefineSettings.cov_scale``), fitted
-#: on the VALIDATION split only (``benchmarks/eval_velocity.py --split val --stride 2`` over indoor-forward,
+#: covariance scale of the refined read-outs (radar preset → (branch, prior read-out) → ``RefineSettings.cov_scale``),
+#: fitted on the VALIDATION split only (``benchmarks/eval_velocity.py --split val --stride 2`` over indoor-forward,
 #: indoor-lateral, indoor-dynamic (val traces 0–3: 8 s + 3 × 15 s) and outdoor-fast (0–2: 8 s + 2 × 20 s), every
 #: 2nd radar frame, every 2nd frame evaluated): the robust fit median(e²/σ²) / median(χ²₁) over x, y of the frames
-#: the refiner answered ("refined"), pooled over the four suites; refitted 2026-12-20 for the weights of that date
-#: and the refiner of that date (factors 1.89 / 1.60 / 1.63 over 4.48 / 6.28 / 6.49); see benchmarks/RESULTS_refine.md
-REFINE_COV_SCALE = {("velocity", "default"): 8.44, ("doppler", "default"): 10.04, ("doppler", "unc"): 10.56,
-                    ("doppler-unc", "default"): 10.56}
+#: the refiner answered ("refined"), pooled over the four suites (the script's "pooled scale fit … [all]" line,
+#: :func:`eval_velocity.pooled_scale_fit`): new scale = the run's scale × factor, rerun, until the factor is within
+#: 1 ± 0.03. Refitted 2026-12-20 (H7) with the azimuth offset term in Σ (``RefineSettings.azimuth_phase_sigma_deg``):
+#: 8.44 / 10.04 / 10.56 × 1.061 / 0.955 / 0.972 → 8.96 / 9.59 / 10.27, rerun: factors 1.010 / 0.979 / 0.994.
+#: Keyed by radar preset: ``"default"`` holds every preset without its own entry (the IQ1M presets, where the fit
+#: above pools iq1m-indoor and iq1m-outdoor); a preset's own table lists only the read-outs whose pooled fit on that
+#: preset's val traces differs (the rest fall back to ``"default"``). ColoRadar (val: coloradar-longboard and
+#: coloradar-handheld traces 0–2, 15 s, ``--suites coloradar-longboard coloradar-handheld``): velocity 1.825 over
+#: 8.44 → 15.4 (Doppler 1.015, Doppler-unc 0.935: the default's); one step only: its y is the overconfident network
+#: prior's in the fusion, which the scale does not reach (y factor 3.6 → 3.2 while x 1.23 → 0.79; next step would say
+#: 1.41), see benchmarks/RESULTS_refine.md 2026-12-20 (H7). Look-up: :func:`refine_cov_scale`.
+REFINE_COV_SCALE: dict[str, dict[tuple[str, str], float]] = {
+    "default": {("velocity", "default"): 8.96, ("doppler", "default"): 9.59, ("doppler", "unc"): 10.27,
+                ("doppler-unc", "default"): 10.27},
+    "coloradar": {("velocity", "default"): 15.4},
+}
+
+
+def refine_cov_scale(branch: str, prior: str = "default", radar_preset: str = "default") -> float:
+    """``RefineSettings.cov_scale`` of the refined read-out over ``prior`` of ``branch`` on ``radar_preset``: the
+    preset's own entry, else the ``"default"`` table's, else 1 (no fit)."""
+    key = (branch, prior)
+    own = REFINE_COV_SCALE.get(radar_preset, {})
+    return float(own[key] if key in own else REFINE_COV_SCALE["default"].get(key, 1.0))
 
 
 @dataclass(frozen=True)
@@ -181,7 +201,7 @@ class NetworkVelocityEstimator:
     def refiner(self, prior: str = "default") -> SpectralRefiner:
         """The :class:`~unrio.velocity.refine.SpectralRefiner` of the refined read-out over ``prior``."""
         if prior not in self._refiners:
-            st = RefineSettings(cov_scale=REFINE_COV_SCALE.get((self.branch, prior), 1.0))
+            st = RefineSettings(cov_scale=refine_cov_scale(self.branch, prior, self.radar.name))
             self._refiners[prior] = SpectralRefiner(self.radar, self.frontend.out_shape, st,
                                                     tdm_compensated=self.frontend.spec.tdm_compensation)
         return self._refiners[prior]

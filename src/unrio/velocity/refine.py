@@ -46,12 +46,17 @@ range increasing; Doppler bin ``k`` (fftshifted) ↔ ``(k − N/2)·Δv``. Steps
    mover's range sidelobes otherwise form a streak of cells at its azimuth and Doppler over every range bin, which
    fits any hypothesis through that azimuth and out-supports the static world. ``support_power`` < 1 sums
    (inlier weight)^p over azimuth beams instead of the raw weight (measured, off).
-6. **Covariance** ``cov_scale · σ̂² (DᵀWD)⁻¹ + σ_floor² I + σ_b² J Jᵀ``, ``σ̂² = Σ w r² / (N − 3)`` (weights
-   normalised to mean 1). ``cov_scale`` is fitted on validation scenes (:data:`unrio.velocity.network.REFINE_COV_SCALE`).
-   The last term is the unknown phase offset between the two rows (the channels' residual phase errors): it
+6. **Covariance** ``cov_scale · σ̂² (DᵀWD)⁻¹ + σ_floor² I + σ_b² J Jᵀ + σ_baz² J_az J_azᵀ``, ``σ̂² = Σ w r² /
+   (N − 3)`` (weights normalised to mean 1). ``cov_scale`` is fitted on validation scenes per read-out and radar
+   preset (:func:`unrio.velocity.network.refine_cov_scale`).
+   The ``σ_b`` term is the unknown phase offset between the two rows (the channels' residual phase errors): it
    shifts every monopulse sine by one ``b`` and pitches the answer by ``J·b ≈ (0, 0, v_x·⟨1/u_x⟩)·b``, which
    no number of cells averages out — the forward ``v_z`` bias of the refined read-out (held-out indoor-forward:
-   the trace's simulated offset predicts the sign and size of its ``v_z`` bias, 2026-12-20).
+   the trace's simulated offset predicts the sign and size of its ``v_z`` bias, 2026-12-20). The ``σ_baz`` term is
+   the same errors' linear phase slope across the azimuth columns: one offset ``b_az`` of every azimuth sine, a yaw
+   of the answer by ``J_az·b_az ≈ (−v_y, 1.4·v_x, 0)·b_az`` (held-out forward and outdoor-fast: the traces' simulated
+   ``b_az`` predicts their mean ``v_y`` error, e.g. test forward-000 −0.020 predicted, −0.019 measured; RESULTS_refine.md
+   2026-12-20 H7).
 7. **At rest** (given ``dc``, the zero-Doppler content DC removal took out): zero-Doppler energy above
    ``rest_ratio`` × the other bins' → ``v = 0`` with σ ``rest_sigma_mps`` (reason ``at_rest``). A large mover
    in front of a radar at rest defeats this energy test (a walker within a few metres carries more energy, through
@@ -198,6 +203,11 @@ class RefineSettings:
     #: residual phase error 6.1° (real, benchmarks/RESULTS_realism.md; the simulator draws 7° × [0.7, 1.3] per
     #: channel) over 4 channels per row → ≈ 5° → σ of the monopulse sine 0.027; see ``_offset_covariance``
     monopulse_phase_sigma_deg: float = 5.0
+    #: 1σ of each virtual channel's residual phase error (the simulator's nominal 7°, real 6.1°): a linear phase slope
+    #: across the azimuth columns (the LS line through the channels' errors) shifts every azimuth sine by one offset
+    #: per radar, ``σ_baz = σ_φ / (180°·√Σ(c − c̄)²)`` over the occupied cells' columns (0.0057 for the AWR1843's 12
+    #: cells); it yaws the answer by ≈ ``v_x·b``. 0 → off; see ``_offset_covariance``
+    azimuth_phase_sigma_deg: float = 7.0
     #: zero-Doppler / other-bins energy above → at rest (val: ≥ 400 at rest, ≤ 2.1 moving in static scenes;
     #: a large mover in front of a radar at rest keeps it ~1)
     rest_ratio: float = 20.0
@@ -292,6 +302,10 @@ class SpectralRefiner:
                 lo = np.flatnonzero((self.cell_rows == r_lo) & np.isin(self.cell_cols, shared))
                 hi = np.flatnonzero((self.cell_rows == r_hi) & np.isin(self.cell_cols, shared))
                 self.mono, self.row_step = (lo, hi), r_hi - r_lo
+        #: σ of the azimuth sine offset the channels' phase errors make (the slope of the LS line through them over
+        #: the beams' columns, in sine: phase π·u_y per column)
+        cc = self.cell_cols - self.cell_cols.mean()
+        self.azimuth_offset_sigma = st.azimuth_phase_sigma_deg / (180.0 * max(float(np.sqrt(np.sum(cc ** 2))), 1e-9))
         self.r0 = min(st.min_range_bin, R - 1)
         tdm = tdm_phase(radar)[:, self.cell_tx, 0, 0].astype(np.complex128)  # the cube's TDM factors (D, G)
         self.hann_m = (tdm * np.conj(np.roll(tdm, 1, axis=0)))[:, :, None].astype(np.complex64)
@@ -771,21 +785,33 @@ class SpectralRefiner:
         return self._finish(v, cov, pv, pc, "refined", n, frac, spread, keep, won)
 
     def _offset_covariance(self, u: np.ndarray, w: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """``(3, 3)`` covariance of the answer from the unknown phase offset between the two rows' partial beams.
+        """``(3, 3)`` covariance of the answer from the two direction offsets the channels' residual phase errors make.
 
-        The channels' residual phase errors shift every monopulse sine by one ``b`` per radar; the cells'
-        directions then read ``u_z + b`` and ``u_x − b·u_z/u_x``, and the WLS answer moves by ``J·b``, ``J =
-        −(DᵀWD)⁻¹ DᵀW g``, ``g_i = ∂(u_i·v)/∂b = v_x·u_z/u_x − v_z``: about ``(0, 0, v_x·⟨1/u_x⟩)``, a pitch
-        of the velocity by ``b/u_x``. The Doppler cannot tell that pitch from a real ``v_z`` (a shifted
-        elevation axis is a tilted radar); ``σ_b = monopulse_phase_sigma_deg / (180°·Δrow)``."""
+        **Rows.** The phase offset between the two rows' partial beams shifts every monopulse sine by one ``b`` per
+        radar; the cells' directions then read ``u_z + b`` and ``u_x − b·u_z/u_x``, and the WLS answer moves by
+        ``J·b``, ``J = −(DᵀWD)⁻¹ DᵀW g``, ``g_i = ∂(u_i·v)/∂b = v_x·u_z/u_x − v_z``: about ``(0, 0, v_x·⟨1/u_x⟩)``, a
+        pitch of the velocity by ``b/u_x``. The Doppler cannot tell that pitch from a real ``v_z`` (a shifted
+        elevation axis is a tilted radar); ``σ_b = monopulse_phase_sigma_deg / (180°·Δrow)``.
+
+        **Columns.** The same errors' linear phase slope across the azimuth columns shifts every azimuth sine by
+        one ``b_az``: ``u_y + b_az``, ``u_x → √(1 − u_y² − u_z²)``, so ``g_i = v_y − v_x·u_y/u_x`` and ``J`` ≈
+        ``(−v_y, v_x·⟨u_y²/u_x⟩/⟨u_y²⟩, 0)``: in forward motion a yaw (σ_y ∝ v_x), in pure lateral motion σ_x ∝ v_y
+        and no σ_y; ``σ_baz`` = :attr:`azimuth_offset_sigma` (``azimuth_phase_sigma_deg``)."""
         st = self.settings
-        if self.mono is None or st.monopulse_phase_sigma_deg <= 0 or len(u) < 3:
-            return np.zeros((3, 3))
-        sb = st.monopulse_phase_sigma_deg / (180.0 * self.row_step)
-        g = v[0] * u[:, 2] / np.maximum(u[:, 0], 1e-3) - v[2]
+        out = np.zeros((3, 3))
+        if len(u) < 3:
+            return out
         wu = u * w[:, None]
-        J = -np.linalg.solve(wu.T @ u, wu.T @ g)
-        return sb ** 2 * np.outer(J, J)
+        A = wu.T @ u
+        ux = np.maximum(u[:, 0], 1e-3)
+        if self.mono is not None and st.monopulse_phase_sigma_deg > 0:
+            sb = st.monopulse_phase_sigma_deg / (180.0 * self.row_step)
+            J = -np.linalg.solve(A, wu.T @ (v[0] * u[:, 2] / ux - v[2]))
+            out += sb ** 2 * np.outer(J, J)
+        if st.azimuth_phase_sigma_deg > 0:
+            J = -np.linalg.solve(A, wu.T @ (v[1] - v[0] * u[:, 1] / ux))
+            out += self.azimuth_offset_sigma ** 2 * np.outer(J, J)
+        return out
 
     def _finish(self, v, cov, v0, cov0, reason, n, frac, spread, keep, prior="network") -> RefineResult:
         """The consistency gate against the prior and the optional fusion with it."""
