@@ -131,6 +131,16 @@ def _median(a: np.ndarray) -> float:
     return float(0.5 * (p[h - 1] + p[h]))
 
 
+def _median_rows(a: np.ndarray) -> np.ndarray:
+    """``np.median(a, axis=1)`` of a 2-D array through one partition (same values and dtype)."""
+    n = a.shape[1]
+    h = n // 2
+    if n % 2:
+        return np.partition(a, h, axis=1)[:, h]
+    p = np.partition(a, (h - 1, h), axis=1)
+    return (p[:, h - 1] + p[:, h]) / 2
+
+
 @dataclass(frozen=True)
 class RefineSettings:
     """Settings of :class:`SpectralRefiner` (defaults measured on validation scenes, benchmarks/RESULTS_refine.md)."""
@@ -331,7 +341,18 @@ class SpectralRefiner:
         if self.settings.doppler_window:
             # Hann in slow time = the 3-tap kernel (−¼, ½, −¼) along the (circular) Doppler axis; the TDM
             # compensation differs per bin, so the neighbours are re-phased to bin k's (self.hann_m/p)
-            x = 0.5 * x - 0.25 * (self.hann_m * np.roll(x, 1, axis=0) + self.hann_p * np.roll(x, -1, axis=0))
+            # (in place: the same operations, operands in the same order, as 0.5·x − 0.25·(m·roll(x, 1) + p·roll(x, −1)))
+            t = np.empty_like(x)
+            t[1:], t[0] = x[:-1], x[-1]                                       # roll(x, 1)
+            np.multiply(self.hann_m, t, out=t)                                # operand order kept: bit-identical
+            u = np.empty_like(x)
+            u[:-1], u[-1] = x[1:], x[0]                                       # roll(x, −1)
+            np.multiply(self.hann_p, u, out=u)
+            t += u
+            t *= 0.25
+            np.multiply(x, 0.5, out=u)
+            u -= t
+            x = u
         return np.ascontiguousarray(x, dtype=np.complex64)
 
     def _steering(self, n: int) -> np.ndarray:
@@ -408,15 +429,19 @@ class SpectralRefiner:
                     P[js, ws, :] = self._power(x, n, cache, windowed)[k[js, ws], jrow[js], :]
         nk = ("noise", windowed)
         if nk not in cache:  # per-bin median power (every 2nd Doppler and range bin: the floor, cheaply)
-            cache[nk] = np.median(self._power(x, n_lo, cache, windowed)[::2, :, ::2], axis=(0, 2))  # (J,)
+            cache[nk] = _median_rows(np.moveaxis(self._power(x, n_lo, cache, windowed)[::2, :, ::2], 1, 0)
+                                     .reshape(J, -1))                            # (J,)
         noise = cache[nk][jrow]
 
-        def at(A: np.ndarray, idx: np.ndarray) -> np.ndarray:  # A[row, idx[row, r], r]
-            return np.take_along_axis(A, idx[:, None, :], axis=1)[:, 0, :]
+        rows_c = np.arange(C * J)[:, None]
+        r_idx = np.arange(R)[None, :]
+
+        def at(A: np.ndarray, idx: np.ndarray) -> np.ndarray:  # A[row, idx[row, r], r] (a gather: exact)
+            return A[rows_c, idx, r_idx[:, :idx.shape[1]]]
 
         w = np.argmax(P[:, 1:-1, :], axis=1) + 1                                  # (C·J, R) window index
         p0, pm, pp = at(P, w), at(P, w - 1), at(P, w + 1)
-        qs, ks, ns = (np.take_along_axis(a_, w, axis=1) for a_ in (q, k, n_wrap))
+        qs, ks, ns = (a_[rows_c, w] for a_ in (q, k, n_wrap))                     # a_[row, w[row, r]]
         ok = (pm < p0) & (pp < p0) & (pm > 0) & (pp > 0) & (w > 1) & (w < Wn - 2)
         ok &= np.abs(ks - N // 2) > st.dc_guard_bins                             # DC-removed zero Doppler
         ok &= self.az_valid[jrow][:, None]
@@ -433,7 +458,7 @@ class SpectralRefiner:
             rn = np.clip(rows + step, 0, C * J - 1)
             wn = w + (qr - qr[rn])[:, None]
             here = inside & (wn >= 0) & (wn < Wn)
-            out = np.where(here, at(P[rn], np.clip(wn, 0, Wn - 1)), 0.0)
+            out = np.where(here, P[rn[:, None], np.clip(wn, 0, Wn - 1), r_idx], 0.0)   # P[rn] not copied whole
             miss = inside & ~here & ok
             if miss.any():  # rare: the neighbour's window does not reach q
                 ri = np.broadcast_to(np.arange(R)[None, :], w.shape)
@@ -850,15 +875,19 @@ class SpectralRefiner:
         self._power(x, 0, cache)
         y = cache[0][0]                                                       # (D, J, R') wrap-0 beams
 
-        def hann_range(a: np.ndarray) -> np.ndarray:
-            return 0.5 * a[..., 1:-1] - 0.25 * (a[..., :-2] + a[..., 2:])
+        def hann_range(a: np.ndarray) -> np.ndarray:  # 0.5·a[1:-1] − 0.25·(a[:-2] + a[2:]), in place
+            t = np.add(a[..., :-2], a[..., 2:])
+            t *= 0.25
+            out = np.multiply(a[..., 1:-1], 0.5)
+            out -= t
+            return out
 
         yr = hann_range(y)
         yd = self._steering(0) @ hann_range(xd)                               # (J, R' − 2) zero-Doppler beams
         p_dc = yd.real ** 2 + yd.imag ** 2
         P = yr.real ** 2 + yr.imag ** 2
         p_max = P.max(axis=0)
-        floor = 10 ** (self.settings.rest_floor_db / 10) * float(np.median(P[::2, :, ::2]))
+        floor = 10 ** (self.settings.rest_floor_db / 10) * _median(P[::2, :, ::2].ravel())
         occ = np.maximum(p_dc, p_max) > floor                                 # an empty (all-zero) frame: none
         return float(np.mean(p_dc[occ] >= p_max[occ])) if occ.any() else 0.0
 
