@@ -373,6 +373,48 @@ def test_azimuth_phase_slope_yaws_forward_motion_and_sigma_y_carries_it():
     assert l_on[0] ** 2 - l_off[0] ** 2 > (0.5 * sb * lat[1]) ** 2                # σ_x ∝ v_y instead
 
 
+def test_azimuth_offset_covariance_matches_a_finite_difference_of_the_wls_answer():
+    """The azimuth term of ``_offset_covariance`` is σ_baz²·J·Jᵀ with J the WLS answer's shift per unit azimuth sine
+    offset: every cell's u_y + b (u_x recomputed from the unit norm), solved again with the same weights. Checked
+    by a finite difference in forward, lateral and mixed motion (the mixed one checks the off-diagonal x–y terms
+    and the signs: g = v_y − v_x·u_y/u_x, a sign slip in either part changes the off-diagonal)."""
+    rng = np.random.default_rng(0)
+    n = 200
+    uy, uz = rng.uniform(-0.8, 0.8, n), rng.uniform(-0.3, 0.3, n)
+    w = rng.uniform(0.5, 2.0, n)
+    ref = refiner(monopulse_phase_sigma_deg=0.0)          # the azimuth term alone
+    sb = ref.azimuth_offset_sigma
+
+    def unit(uy_):
+        return np.stack([np.sqrt(1 - uy_ ** 2 - uz ** 2), uy_, uz], -1)
+
+    def wls(u, d):
+        wu = u * w[:, None]
+        return np.linalg.solve(wu.T @ u, wu.T @ (-d))
+
+    u, b = unit(uy), 1e-6
+    for v in (np.array([1.2, 0.05, 0.0]), np.array([0.0, 0.8, 0.0]), np.array([0.7, -0.4, 0.1])):
+        d = -(u @ v)                                       # the static cells' Doppler at the truth
+        J_fd = (wls(unit(uy + b), d) - v) / b
+        cov = ref._offset_covariance(u, w, v)
+        np.testing.assert_allclose(cov, sb ** 2 * np.outer(J_fd, J_fd), rtol=0, atol=1e-4 * np.abs(cov).max())
+    assert abs(cov[0, 1]) > 0.3 * np.sqrt(cov[0, 0] * cov[1, 1])   # mixed motion: x and y errors correlated
+    assert np.all(refiner(monopulse_phase_sigma_deg=0.0, azimuth_phase_sigma_deg=0.0)._offset_covariance(u, w, v) == 0)
+
+
+@pytest.mark.parametrize("field,value", [("support_power", 0.0), ("support_power", -0.5),
+                                         ("support_power", float("nan")), ("azimuth_phase_sigma_deg", -7.0),
+                                         ("azimuth_phase_sigma_deg", float("nan")),
+                                         ("monopulse_phase_sigma_deg", -5.0),
+                                         ("monopulse_phase_sigma_deg", float("nan"))])
+def test_refine_settings_refuse_support_power_and_phase_sigmas_out_of_range(field, value):
+    """support_power ≤ 0 makes every beam's support 1 or inverts it (the weakest start wins), NaN makes every start's
+    support NaN; a negative or NaN phase σ is no σ (a NaN compares False: the term silently off): ConfigError naming
+    the field, not an answer."""
+    with pytest.raises(ConfigError, match=f"'{field}'"):
+        RefineSettings(**{field: value})
+
+
 #: the residual model with the σ measured on val (RefineSettings: off by default)
 AT_SPEED = dict(azimuth_sigma_sine=0.01, elevation_sigma_sine=0.13)
 

@@ -44,7 +44,7 @@ range increasing; Doppler bin ``k`` (fftshifted) ↔ ``(k − N/2)·Δv``. Steps
    likes. With ``support_range_window`` the starts' and candidates' cells come from range-windowed power (Hann
    in fast time, the 3-tap kernel on the range bins): the front end's range FFT is unwindowed, and a strong near
    mover's range sidelobes otherwise form a streak of cells at its azimuth and Doppler over every range bin, which
-   fits any hypothesis through that azimuth and out-supports the static world. ``support_power`` < 1 sums
+   fits any hypothesis through that azimuth and out-supports the static world. ``support_power`` ≠ 1 sums
    (inlier weight)^p over azimuth beams instead of the raw weight (measured, off).
 6. **Covariance** ``cov_scale · σ̂² (DᵀWD)⁻¹ + σ_floor² I + σ_b² J Jᵀ + σ_baz² J_az J_azᵀ``, ``σ̂² = Σ w r² /
    (N − 3)`` (weights normalised to mean 1). ``cov_scale`` is fitted on validation scenes per read-out and radar
@@ -216,7 +216,7 @@ class RefineSettings:
     #: 1σ of each virtual channel's residual phase error (the simulator's nominal 7°, real 6.1°): a linear phase slope
     #: across the azimuth columns (the LS line through the channels' errors) shifts every azimuth sine by one offset
     #: per radar, ``σ_baz = σ_φ / (180°·√Σ(c − c̄)²)`` over the occupied cells' columns (0.0057 for the AWR1843's 12
-    #: cells); it yaws the answer by ≈ ``v_x·b``. 0 → off; see ``_offset_covariance``
+    #: cells); it yaws the answer by ≈ ``1.4·v_x·b`` in ``v_y``. 0 → off; see ``_offset_covariance``
     azimuth_phase_sigma_deg: float = 7.0
     #: zero-Doppler / other-bins energy above → at rest (val: ≥ 400 at rest, ≤ 2.1 moving in static scenes;
     #: a large mover in front of a radar at rest keeps it ~1)
@@ -237,6 +237,13 @@ class RefineSettings:
         if self.passes < 1 or self.min_cells < 4 or self.min_half_window < 1:
             raise ConfigError(f"RefineSettings: fields 'passes' ≥ 1, 'min_cells' ≥ 4, 'min_half_window' ≥ 1: "
                               f"found {self.passes}, {self.min_cells}, {self.min_half_window}")
+        # p ≤ 0 makes every beam's support 1 (p = 0) or rewards the weakest start (p < 0), NaN every support NaN
+        if not self.support_power > 0:
+            raise ConfigError(f"RefineSettings: field 'support_power': expected > 0, found {self.support_power}")
+        # a negative σ is no σ, a NaN one compares False and silently turns its term off
+        for name in ("azimuth_phase_sigma_deg", "monopulse_phase_sigma_deg"):
+            if not getattr(self, name) >= 0:
+                raise ConfigError(f"RefineSettings: field '{name}': expected ≥ 0 (0 = off), found {getattr(self, name)}")
 
 
 @dataclass
@@ -402,7 +409,7 @@ class SpectralRefiner:
                    with_range: bool = False, windowed: bool = False) -> list[tuple[np.ndarray, ...]]:
         """:meth:`cells` of ``C`` velocity hypotheses ``V (C, 3)`` at once (one vectorised pass over the ``C·J``
         azimuth rows, window ±``half`` bins): a list of ``C`` ``(u, d, snr)``, with ``with_range`` ``(u, d, snr,
-        range bin)`` (the cube's range bin of each cell, for :meth:`_support`)."""
+        range bin)`` (the cube's range bin of each cell, for diagnostics and tests)."""
         st, N = self.settings, self.n_doppler
         cache = {} if cache is None else cache
         windowed = windowed or st.range_window
@@ -622,7 +629,7 @@ class SpectralRefiner:
     # ---- the refinement ------------------------------------------------------------------------------
     def _support(self, found, starts: np.ndarray) -> list[tuple[float, bool, np.ndarray]]:
         """Per start ``(support, clearly consistent, v after 2 IRLS iterations)`` from its cells: support = the
-        inlier weight, or with ``support_power`` p < 1 the sum over azimuth beams (``2/n_cols`` wide in sine) of the
+        inlier weight, or with ``support_power`` p ≠ 1 the sum over azimuth beams (``2/n_cols`` wide in sine) of the
         beam's inlier weight to the p; "clearly consistent" counts the inliers as before."""
         st = self.settings
         out = []
