@@ -120,7 +120,9 @@ def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int
                                 "kept_prior": kept, "refine_counts": est.refine_counts(), "reasons": reasons,
                                 "priors": priors, "track_counts": dict(pt.counts) if pt is not None else None,
                                 "constant_sigma": None,
-                                "weights": str(est.weights)}
+                                "weights": str(est.weights),
+                                # the scale these answers' Σ carry: the refit reads it from the record, not the table
+                                "cov_scale": est.refiner("default").settings.cov_scale}
         if raw_dir is not None:
             (raw_dir / f"{path.name}__{name.replace(':', '_')}__s{stride}.json").write_text(
                 json.dumps(res["methods"][name]))
@@ -217,9 +219,12 @@ _SCALE_KEY = {"unrio-velocity:refined": ("velocity", "default"), "unrio-doppler:
 def pooled_scale_fit(results: list[dict]) -> dict[str, dict[str, dict]]:
     """The covariance-scale refit ``REFINE_COV_SCALE`` is set from, per refined method and radar preset (and ``all``:
     every trace of the run): factor = median(e²/σ²) / median(χ²₁) over x, y of the frames answered ``refined``,
-    pooled over the traces (not averaged per suite); ``scale`` = the run's scale (the table's, looked up as the
-    refiner does) × factor. Run ``--split val`` over the four IQ1M suites: ``all`` is the ``"default"`` entry; a
-    preset whose own pooled factor differs gets its own entry."""
+    pooled over the traces (not averaged per suite); ``scale`` = the run's scale × factor, ``scale_used`` the run's
+    scale: each trace record's ``cov_scale`` (the refiner's :attr:`RefineSettings.cov_scale` when the answers were
+    made, possibly a cached run in OUT/raw), or for a record without one (made before the field) the current table's,
+    looked up as the refiner does, with ``scale_from_table`` True (then the fit is only right if the table did not
+    change since: rerun with ``--fresh``). Run ``--split val`` over the four IQ1M suites: ``all`` is the
+    ``"default"`` entry; a preset whose own pooled factor differs gets its own entry."""
     from unrio.velocity.network import refine_cov_scale
 
     out: dict[str, dict[str, dict]] = {}
@@ -228,22 +233,26 @@ def pooled_scale_fit(results: list[dict]) -> dict[str, dict[str, dict]]:
         if not have:
             continue
         z2: dict[str, list[np.ndarray]] = {}
+        used: dict[str, set[float]] = {}
+        from_table: dict[str, bool] = {}
         for r in have:
             v, cov, gt = _pooled([r], name)
             why = np.asarray(r["methods"][name]["reasons"])
             ok = (why == "refined") & np.isfinite(v).all(1)
             sig = np.sqrt(np.clip(np.diagonal(cov[ok], axis1=1, axis2=2), 1e-12, None))
             z = (((v[ok, :2] - gt[ok, :2]) / sig[:, :2]) ** 2).ravel()
+            scale = r["methods"][name].get("cov_scale")
             for k in (r["radar"], "all"):
                 z2.setdefault(k, []).append(z)
+                from_table[k] = from_table.get(k, False) or scale is None
+                used.setdefault(k, set()).add(float(refine_cov_scale(*_SCALE_KEY[name], r["radar"]) if scale is None
+                                                    else scale))
         out[name] = {}
         for k, zs in z2.items():
             z = np.concatenate(zs)
             f = float(np.median(z) / 0.4549) if z.size else float("nan")
-            presets = sorted({r["radar"] for r in have}) if k == "all" else [k]
-            used = sorted({refine_cov_scale(*_SCALE_KEY[name], p) for p in presets})
-            out[name][k] = {"factor": f, "n": int(z.size), "scale_used": used,
-                            "scale": [round(u * f, 2) for u in used]}
+            out[name][k] = {"factor": f, "n": int(z.size), "scale_used": sorted(used[k]),
+                            "scale": [round(u * f, 2) for u in sorted(used[k])], "scale_from_table": from_table[k]}
     return out
 
 
@@ -629,7 +638,9 @@ def main() -> None:
     for name, per in pooled_scale_fit(results).items():
         for k, p in per.items():
             print(f"pooled scale fit {name} [{k}]: factor {p['factor']:.3f} over {p['n']} (x, y of refined frames), "
-                  f"scale {p['scale_used']} → {p['scale']}")
+                  f"scale {p['scale_used']} → {p['scale']}" + (
+                      " (scale used read from the current table: results in OUT/raw made before the records kept "
+                      "it; rerun with --fresh)" if p["scale_from_table"] else ""))
 
 
 if __name__ == "__main__":

@@ -613,3 +613,48 @@ def test_pooled_scale_fit_pools_refined_frames_per_preset_and_over_the_run():
     used = refine_cov_scale("velocity", "default", "coloradar")
     assert fit["coloradar"]["scale_used"] == [used]
     assert fit["coloradar"]["scale"] == [round(used * fit["coloradar"]["factor"], 2)]
+    assert fit["coloradar"]["scale_from_table"] and fit["all"]["scale_from_table"]   # records without cov_scale
+
+
+def test_pooled_scale_fit_proposes_from_the_scale_the_results_were_made_with(monkeypatch):
+    """The refit multiplies the factor into the scale that made the (possibly cached) answers, stored in each
+    refined record as ``cov_scale``, not into whatever the table holds now: after the table is edited to the
+    proposal, the same cached results still propose the same scale. A record without ``cov_scale`` (older raw
+    results) falls back to the table, and the fit says so (``scale_from_table``)."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
+    import eval_velocity as ev
+
+    from unrio.velocity import network
+
+    rng = np.random.default_rng(0)
+    n = 400
+    gt = np.zeros((n, 3))
+    rec = {"v": rng.normal(0, 0.02, (n, 3)).tolist(), "cov": np.broadcast_to(1e-4 * np.eye(3), (n, 3, 3)).tolist(),
+           "reasons": ["refined"] * n, "cov_scale": 5.0}
+    res = [{"radar": "iq1m-indoor", "v_gt": gt.tolist(), "methods": {ev.SHIPPED: rec}}]
+    fit = ev.pooled_scale_fit(res)[ev.SHIPPED]["all"]
+    assert fit["scale_used"] == [5.0] and not fit["scale_from_table"]
+    assert fit["scale"] == [round(5.0 * fit["factor"], 2)] and 3.4 < fit["factor"] < 4.6   # errors 2× the σ
+    table = network.REFINE_COV_SCALE["default"]
+    monkeypatch.setitem(table, ("velocity", "default"), fit["scale"][0])   # the proposal applied, OUT/raw reused
+    assert ev.pooled_scale_fit(res)[ev.SHIPPED]["all"]["scale"] == fit["scale"]
+    old = {**rec}
+    del old["cov_scale"]
+    res_old = [{"radar": "iq1m-indoor", "v_gt": gt.tolist(), "methods": {ev.SHIPPED: old}}]
+    fit_old = ev.pooled_scale_fit(res_old)[ev.SHIPPED]["all"]
+    assert fit_old["scale_from_table"] and fit_old["scale_used"] == [fit["scale"][0]]
+
+
+def test_doppler_unc_readout_and_doppler_unc_branch_share_one_scale_entry(monkeypatch):
+    """The Doppler branch's ``unc`` read-out and the Doppler-unc branch's default read-out are one read-out (the same
+    pass and WLS weighting): one table entry, so a refit of it reaches both."""
+    from unrio.velocity import network
+
+    for p in ("default", "iq1m-indoor", "coloradar"):
+        assert network.refine_cov_scale("doppler", "unc", p) == network.refine_cov_scale("doppler-unc", "default", p)
+    assert network.refine_cov_scale("doppler", "unc") == 10.27          # the fitted value, unchanged
+    monkeypatch.setitem(network.REFINE_COV_SCALE["default"], ("doppler-unc", "default"), 11.0)
+    assert network.refine_cov_scale("doppler", "unc") == 11.0

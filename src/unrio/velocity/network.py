@@ -61,7 +61,8 @@ Readout = Literal["default", "uniform", "unc", "refined", "unc-refined"]
 #: indoor-lateral, indoor-dynamic (val traces 0–3: 8 s + 3 × 15 s) and outdoor-fast (0–2: 8 s + 2 × 20 s), every
 #: 2nd radar frame, every 2nd frame evaluated): the robust fit median(e²/σ²) / median(χ²₁) over x, y of the frames
 #: the refiner answered ("refined"), pooled over the four suites (the script's "pooled scale fit … [all]" line,
-#: :func:`eval_velocity.pooled_scale_fit`): new scale = the run's scale × factor, rerun, until the factor is within
+#: :func:`eval_velocity.pooled_scale_fit`): new scale = the run's scale × factor, rerun with ``--fresh`` (OUT/raw keeps
+#: the refined answers of the scale they were run with), until the factor is within
 #: 1 ± 0.03. Refitted 2026-12-20 (H7) with the azimuth offset term in Σ (``RefineSettings.azimuth_phase_sigma_deg``):
 #: 8.44 / 10.04 / 10.56 × 1.061 / 0.955 / 0.972 → 8.96 / 9.59 / 10.27, rerun: factors 1.010 / 0.979 / 0.994.
 #: Keyed by radar preset: ``"default"`` holds every preset without its own entry (the IQ1M presets, where the fit
@@ -70,18 +71,22 @@ Readout = Literal["default", "uniform", "unc", "refined", "unc-refined"]
 #: coloradar-handheld traces 0–2, 15 s, ``--suites coloradar-longboard coloradar-handheld``): velocity 1.825 over
 #: 8.44 → 15.4 (Doppler 1.015, Doppler-unc 0.935: the default's); one step only: its y is the overconfident network
 #: prior's in the fusion, which the scale does not reach (y factor 3.6 → 3.2 while x 1.23 → 0.79; next step would say
-#: 1.41), see benchmarks/RESULTS_refine.md 2026-12-20 (H7). Look-up: :func:`refine_cov_scale`.
+#: 1.41), see benchmarks/RESULTS_refine.md 2026-12-20 (H7). Look-up: :func:`refine_cov_scale`. The Doppler branch's
+#: ``unc`` read-out is the Doppler-unc branch's default one (the same network pass and Doppler-log-variance WLS): it
+#: has no entry of its own but the alias :data:`_COV_SCALE_ALIAS`, so a refit updates both.
 REFINE_COV_SCALE: dict[str, dict[tuple[str, str], float]] = {
-    "default": {("velocity", "default"): 8.96, ("doppler", "default"): 9.59, ("doppler", "unc"): 10.27,
-                ("doppler-unc", "default"): 10.27},
+    "default": {("velocity", "default"): 8.96, ("doppler", "default"): 9.59, ("doppler-unc", "default"): 10.27},
     "coloradar": {("velocity", "default"): 15.4},
 }
+#: (branch, prior read-out) → the ``REFINE_COV_SCALE`` key it shares
+_COV_SCALE_ALIAS = {("doppler", "unc"): ("doppler-unc", "default")}
 
 
 def refine_cov_scale(branch: str, prior: str = "default", radar_preset: str = "default") -> float:
     """``RefineSettings.cov_scale`` of the refined read-out over ``prior`` of ``branch`` on ``radar_preset``: the
-    preset's own entry, else the ``"default"`` table's, else 1 (no fit)."""
-    key = (branch, prior)
+    preset's own entry, else the ``"default"`` table's, else 1 (no fit); an aliased read-out (:data:`_COV_SCALE_ALIAS`)
+    takes its alias' entry."""
+    key = _COV_SCALE_ALIAS.get((branch, prior), (branch, prior))
     own = REFINE_COV_SCALE.get(radar_preset, {})
     return float(own[key] if key in own else REFINE_COV_SCALE["default"].get(key, 1.0))
 
