@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -25,27 +26,45 @@ def _bench(args):
                                     *map(str, args)])
 
 
+def _strict_json(text: str):
+    """``json.loads`` that refuses NaN / Infinity (not JSON: other readers fail on them)."""
+    def refuse(c):
+        raise AssertionError(f"not strict JSON: {c}")
+    return json.loads(text, parse_constant=refuse)
+
+
 def test_bench_over_trace_frames(trace, tmp_path):
-    res = _bench(["--trace", trace, "-m", "unrio-velocity", "-m", "pc", "--n", "12", "--warmup", "3",
-                  "--out", tmp_path / "b"])
+    res = _bench(["--trace", trace, "-m", "unrio-velocity", "-m", "pc", "-m", "gt-velocity", "--n", "12",
+                  "--warmup", "3", "--out", tmp_path / "b"])
     assert res.exit_code == 0, res.output
     text = res.output
-    for stage in ("input gate", "FFT", "network", "refine", "back end", "CFAR/RANSAC", "**Total**", "p95 ms"):
+    for stage in ("input gate", "FFT", "network", "refine", "back end", "CFAR/RANSAC", "front end", "**Total**",
+                  "p95 ms"):
         assert stage in text
     assert "Refiner paths per frame" in text and "12 frames (indices 3–14) after 3 untimed" in text
-    rep = json.loads((tmp_path / "b.json").read_text())
+    rep = _strict_json((tmp_path / "b.json").read_text())
     rows = {r["method"]: r for r in rep["rows"]}
-    assert set(rows) == {"unrio-velocity", "pc"}
-    uv, pc = rows["unrio-velocity"], rows["pc"]
-    assert uv["frames"] == pc["frames"] == 12 and uv["frame_index"] == list(range(3, 15))
+    assert set(rows) == {"unrio-velocity", "pc", "gt-velocity"}
+    uv, pc, gt = rows["unrio-velocity"], rows["pc"], rows["gt-velocity"]
+    assert uv["frames"] == pc["frames"] == gt["frames"] == 12 and uv["frame_index"] == list(range(3, 15))
     assert all(len(v) == 12 for v in uv["stages"].values())
     assert set(uv["stages"]) == {"input gate", "FFT", "network", "refine", "back end"}
     assert set(pc["stages"]) == {"input gate", "CFAR/RANSAC", "back end"} and not pc["refine_path"]
+    assert set(gt["stages"]) == {"input gate", "front end", "back end"}      # no CFAR/RANSAC in its pipeline
+    assert uv["dtype"] == "fp32" and pc["dtype"] == gt["dtype"] == "—"      # no network: no dtype
     # every timed frame took one refiner path; the at-rest ones are the frames the refiner answered at rest
     assert sum(uv["refine_paths"].values()) == 12
     assert uv["refine_paths"]["at rest"] == uv["refine_reason"].count("at_rest") >= 1   # the static start
-    st = uv["stats"]["total"]
-    assert st["median_ms"] <= st["p95_ms"] and st["mean_ms"] > 0
+    # a path no frame took has no median (null, not NaN)
+    assert all(m is None or m >= 0 for m in uv["refine_ms_by_path"].values())
+    assert all(m is None for m in pc["refine_ms_by_path"].values())
+    # the per-frame total is the sum of its stages (none counted twice or left out: none negative)
+    for r in (uv, pc, gt):
+        per_frame = np.sum([np.asarray(v) for v in r["stages"].values()], axis=0)
+        assert all(min(v) >= 0 for v in r["stages"].values())
+        st = r["stats"]["total"]
+        np.testing.assert_allclose([st["mean_ms"], st["median_ms"], st["p95_ms"]],
+                                   [per_frame.mean(), np.median(per_frame), np.percentile(per_frame, 95)], rtol=1e-9)
 
 
 def _fails(args, capsys) -> str:
@@ -64,6 +83,8 @@ def test_bench_bad_input(trace, tmp_path, capsys):
     assert "'frames'" in err and "510" in err and trace.name in err
     assert "no-such-method" in _fails(["--trace", trace, "-m", "no-such-method", "--n", "2"], capsys)
     assert "--synthetic" in _fails(["--trace", trace, "--synthetic"], capsys)
+    err = _fails(["--trace", trace, "-m", "pc", "--n", "2", "--warmup", "0", "--threads", "-1"], capsys)
+    assert "--threads" in err and "-1" in err
 
 
 def test_bench_synthetic_frame_table():

@@ -54,6 +54,8 @@ def register(app: typer.Typer) -> None:
 
         if n is not None and n < 1:
             raise ConfigError(f"--n: expected ≥ 1, found {n}")
+        if threads < 0:
+            raise ConfigError(f"--threads: expected ≥ 1, or 0 for torch's default, found {threads}")
         if synthetic:
             if trace is not None or method:
                 raise ConfigError("--synthetic times one synthetic frame: it takes no --trace or --method")

@@ -82,8 +82,10 @@ class StageTimes:
 
 
 @dataclass
-class RuntimeReport:
-    rows: list[StageTimes] = field(default_factory=list)
+class _Report:
+    """What every runtime report holds: its rows (each with ``to_dict``) and where they were timed."""
+
+    rows: list = field(default_factory=list)
     threads: int = 1
     device: str = "cpu"
     cpu: str = ""
@@ -91,6 +93,11 @@ class RuntimeReport:
     def to_dict(self) -> dict:
         return {"rows": [r.to_dict() for r in self.rows], "threads": self.threads, "device": self.device,
                 "cpu": self.cpu}
+
+
+@dataclass
+class RuntimeReport(_Report):
+    rows: list[StageTimes] = field(default_factory=list)
 
 
 def _median_ms(fn, n: int, warmup: int) -> float:
@@ -199,27 +206,33 @@ def runtime_markdown(rep: RuntimeReport) -> str:
 #: the default trace of :func:`bench_trace`: a simulated held-out-style indoor-forward trace (static start, then
 #: 0.3–1.8 m/s along the boresight), simulated once per duration into the temp folder
 DEFAULT_BENCH_SUITE = "indoor-forward"
-#: stage names in table order (a method shows the ones its pipeline has)
-STAGES = ("input gate", "FFT", "network", "refine", "CFAR/RANSAC", "back end")
+#: stage names in table order (a method shows the ones its pipeline has; a front end without a network is one
+#: stage, "CFAR/RANSAC" for the classical one, "front end" for any other, e.g. gt-velocity's)
+STAGES = ("input gate", "FFT", "network", "refine", "CFAR/RANSAC", "front end", "back end")
 #: the refiner's paths per frame, in table order (:func:`_refine_path`)
 REFINE_PATHS = ("at rest", "prior accepted", "searched")
 
 
 class _Probe:
     """Wraps one bound method of one instance: adds each call's wall time to :attr:`s`, counts the calls and keeps
-    the last return value (reset per frame). Installed as an instance attribute, so the class is untouched."""
+    the last return value (reset per frame). Installed as an instance attribute, so the class is untouched.
+    ``sync`` (e.g. ``torch.cuda.synchronize`` on a GPU) runs before each clock reading, so queued kernels are
+    counted in the stage that launched them."""
 
-    def __init__(self, obj: object, name: str) -> None:
+    def __init__(self, obj: object, name: str, sync=None) -> None:
         self.fn = getattr(obj, name)
+        self.sync = sync or (lambda: None)
         self.s, self.calls, self.last = 0.0, 0, None
         setattr(obj, name, self)
 
     def __call__(self, *args, **kwargs):
+        self.sync()
         t0 = time.perf_counter()
         try:
             self.last = self.fn(*args, **kwargs)
             return self.last
         finally:
+            self.sync()
             self.s += time.perf_counter() - t0
             self.calls += 1
 
@@ -278,22 +291,19 @@ class TraceStageTimes:
         return {**asdict(self), "frames": self.frames,
                 "stats": {**{s: _stats(v) for s, v in self.stages.items()}, "total": _stats(self.total_ms())},
                 "refine_paths": self.path_counts(), "refine_kept": self.kept_counts(),
-                "refine_ms_by_path": self.path_refine_ms()}
+                # null for a path no frame took (NaN is not JSON)
+                "refine_ms_by_path": {p: (x if np.isfinite(x) else None) for p, x in self.path_refine_ms().items()}}
 
 
 @dataclass
-class TraceRuntimeReport:
+class TraceRuntimeReport(_Report):
     rows: list[TraceStageTimes] = field(default_factory=list)
-    threads: int = 1
-    device: str = "cpu"
-    cpu: str = ""
     trace: str = ""
     load_average: tuple[float, float] = (float("nan"), float("nan"))   #: 1-min load average before and after
     blas_threads: str = ""
 
     def to_dict(self) -> dict:
-        return {"rows": [r.to_dict() for r in self.rows], "threads": self.threads, "device": self.device,
-                "cpu": self.cpu, "trace": self.trace, "load_average": list(self.load_average),
+        return {**super().to_dict(), "trace": self.trace, "load_average": list(self.load_average),
                 "blas_threads": self.blas_threads}
 
 
@@ -326,7 +336,7 @@ def _refine_path(result, searched: bool) -> str:
 
 def bench_trace(trace: Trace | str | Path | None = None, methods=("unrio-velocity", "unrio-doppler"),
                 dtypes=("fp32",), *, frames: int = 100, warmup: int = 60, weights=None, threads: int | None = 1,
-                device: str = "cpu", random_model: str = "tiny", config: RunConfig | None = None,
+                device: str = "cpu", random_model: str = "cpu", config: RunConfig | None = None,
                 progress: bool = True) -> TraceRuntimeReport:
     """Per-frame stage times of ``methods`` (names of :data:`unrio.runner.methods.METHODS`) over ``frames``
     consecutive frames of ``trace`` (None: :func:`default_bench_trace`), after ``warmup`` untimed frames from the
@@ -337,8 +347,9 @@ def bench_trace(trace: Trace | str | Path | None = None, methods=("unrio-velocit
     frame's IMU and measurement — one method at a time, every frame's IQ read before any clock starts. Stages per
     frame: ``input gate`` (:func:`unrio.velocity.sanity.iq_sanity`), ``FFT`` (the estimator's torch spectrum),
     ``refine`` (:meth:`SpectralRefiner.refine`), ``network`` (the rest of the front end: the network pass, the
-    zero-Doppler FFT and the default read-out, Doppler: WLS), ``CFAR/RANSAC`` (the classical front end) and
-    ``back end`` (one step). ``weights``: None (shipped), 'random' (``random_model``), a path or ``{branch:
+    zero-Doppler FFT and the default read-out, Doppler: WLS), ``CFAR/RANSAC`` (the classical front end) or
+    ``front end`` (any other front end without a network, e.g. gt-velocity's) and ``back end`` (one step). On a
+    CUDA ``device`` the clocks are read after ``torch.cuda.synchronize()``. ``weights``: None (shipped), 'random' (``random_model``), a path or ``{branch:
     path}``. :class:`ConfigError` for an unknown method or a trace with fewer than ``warmup + frames`` frames."""
     if frames < 1 or warmup < 0:
         raise ConfigError(f"bench: fields 'frames', 'warmup': expected ≥ 1 and ≥ 0, found {frames}, {warmup}")
@@ -362,6 +373,12 @@ def bench_trace(trace: Trace | str | Path | None = None, methods=("unrio-velocit
                           f"{frames}), found {len(sync)}; pass fewer frames or a longer trace")
     if threads:
         set_torch_threads(threads)
+    cuda_sync = None
+    if str(device).startswith("cuda"):
+        import torch
+
+        cuda_sync = torch.cuda.synchronize if torch.cuda.is_available() else None
+    clock = (lambda: (cuda_sync(), time.perf_counter())[1]) if cuda_sync is not None else time.perf_counter
     base = config or RunConfig()
     net = {"num_threads": threads, "device": device, "random_model": random_model}
     if weights is not None:
@@ -386,11 +403,12 @@ def bench_trace(trace: Trace | str | Path | None = None, methods=("unrio-velocit
         est = est if isinstance(est, NetworkVelocityEstimator) else None
         fft = refine = search = None
         if est is not None:
-            fft = _Probe(est, "spectrum")
+            fft = _Probe(est, "spectrum", cuda_sync)
             if m.readout in ("refined", "unc-refined"):
                 ref = est.refiner("default" if m.readout == "refined" else "unc")
-                refine, search = _Probe(ref, "refine"), _Probe(ref, "search")
-        row = TraceStageTimes(m.name, d if est is not None else "fp32", trace_name(trace), period,
+                refine, search = _Probe(ref, "refine", cuda_sync), _Probe(ref, "search", cuda_sync)
+        other = "CFAR/RANSAC" if m.frontend == "cfar" else "front end"   # the one stage of a front end without a net
+        row = TraceStageTimes(m.name, d if est is not None else "—", trace_name(trace), period,
                               str(est.weights) if est is not None else "", warmup)
         stages: dict[str, list[float]] = {s: [] for s in STAGES}
         for k, b in enumerate(sync):
@@ -402,11 +420,11 @@ def bench_trace(trace: Trace | str | Path | None = None, methods=("unrio-velocit
             for p in (fft, refine, search):
                 if p is not None:
                     p.reset()
-            t0 = time.perf_counter()
+            t0 = clock()
             meas = fe(frame)
-            t1 = time.perf_counter()
+            t1 = clock()
             backend.step(b.imu, meas if isinstance(meas, VelocityMeasurement) else None, b.t_s)
-            t2 = time.perf_counter()
+            t2 = clock()
             if k < warmup:
                 continue
             gate = sum(v for key, v in frame.memo_s.items() if isinstance(key, tuple) and key[0] == "iq_sanity")
@@ -417,14 +435,14 @@ def bench_trace(trace: Trace | str | Path | None = None, methods=("unrio-velocit
             stages["FFT"].append(1e3 * f_s)
             stages["refine"].append(1e3 * r_s)
             stages["network"].append(1e3 * rest if est is not None else 0.0)
-            stages["CFAR/RANSAC"].append(0.0 if est is not None else 1e3 * rest)
+            stages[other].append(0.0 if est is not None else 1e3 * rest)
             stages["back end"].append(1e3 * (t2 - t1))
             row.frame_index.append(int(b.index))
             if refine is not None:
                 res = refine.last
                 row.refine_path.append(_refine_path(res, search.calls > 0) if refine.calls else "")
                 row.refine_reason.append(res.reason if res is not None else "")
-        keep = ["input gate"] + (["FFT", "network"] if est is not None else ["CFAR/RANSAC"])
+        keep = ["input gate"] + (["FFT", "network"] if est is not None else [other])
         keep += (["refine"] if refine is not None else []) + ["back end"]
         row.stages = {s: stages[s] for s in keep}
         rep.rows.append(row)
