@@ -63,6 +63,8 @@ def main() -> None:
     import torch
 
     if args.refine:
+        if args.frames < 1 or args.skip < 0:
+            ap.error(f"--refine: --frames expected ≥ 1, found {args.frames}; --skip expected ≥ 0, found {args.skip}")
         torch.set_num_threads(args.threads)
         refine_replay(args)
         return
@@ -153,12 +155,15 @@ def _record_refine(args) -> tuple[object, list[dict]]:
 
 def refine_replay(args) -> None:
     import cProfile
+    import dataclasses
     import importlib.util
     import io
     import pstats
     import sys
     import time
     from collections import Counter
+
+    from unrio.eval.runtime import _refine_path
 
     ref, rec = _record_refine(args)
     other = None
@@ -167,7 +172,14 @@ def refine_replay(args) -> None:
         mod = importlib.util.module_from_spec(spec)
         sys.modules["refine_against"] = mod
         spec.loader.exec_module(mod)
-        other = mod.SpectralRefiner(ref.radar, ref.cube_shape, mod.RefineSettings(**ref.settings.__dict__))
+        # only the settings the other RefineSettings has (an older refine.py lacks the newer fields)
+        theirs = {f.name for f in dataclasses.fields(mod.RefineSettings)}
+        ours = {f.name: getattr(ref.settings, f.name) for f in dataclasses.fields(ref.settings)}
+        left = sorted(set(ours) - theirs)
+        if left:
+            print(f"against {args.against}: its RefineSettings lacks {', '.join(left)} (left out)")
+        other = mod.SpectralRefiner(ref.radar, ref.cube_shape,
+                                    mod.RefineSettings(**{k: v for k, v in ours.items() if k in theirs}))
     ts = np.full((2, len(rec)), np.inf)
     paths, same, dv, dcov = [], True, 0.0, 0.0
     for rep in range(args.repeat):
@@ -183,8 +195,7 @@ def refine_replay(args) -> None:
                 ts[which, i] = min(ts[which, i], time.perf_counter() - t0)
                 if which == 0 and rep == 0:
                     del obj.search
-                    paths.append("at rest" if out[0].reason == "at_rest" else "searched" if searched
-                                 else "prior accepted")
+                    paths.append(_refine_path(out[0], bool(searched)))
             if other is not None:
                 a, b = out
                 same &= bool(np.array_equal(a.v, b.v) and np.array_equal(a.cov, b.cov) and a.reason == b.reason)

@@ -91,3 +91,44 @@ def test_bench_synthetic_frame_table():
     res = _bench(["--synthetic", "--branch", "velocity", "--dtype", "fp32", "--n", "2", "--threads", "1"])
     assert res.exit_code == 0, res.output
     assert "iq1m-indoor" in res.output and "Refine" in res.output and "PGO" in res.output
+
+
+def _bench_model(monkeypatch, capsys, args) -> tuple[int, str, str]:
+    """``benchmarks/bench_model.py ARGS``: (exit code, stdout, stderr)."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
+    import bench_model
+
+    monkeypatch.setattr(sys, "argv", ["bench_model.py", *map(str, args)])
+    code = 0
+    try:
+        bench_model.main()
+    except SystemExit as exc:
+        code = exc.code
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_bench_model_refine_bad_counts_are_one_clear_error(trace, monkeypatch, capsys):
+    for args, field in ((["--frames", "0"], "--frames"), (["--skip", "-1"], "--skip")):
+        code, _, err = _bench_model(monkeypatch, capsys, ["--refine", trace, "--branch", "velocity", *args])
+        assert code == 2 and field in err and "Traceback" not in err
+
+
+def test_bench_model_refine_against_an_older_refine_py(trace, tmp_path, monkeypatch, capsys):
+    """--against a refine.py whose RefineSettings lacks fields of this checkout's (an older one): only the fields it
+    has are passed, the fields left out are named, and the answers compare (bit-identical at the defaults)."""
+    from pathlib import Path
+
+    src = (Path(__file__).resolve().parents[2] / "src/unrio/velocity/refine.py").read_text()
+    field = "    support_power: float = 1.0\n"
+    assert src.count(field) == 1 and "st.support_power" in src
+    older = tmp_path / "refine_older.py"
+    older.write_text(src.replace(field, "").replace("st.support_power", "1.0")    # refine.py before that field
+                     .replace("self.support_power", "1.0"))
+    code, out, _ = _bench_model(monkeypatch, capsys, ["--refine", trace, "--branch", "velocity", "--frames", "3",
+                                                      "--skip", "0", "--repeat", "1", "--against", older])
+    assert code == 0
+    assert "answers bit-identical: True" in out and "support_power" in out
