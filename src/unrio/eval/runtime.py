@@ -54,6 +54,7 @@ from unrio.types import ImuSamples
 from unrio.velocity.measurement import Frame, VelocityMeasurement
 from unrio.velocity.network import (
     NetworkVelocityEstimator,
+    device_synchronizer,
     random_checkpoint,
     set_torch_threads,
     torch_threads,
@@ -373,11 +374,7 @@ def bench_trace(trace: Trace | str | Path | None = None, methods=("unrio-velocit
                           f"{frames}), found {len(sync)}; pass fewer frames or a longer trace")
     if threads:
         set_torch_threads(threads)
-    cuda_sync = None
-    if str(device).startswith("cuda"):
-        import torch
-
-        cuda_sync = torch.cuda.synchronize if torch.cuda.is_available() else None
+    cuda_sync = device_synchronizer(device)
     clock = (lambda: (cuda_sync(), time.perf_counter())[1]) if cuda_sync is not None else time.perf_counter
     base = config or RunConfig()
     net = {"num_threads": threads, "device": device, "random_model": random_model}

@@ -127,6 +127,14 @@ def torch_threads() -> int:
     return int(torch.get_num_threads())
 
 
+def device_synchronizer(device: str):
+    """``torch.cuda.synchronize`` for an available CUDA ``device`` (timers read after it see the queued kernels
+    finished), else None (CPU work is synchronous)."""
+    if str(device).startswith("cuda") and torch.cuda.is_available():
+        return torch.cuda.synchronize
+    return None
+
+
 def branch_spec(branch: str) -> Branch:
     """The :data:`BRANCHES` entry ``branch``; :class:`ConfigError` naming the field otherwise."""
     try:
