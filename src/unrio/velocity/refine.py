@@ -121,24 +121,35 @@ TOP_SPEED_VMAX = {"iq1m-indoor": 2.0, "iq1m-bike": 2.0, "iq1m-outdoor": 5.0}
 DEFAULT_TOP_SPEED_VMAX = 5.0
 
 
-def _median(a: np.ndarray) -> float:
-    """``np.median`` of a 1-D array without its per-call overhead (same value)."""
-    n = len(a)
-    h = n // 2
-    if n % 2:
-        return float(np.partition(a, h)[h])
-    p = np.partition(a, (h - 1, h))
-    return float(0.5 * (p[h - 1] + p[h]))
-
-
 def _median_rows(a: np.ndarray) -> np.ndarray:
-    """``np.median(a, axis=1)`` of a 2-D array through one partition (same values and dtype)."""
+    """``np.median(a, axis=1)`` of a 2-D array through one partition, without np.median's per-call overhead (same
+    values and dtype)."""
     n = a.shape[1]
     h = n // 2
     if n % 2:
         return np.partition(a, h, axis=1)[:, h]
     p = np.partition(a, (h - 1, h), axis=1)
     return (p[:, h - 1] + p[:, h]) / 2
+
+
+def _median(a: np.ndarray) -> float:
+    """``np.median`` of a 1-D array (:func:`_median_rows` of its one row)."""
+    return float(_median_rows(a[None])[0])
+
+
+def _range_hann(a: np.ndarray, edges: bool = False) -> np.ndarray:
+    """Hann in fast time = the 3-tap kernel ``0.5·a[r] − 0.25·(a[r−1] + a[r+1])`` on the range bins (last axis):
+    the interior bins ``1 … R−2``, or with ``edges`` all ``R`` (the missing neighbour at either end left out)."""
+    if edges:
+        out = 0.5 * a
+        out[..., 1:] -= 0.25 * a[..., :-1]
+        out[..., :-1] -= 0.25 * a[..., 1:]
+        return out
+    t = np.add(a[..., :-2], a[..., 2:])
+    t *= 0.25
+    out = np.multiply(a[..., 1:-1], 0.5)
+    out -= t
+    return out
 
 
 @dataclass(frozen=True)
@@ -398,10 +409,7 @@ class SpectralRefiner:
         if not windowed:
             return cache[n][1]
         if ("w", n) not in cache:
-            y = cache[n][0]
-            yw = 0.5 * y
-            yw[..., 1:] -= 0.25 * y[..., :-1]
-            yw[..., :-1] -= 0.25 * y[..., 1:]
+            yw = _range_hann(cache[n][0], edges=True)
             cache[("w", n)] = yw.real ** 2 + yw.imag ** 2
         return cache[("w", n)]
 
@@ -881,16 +889,8 @@ class SpectralRefiner:
         cache = {} if cache is None else cache
         self._power(x, 0, cache)
         y = cache[0][0]                                                       # (D, J, R') wrap-0 beams
-
-        def hann_range(a: np.ndarray) -> np.ndarray:  # 0.5·a[1:-1] − 0.25·(a[:-2] + a[2:]), in place
-            t = np.add(a[..., :-2], a[..., 2:])
-            t *= 0.25
-            out = np.multiply(a[..., 1:-1], 0.5)
-            out -= t
-            return out
-
-        yr = hann_range(y)
-        yd = self._steering(0) @ hann_range(xd)                               # (J, R' − 2) zero-Doppler beams
+        yr = _range_hann(y)
+        yd = self._steering(0) @ _range_hann(xd)                               # (J, R' − 2) zero-Doppler beams
         p_dc = yd.real ** 2 + yd.imag ** 2
         P = yr.real ** 2 + yr.imag ** 2
         p_max = P.max(axis=0)
