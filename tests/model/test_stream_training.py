@@ -55,6 +55,12 @@ def test_resume_via_the_cli_reads_the_run_folder(tmp_path):
     assert again.steps == r.steps and again.losses == []  # already complete: nothing more to do
 
 
+def test_stream_training_keeps_a_snapshot_every_k_evaluations(tmp_path):
+    r = train(_cfg(keep_every=1), tmp_path / "k", stream=STREAM, cache_root=tmp_path / "c", progress=False)
+    kept = sorted(p.name for p in (tmp_path / "k" / "checkpoints").iterdir())
+    assert r.steps == 6 and kept == ["step0000003.safetensors", "step0000006.safetensors"]
+
+
 def test_velocity_metrics_per_axis():
     e = torch.tensor([[0.1, -0.2, 0.0], [0.3, -0.2, 0.0]]).numpy()
     m = velocity_metrics(e, sigma=torch.full((2, 3), 0.25).numpy())
@@ -120,9 +126,13 @@ def test_loss_sequence_does_not_depend_on_the_worker_count(tmp_path):
 
 
 def test_pool_training_keeps_the_best_held_out_checkpoint_and_resumes(tmp_path):
-    cfg = _cfg(pool_frames=8, epochs=3, max_steps=None, val_fraction=0.0)
+    cfg = _cfg(pool_frames=8, epochs=3, max_steps=None, val_fraction=0.0, keep_every=2)
     r = train(cfg, tmp_path / "p", stream=STREAM, cache_root=tmp_path / "c", progress=False)
     assert r.steps == 12 and r.best is not None and len(r.history) == 3
+    # keep_every=2: the weights after the 2nd of 3 evaluations (step 8) are kept, and only those
+    kept = sorted(p.name for p in (tmp_path / "p" / "checkpoints").iterdir())
+    assert kept == ["step0000008.safetensors"]
+    assert read_metadata(tmp_path / "p" / "checkpoints" / kept[0])["history"][-1]["step"] == 8
     meta = read_metadata(r.best)
     best = meta["best_val"]["vel_rmse_mps"]
     assert best == min(h["val"]["vel_rmse_mps"] for h in r.history)

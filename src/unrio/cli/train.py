@@ -90,6 +90,8 @@ def register(app: typer.Typer) -> None:
         patience: int = typer.Option(None, "--patience", help="Stream: evaluations without improvement before "
                                                               "stopping."),
         val_frames: int = typer.Option(None, "--val-frames", help="Stream: held-out validation frames."),
+        keep_every: int = typer.Option(None, "--keep-every", help="Copy the weights to checkpoints/step<N>."
+                                                                  "safetensors every this many evaluations."),
         workers: int = typer.Option(None, "--workers", help="Stream: DataLoader processes simulating frames."),
         pool: int = typer.Option(None, "--pool", help="Stream: train epoch-wise on this many frames of the stream, "
                                                       "simulated once and cached (faster feed on few cores)."),
@@ -121,7 +123,7 @@ def register(app: typer.Typer) -> None:
             cfg = load_train_config(stage, branch, config, preset=preset, epochs=epochs, batch=batch, lr=lr,
                                     max_minutes=max_minutes, max_steps=max_steps, seed=seed, threads=threads,
                                     bf16=bf16, eval_every=eval_every, patience=patience, val_frames=val_frames,
-                                    workers=workers, pool_frames=pool,
+                                    workers=workers, pool_frames=pool, keep_every=keep_every,
                                     model_overrides=overrides or None)
             kw = {"cfg": cfg, "out": out, "init": init, "data": [str(p) for p in data] if data else None,
                   "val_data": [str(p) for p in val] if val else None,

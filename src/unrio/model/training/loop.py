@@ -18,7 +18,8 @@ gradient-norm clipping, seeded; tqdm bar with loss and the stage's held-out metr
 Run folder: ``model.safetensors`` (final), ``best.safetensors`` (stream: best held-out metric),
 ``last.safetensors`` + ``state.pt`` (optimizer, step = stream position, torch RNG, cumulative compute,
 history; what ``resume`` reads), ``config.json`` (resolved configs, git revision, data manifest),
-``log.jsonl``. Checkpoint metadata ``compute``: cumulative optimiser steps, frames seen, CPU-hours and
+``log.jsonl``, with ``keep_every`` also ``checkpoints/step<N>.safetensors`` (a copy every ``keep_every``
+evaluations, for selection on a read-out training does not evaluate). Checkpoint metadata ``compute``: cumulative optimiser steps, frames seen, CPU-hours and
 wall-hours, including those of the ``init`` checkpoint's own chain.
 """
 
@@ -63,6 +64,18 @@ from unrio.radar.spectrum_torch import TorchSpectrum
 from unrio.sim.stream import stream_for_model
 
 log = logging.getLogger(__name__)
+
+
+def _keep_snapshot(cfg: TrainConfig, out: Path, n_evals: int, step: int) -> Path | None:
+    """With ``cfg.keep_every``: copy ``last.safetensors`` (just written) to ``checkpoints/step<step>.safetensors``
+    after every ``keep_every``-th held-out evaluation; returns the copy (None: not kept this time)."""
+    if not cfg.keep_every or n_evals % cfg.keep_every:
+        return None
+    import shutil
+    dst = out / "checkpoints" / f"step{step:07d}.safetensors"
+    dst.parent.mkdir(exist_ok=True)
+    shutil.copyfile(out / "last.safetensors", dst)
+    return dst
 
 
 def seed_everything(seed: int) -> None:
@@ -471,6 +484,7 @@ def _train_traces(cfg, out, d, model, init_meta, entries, val_entries, init, res
                 f.write(json.dumps(rec) + "\n")
             comp = compute_now()
             save_checkpoint(model, out / "last.safetensors", {**meta_base, "history": history, "compute": comp})
+            _keep_snapshot(cfg, out, len(history), step)
             scores = [h["val"][key] for h in history if key in h.get("val", {})]
             if key in val and val[key] <= min(scores):
                 save_checkpoint(model, out / "best.safetensors", {**meta_base, "history": history, "compute": comp,
@@ -596,6 +610,8 @@ def _train_stream(cfg, out, d, model, init_meta, stream_cfg, val_entries, init, 
         comp = compute_now()
         meta = {**meta_base, "history": history, "compute": comp, "steps": step, "best_val": {key: best}}
         save_checkpoint(model, out / "last.safetensors", meta)
+        if evaluated:
+            _keep_snapshot(cfg, out, len(history), step)
         if evaluated and since_best == 0:
             save_checkpoint(model, out / "best.safetensors", meta)
         torch.save({"optimizer": opt.state_dict(), "step": step, "elapsed_s": time.monotonic() - t0,

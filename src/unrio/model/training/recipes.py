@@ -116,6 +116,10 @@ class TrainConfig(BaseModel):
     #: stop after this many held-out evaluations (stream: every ``eval_every`` steps; traces/pool: every epoch)
     #: without a better ``val_metric`` (None: never)
     patience: int | None = None
+    #: keep a copy of the weights every this many held-out evaluations as ``checkpoints/step<N>.safetensors``
+    #: (None: only best / last), so a read-out the training does not evaluate (the refined one on the trace
+    #: suites' val split, benchmarks/select_checkpoint.py) can choose among them afterwards
+    keep_every: int | None = Field(None, ge=1)
     #: stream data: train epoch-wise on this many frames of the stream's train split, simulated once and
     #: cached (the faster feed on few cores: see benchmarks/RESULTS_model.md) instead of fresh frames per step
     pool_frames: int | None = Field(None, ge=1)
