@@ -72,10 +72,21 @@ def make_estimators(radar, weights_dir: Path | None, methods=METHODS):
     return out
 
 
+def _trace_imu_preset(tr) -> str:
+    """The trace's IMU noise preset (as the runner's ``default_imu_preset``)."""
+    from unrio.runner.frontends import default_imu_preset
+
+    return default_imu_preset(tr)
+
+
 def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int = 1, methods=METHODS,
-              raw_dir: Path | None = None, track: bool = True) -> dict:
-    """Run ``methods`` on one trace; per-(trace, method) results are kept in ``raw_dir`` and reused."""
+              raw_dir: Path | None = None, track: bool = True, imu_track: bool = False) -> dict:
+    """Run ``methods`` on one trace; per-(trace, method) results are kept in ``raw_dir`` and reused.
+    ``imu_track``: the refined read-outs' tracked prior is the IMU-propagated one (:mod:`unrio.velocity.imu_track`,
+    fed the trace's IMU between the evaluated frames) on traces with an IMU; its raw files carry ``__imu``."""
     from unrio.datasets.registry import open_trace
+    from unrio.datasets.sync import imu_between
+    from unrio.velocity.imu_track import ImuTrack
     from unrio.velocity.measurement import VelocityMeasurement
     from unrio.velocity.refine import PriorTrack
 
@@ -86,8 +97,21 @@ def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int
     res = {"trace": str(path), "radar": tr.radar.name, "n": len(frames), "v_gt": v_gt.tolist(),
            "t_s": [float(tr.radar_t_s[f]) for f, _ in frames], "methods": {}}
     todo = []
+    tag = "__imu" if imu_track and track else ""
+
+    def raw_name(name: str) -> str:
+        return f"{path.name}__{name.replace(':', '_')}__s{stride}{tag if name.endswith(':refined') else ''}.json"
+
+    imu_all = None
+    if imu_track and track:
+        try:
+            imu_all = tr.imu()
+        except Exception as exc:  # noqa: BLE001 - no IMU: the last-answer track, said
+            print(f"  {path.name}: no IMU ({exc}): the last-answer track")
+        if imu_all is not None and len(imu_all) < 2:
+            imu_all = None
     for name in methods:
-        f = raw_dir / f"{path.name}__{name.replace(':', '_')}__s{stride}.json" if raw_dir else None
+        f = raw_dir / raw_name(name) if raw_dir else None
         if f is not None and f.is_file():
             res["methods"][name] = json.loads(f.read_text())
         else:
@@ -103,29 +127,37 @@ def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int
         reasons = [""] * len(frames)
         priors = [""] * len(frames)
         pt = PriorTrack() if track else None  # the tracked prior, one per trace (as a run's front end)
+        if imu_all is not None:
+            pt = ImuTrack(tr.T_body_radar, _trace_imu_preset(tr))
+        t_prev = None
         for j, (f, _) in enumerate(frames):
             t0 = time.perf_counter()
             out = est.infer(tr.iq(f)[None])
             t1 = time.perf_counter()
-            m = est.measurement(float(tr.radar_t_s[f]), out, 0, "refined", pt, str(path))
+            t_f = float(tr.radar_t_s[f])
+            imu = None
+            if imu_all is not None:  # the IMU since the last evaluated frame (the first: its last 0.25 s)
+                imu = imu_between(imu_all, t_f - 0.25 if t_prev is None else t_prev, t_f)[0]
+                t_prev = t_f
+            m = est.measurement(t_f, out, 0, "refined", pt, str(path), imu=imu)
             t_ref += time.perf_counter() - t1
             t_net += t1 - t0
             if isinstance(m, VelocityMeasurement):
                 v[j], cov[j] = m.v_radar, m.cov
                 reasons[j] = str(m.info.get("refine"))
-                priors[j] = str(m.info.get("refine_prior"))
+                priors[j] = str(m.info.get("refine_prior")) + ("+picked" if m.info.get("refine_picked") else "")
                 kept += reasons[j] not in ("refined", "at_rest")
         res["methods"][name] = {"v": v.tolist(), "cov": cov.tolist(), "seconds": t_net + t_ref,
                                 "ms_network": 1e3 * t_net / len(frames), "ms_refine": 1e3 * t_ref / len(frames),
                                 "kept_prior": kept, "refine_counts": est.refine_counts(), "reasons": reasons,
                                 "priors": priors, "track_counts": dict(pt.counts) if pt is not None else None,
+                                "track": None if pt is None else ("imu" if imu_all is not None else "last"),
                                 "constant_sigma": None,
                                 "weights": str(est.weights),
                                 # the scale these answers' Σ carry: the refit reads it from the record, not the table
                                 "cov_scale": est.refiner("default").settings.cov_scale}
         if raw_dir is not None:
-            (raw_dir / f"{path.name}__{name.replace(':', '_')}__s{stride}.json").write_text(
-                json.dumps(res["methods"][name]))
+            (raw_dir / raw_name(name)).write_text(json.dumps(res["methods"][name]))
     for name, est in ((n, e) for n, e in ests.items() if n in todo):
         v = np.full((len(frames), 3), np.nan)
         cov = np.full((len(frames), 3, 3), np.nan)
@@ -583,6 +615,8 @@ def main() -> None:
                     "covariance scale, printed as 'scale fit')")
     ap.add_argument("--no-track", action="store_true", help="refined read-outs without the tracked prior "
                     "(per-frame, as before the tracking)")
+    ap.add_argument("--imu-track", action="store_true", help="refined read-outs with the IMU-propagated tracked "
+                    "prior (unrio.velocity.imu_track) on traces with an IMU; raw files carry '__imu'")
     ap.add_argument("--fresh", action="store_true", help="ignore per-(trace, method) results kept in OUT/raw")
     ap.add_argument("--generate", type=int, default=0, help="first simulate test traces 0…N−1 of each suite if missing")
     ap.add_argument("--duration", type=float, default=10.0, help="with --generate: trace length (s)")
@@ -618,7 +652,7 @@ def main() -> None:
     for p in traces:
         t0 = time.perf_counter()
         results.append(run_trace(p, args.weights_dir, stride=args.stride, methods=args.methods, raw_dir=raw,
-                                 track=not args.no_track))
+                                 track=not args.no_track, imu_track=args.imu_track))
         print(f"{p.name}: {results[-1]['n']} frames, {time.perf_counter() - t0:.0f} s", flush=True)
     table = summarise(results)
     if args.figures is not None:

@@ -37,6 +37,17 @@ FRONTENDS: dict[str, Callable[[Trace, RunConfig], FrontEnd]] = {}
 EstimatorCache = dict[tuple[str, str, str], "NetworkVelocityEstimator"]
 
 
+def default_imu_preset(trace: Trace) -> str:
+    """The estimator IMU preset for a trace: the simulator's, else by dataset kind (the back ends' and the refined
+    read-outs' IMU track's)."""
+    extra = trace.meta.extra or {}
+    sim = extra.get("sim") or {}
+    for name in (sim.get("imu_preset"), extra.get("imu_preset")):
+        if name:
+            return str(name)
+    return {"coloradar": "gx5", "rosbag": "rio-handheld"}.get(trace.meta.kind, "mti3")
+
+
 def network_estimator(branch: str, trace: Trace, cfg: RunConfig,
                       cache: EstimatorCache | None = None) -> NetworkVelocityEstimator:
     """The estimator of ``branch`` for ``trace``'s radar with the configured weights (built once per cache)."""
@@ -79,7 +90,9 @@ def build_frontend(m: Method, trace: Trace, cfg: RunConfig, built: dict[tuple, F
     elif m.frontend.startswith("net:"):
         from unrio.velocity.network import NetworkFrontEnd  # torch boundary
 
-        fe = NetworkFrontEnd(network_estimator(m.frontend.split(":", 1)[1], trace, cfg, cache), m.readout)
+        # the refined read-outs' IMU track is fed the trace's IMU with the back ends' noise preset
+        fe = NetworkFrontEnd(network_estimator(m.frontend.split(":", 1)[1], trace, cfg, cache), m.readout,
+                             imu_preset=cfg.backends.imu_preset or default_imu_preset(trace))
         if cfg.runner.input_gate:
             fe = SanityGate(fe)
     elif m.frontend in FRONTENDS:

@@ -34,7 +34,7 @@ from unrio.odometry.calibration import TimeShiftedTrace
 from unrio.odometry.imu import imu_params
 from unrio.odometry.state import BackendCounters, EstimatedTrajectory, State
 from unrio.runner.config import Mode, RunConfig
-from unrio.runner.frontends import EstimatorCache, build_frontends
+from unrio.runner.frontends import EstimatorCache, build_frontends, default_imu_preset
 from unrio.runner.methods import Method
 from unrio.velocity.measurement import Frame, FrontEnd, Measurement, Rejection, VelocityMeasurement
 
@@ -316,16 +316,6 @@ class _FrontEndState:
     first_error: str = ""
     cost_s: Rows = field(default_factory=lambda: Rows(1))
     errors: Counter[str] = field(default_factory=Counter)
-
-
-def default_imu_preset(trace: Trace) -> str:
-    """The estimator IMU preset for a trace: the simulator's, else by dataset kind."""
-    extra = trace.meta.extra or {}
-    sim = extra.get("sim") or {}
-    for name in (sim.get("imu_preset"), extra.get("imu_preset")):
-        if name:
-            return str(name)
-    return {"coloradar": "gx5", "rosbag": "rio-handheld"}.get(trace.meta.kind, "mti3")
 
 
 def trace_name(trace: Trace) -> str:

@@ -49,6 +49,8 @@ from unrio.model.network import UnrioNet
 from unrio.radar.config import RadarConfig, preset
 from unrio.radar.spectrum_torch import TorchSpectrum
 from unrio.resources import weights_dir
+from unrio.types import ImuSamples
+from unrio.velocity.imu_track import ImuTrack, ImuTrackSettings
 from unrio.velocity.measurement import Frame, Measurement, Rejection, VelocityMeasurement
 from unrio.velocity.refine import PriorTrack, RefineSettings, SpectralRefiner
 
@@ -80,6 +82,10 @@ REFINE_COV_SCALE: dict[str, dict[tuple[str, str], float]] = {
 }
 #: (branch, prior read-out) → the ``REFINE_COV_SCALE`` key it shares
 _COV_SCALE_ALIAS = {("doppler", "unc"): ("doppler-unc", "default")}
+
+#: whether the refined read-outs' front ends use the IMU-propagated track (:mod:`unrio.velocity.imu_track`) on
+#: traces with an IMU (benchmarks/RESULTS_refine.md 2026-12-20 H10)
+IMU_TRACK = False
 
 
 def refine_cov_scale(branch: str, prior: str = "default", radar_preset: str = "default") -> float:
@@ -346,13 +352,15 @@ class NetworkVelocityEstimator:
         return res
 
     def measurement(self, t_s: float, out: dict[str, np.ndarray], index: int = 0,
-                    kind: Readout = "default", track: PriorTrack | None = None,
-                    trace_key: object = None) -> Measurement:
+                    kind: Readout = "default", track: PriorTrack | ImuTrack | None = None,
+                    trace_key: object = None, imu: ImuSamples | None = None) -> Measurement:
         """Row ``index`` of :meth:`infer` outputs as a measurement (or the reason there is none).
 
-        Refined read-outs with a ``track`` (:class:`~unrio.velocity.refine.PriorTrack`, one per front end and
-        trace ``trace_key``): the tracked prior competes with the network prior for the ambiguity interval,
-        and an accepted answer updates the track; ``info['refine_prior']`` says which start won."""
+        Refined read-outs with a ``track`` (:class:`~unrio.velocity.refine.PriorTrack` or
+        :class:`~unrio.velocity.imu_track.ImuTrack`, one per front end and trace ``trace_key``; ``imu``: the IMU
+        samples since the last frame, for the IMU track): the tracked prior competes with the network prior for
+        the ambiguity interval (an IMU track anchored at rest picks it), and an accepted answer updates the track;
+        ``info['refine_prior']`` says which start won, ``info['refine_picked']`` whether an IMU track picked."""
         base = {"refined": "default", "unc-refined": "unc"}.get(kind, kind)
         source = self.name if base == "default" else (f"{self.name}:uniform" if base == "uniform"
                                                       else "unrio-doppler-unc")
@@ -363,14 +371,15 @@ class NetworkVelocityEstimator:
         except EstimationError as exc:
             return Rejection(float(t_s), f"{'uniform_wls' if kind == 'uniform' else 'wls'}: {exc}", source)
         if base != kind:  # refined read-out: the prior above, refined against the spectrum (or kept, counted)
-            tp = track.prior(t_s, trace_key) if track is not None else None
-            r = self.refiner(base).refine(row["cube"][0], v[0], cov[0], row["dc"][0], track=tp)
+            tp = track.prior(t_s, trace_key, imu=imu) if track is not None else None
+            src = track.source if track is not None else "last"
+            r = self.refiner(base).refine(row["cube"][0], v[0], cov[0], row["dc"][0], track=tp, track_source=src)
             if track is not None and r.ok:
-                track.accept(t_s, r.v, r.cov, trace_key)
+                track.accept(t_s, r.v, r.cov, trace_key, at_rest=r.reason == "at_rest")
             v, cov = r.v[None], r.cov[None]
             source = f"{source}:refined"
             info.update(refine=r.reason, refine_cells=r.n_cells, refine_prior=r.prior,
-                        refine_tracked=tp is not None)
+                        refine_tracked=tp is not None, refine_picked=r.picked)
         m = VelocityMeasurement(float(t_s), v[0], cov[0], source, info)
         if not m.is_valid():
             return Rejection(float(t_s), "non-finite or non-PD network output", source)
@@ -388,23 +397,48 @@ class NetworkFrontEnd:
     :meth:`NetworkVelocityEstimator.infer` (cached on the frame), the others only solve their read-out.
     """
 
-    def __init__(self, estimator: NetworkVelocityEstimator, readout: Readout = "default") -> None:
+    def __init__(self, estimator: NetworkVelocityEstimator, readout: Readout = "default",
+                 imu_track: bool | ImuTrackSettings | None = None, imu_preset: str = "mti3") -> None:
         if readout not in estimator.readouts():
             raise ConfigError(f"{estimator.weights}: field 'readout': expected one of {estimator.readouts()} for "
                               f"branch '{estimator.branch}', found {readout!r}")
         self.estimator = estimator
         self.readout: Readout = readout
         self.name = f"net:{estimator.branch}" + ("" if readout == "default" else f":{readout}")
+        refined = readout in ("refined", "unc-refined")
         #: the tracked prior of the refined read-outs: this front end's own, keyed by the frame's trace (a new
         #: trace, time going backwards or a stale track resets it; an estimator shared across traces never
         #: carries one trace's track into the next)
-        self.track = PriorTrack() if readout in ("refined", "unc-refined") else None
+        self.track = PriorTrack() if refined else None
+        #: the IMU-propagated track (:class:`~unrio.velocity.imu_track.ImuTrack`) used instead on traces with an IMU
+        #: (``imu_track``: None → :data:`IMU_TRACK`; settings → on with them); ``imu_preset``: the trace's IMU noise
+        self.imu_preset = imu_preset
+        use = IMU_TRACK if imu_track is None else imu_track
+        self.imu_track = (ImuTrack(imu_preset=imu_preset, settings=use if isinstance(use, ImuTrackSettings) else None)
+                          if refined and use else None)
+        self._trace_imu: dict[object, bool] = {}
+
+    def _track_for(self, frame: Frame, key: object) -> PriorTrack | ImuTrack | None:
+        """The IMU track on a trace with an IMU (bound to its extrinsic when the trace changes), else the last-answer
+        track."""
+        if self.imu_track is None:
+            return self.track
+        if key not in self._trace_imu:
+            try:
+                has = len(frame.trace.imu()) > 1
+            except Exception:  # noqa: BLE001 - a trace without a (readable) IMU: the last-answer track
+                has = False
+            self._trace_imu = {key: has}
+            if has:
+                self.imu_track.bind(frame.trace.T_body_radar, self.imu_preset)
+        return self.imu_track if self._trace_imu[key] else self.track
 
     def __call__(self, frame: Frame) -> Measurement:
         est = self.estimator
         out = frame.memo(("network", id(est)), lambda: est.infer(np.asarray(frame.iq())[None]))
         key = (id(frame.trace), str(getattr(frame.trace, "path", "")))
-        return est.measurement(frame.t_s, out, 0, self.readout, self.track, key)
+        track = self._track_for(frame, key) if self.track is not None else None
+        return est.measurement(frame.t_s, out, 0, self.readout, track, key, imu=frame.bundle.imu)
 
     def describe(self) -> dict:
         est = self.estimator
@@ -412,5 +446,6 @@ class NetworkFrontEnd:
                 "dtype": est.dtype, "cov_scale": est.cov_scale, "refine": est.refine_counts(),
                 "refine_prior": est.refine_prior_counts(),
                 "track": dict(self.track.counts) if self.track is not None else None,
+                "imu_track": dict(self.imu_track.counts) if self.imu_track is not None else None,
                 "model": est.model.cfg.model_dump(mode="json"),
                 "checkpoint": {k: est.meta.get(k) for k in ("branch", "stage", "git_revision", "calibration")}}

@@ -241,6 +241,16 @@ class RefineSettings:
     rest_floor_db: float = 15.0               #: a beam cell is occupied this far over the median beam power
     rest_sigma_mps: float = 0.04              #: σ per axis of the at-rest answer v = 0 (≈ one Doppler bin)
     fuse_prior: bool = True                   #: return the product of the refined and the prior Gaussians
+    #: an anchored IMU track (:class:`unrio.velocity.imu_track.ImuTrack`, ``track_source="imu-anchored"``) whose σ
+    #: along the boresight is below this × v_max picks the ambiguity interval outright (the network prior moved into
+    #: it); a younger or less certain track competes as the last-answer track does (RESULTS_refine.md H10)
+    track_pick_sigma_vmax: float = 0.25
+    #: … unless the network prior's own interval has more than this × the picked interval's inlier support (counted
+    #: ``challenged`` in ``prior_counts``): what lets a track that locked onto a wrong interval lose it (its gate then
+    #: refuses the answer, and ``ImuTrackSettings.reset_after`` such answers reset it)
+    track_challenge_ratio: float = 5.0
+    #: … and its speed less 3σ above this (m/s) skips the at-rest tests (aliased frames at whole intervals look at rest)
+    track_moving_mps: float = 0.5
 
     def __post_init__(self) -> None:
         if self.fine_azimuth < 4:
@@ -255,6 +265,9 @@ class RefineSettings:
         for name in ("azimuth_phase_sigma_deg", "monopulse_phase_sigma_deg"):
             if not getattr(self, name) >= 0:
                 raise ConfigError(f"RefineSettings: field '{name}': expected ≥ 0 (0 = off), found {getattr(self, name)}")
+        for name in ("track_pick_sigma_vmax", "track_challenge_ratio"):
+            if not getattr(self, name) >= 0:
+                raise ConfigError(f"RefineSettings: field '{name}': expected ≥ 0, found {getattr(self, name)}")
 
 
 @dataclass
@@ -270,8 +283,10 @@ class RefineResult:
     inlier_fraction: float = float("nan")
     azimuth_spread: float = float("nan")  #: weighted std of the inliers' u_y (a static world spans azimuth)
     #: the start that won: ``network``, ``track``, ``between`` (:meth:`SpectralRefiner.priors`) or ``interval``
-    #: (:meth:`SpectralRefiner.intervals`: the network prior shifted by whole ambiguity intervals)
+    #: (:meth:`SpectralRefiner.intervals`: the network prior shifted by whole ambiguity intervals), ``imu`` (the
+    #: network prior moved into the interval an anchored IMU track picked, :meth:`SpectralRefiner.picked_priors`)
     prior: str = "network"
+    picked: bool = False  #: an anchored IMU track picked the interval (``challenged``: the network's won anyway)
 
 
 class SpectralRefiner:
@@ -695,6 +710,35 @@ class SpectralRefiner:
             out.append(("between", vt + np.sign(m) * i * step * np.array([1.0, 0.0, 0.0]), ct))
         return out
 
+    def track_picks(self, track: tuple[np.ndarray, np.ndarray] | None) -> bool:
+        """Whether an anchored IMU track ``(v_t, Σ_t)`` is certain enough along the boresight to pick the interval:
+        ``σ_t,x < track_pick_sigma_vmax · v_max``."""
+        if track is None:
+            return False
+        c = float(np.asarray(track[1], dtype=np.float64)[0, 0])
+        return bool(c >= 0 and np.sqrt(c) < self.settings.track_pick_sigma_vmax * self.radar.max_velocity_mps)
+
+    def _into_interval(self, v0: np.ndarray, v_ref: np.ndarray) -> tuple[int, np.ndarray]:
+        """``(m, v0 + m·2v_max·e_x)``: the network prior moved by whole intervals along the boresight into the one
+        of ``v_ref``."""
+        step = self.dv * self.n_doppler
+        m = int(np.round((float(v_ref[0]) - float(v0[0])) / step))
+        return m, v0 + m * step * np.array([1.0, 0.0, 0.0])
+
+    def picked_priors(self, v0: np.ndarray, cov0: np.ndarray, track: tuple[np.ndarray, np.ndarray]
+                      ) -> list[tuple[str, np.ndarray, np.ndarray]]:
+        """The starts when an anchored IMU track picks the interval: the network prior moved into the track's
+        interval (``imu``; ``network`` when it already is there), the track's own prediction (``imu-track``: an
+        accurate start lets the refiner skip its search; never the prior of the gate or the fusion, so the answer
+        stays a radar measurement the back end can fuse with its own IMU) and, when the two intervals differ, the
+        unmoved network prior as the challenger (``network``)."""
+        vt, ct = (np.asarray(a, dtype=np.float64) for a in track)
+        m, vm = self._into_interval(v0, vt)
+        out = [("imu" if m else "network", vm, cov0), ("imu-track", vt, ct)]
+        if m:
+            out.append(("network", v0, cov0))
+        return out
+
     def intervals(self, v0: np.ndarray, cov0: np.ndarray) -> list[tuple[str, np.ndarray, np.ndarray]]:
         """The interval hypotheses ``("interval", v, Σ0)``: ``v0 + m·2v_max·e``, ``m ≠ 0``, for ``e`` the boresight
         and ``v0``'s own direction (when it is 10° or more off the boresight and ``|v0|`` ≥ a quarter interval).
@@ -727,13 +771,22 @@ class SpectralRefiner:
         return out
 
     def refine(self, cube: np.ndarray, v0: np.ndarray, cov0: np.ndarray, dc: np.ndarray | None = None,
-               track: tuple[np.ndarray, np.ndarray] | None = None) -> RefineResult:
+               track: tuple[np.ndarray, np.ndarray] | None = None, track_source: str = "last") -> RefineResult:
         """Refine ``v0 (3,)`` m/s with covariance ``cov0 (3, 3)`` against ``cube (D, E, A, R)``; ``dc
         (n_tx, n_rx, R)`` (optional: the zero-Doppler content DC removal took out) enables the at-rest test.
         ``track``: a tracked prior ``(v (3,), cov (3, 3))`` (:class:`PriorTrack`), a second start whose
         ambiguity interval competes with the network prior's on inlier support; the winner (``prior`` of the
-        result) is the prior of the gate and the fusion."""
+        result) is the prior of the gate and the fusion. ``track_source``: ``last`` (:class:`PriorTrack`), ``imu``
+        (an IMU track not anchored at rest: it competes the same way, but a winning track start hands the gate and
+        the fusion the network prior moved into its interval — the IMU never enters the answer) or ``imu-anchored``
+        (an IMU track anchored at rest: with a boresight σ below ``track_pick_sigma_vmax``·v_max it picks the
+        interval, :meth:`picked_priors`; the network's own interval wins only with ``track_challenge_ratio`` × its
+        support)."""
         st = self.settings
+        if track_source not in ("last", "imu", "imu-anchored"):
+            raise ConfigError(f"SpectralRefiner.refine: field 'track_source': expected 'last', 'imu' or "
+                              f"'imu-anchored', found {track_source!r}")
+        picked = False
         v0 = np.asarray(v0, dtype=np.float64).reshape(3)
         cov0 = np.asarray(cov0, dtype=np.float64).reshape(3, 3)
         pv, pc, won = v0, cov0, "network"   # the prior that won
@@ -746,7 +799,7 @@ class SpectralRefiner:
             self.counts[reason] += 1
             if won == "interval":
                 return RefineResult(v0.copy(), cov0.copy(), False, reason, n, m2, frac, spread, "network")
-            return RefineResult(pv.copy(), pc.copy(), False, reason, n, m2, frac, spread, won)
+            return RefineResult(pv.copy(), pc.copy(), False, reason, n, m2, frac, spread, won, picked)
 
         if not (np.isfinite(v0).all() and np.isfinite(cov0).all()):
             return keep("nonfinite_prior")
@@ -760,25 +813,43 @@ class SpectralRefiner:
         # cell is looked at, so a frame at rest costs only the virtual array)
         cache: dict = {}
         rest_cov = st.rest_sigma_mps ** 2 * np.eye(3)
+        # an anchored IMU track that picks the interval and is clearly moving overrules the at-rest tests: at whole
+        # multiples of 2·v_max along the boresight the static world wraps to zero Doppler and looks at rest (held-out
+        # test outdoor-fast-001 at 7.1 m/s = 3.97 v_max: 16 frames in a row "at rest")
+        moving = track is not None and track_source == "imu-anchored" and self.track_picks(track) and (
+            float(np.linalg.norm(track[0])) - 3.0 * float(np.sqrt(max(np.trace(track[1]), 0.0)))
+            > st.track_moving_mps)
         if dc is not None and (self.dc_ratio(dc, x) >= st.rest_ratio or (
                 st.rest_cell_share <= 1 and self.rest_cell_share(dc, x, cache) >= st.rest_cell_share)):
-            return self._finish(np.zeros(3), rest_cov, pv, pc, "at_rest", 0,
-                                float("nan"), float("nan"), keep, won)
+            if moving:
+                self.prior_counts["rest_overruled"] += 1
+            else:
+                return self._finish(np.zeros(3), rest_cov, pv, pc, "at_rest", 0,
+                                    float("nan"), float("nan"), keep, won, picked)
         v, half = v0, None
         u = d = w = None
         if st.search:  # starts: the priors (their windows), then the search maxima; keep the best supported
-            pri = self.priors(v0, cov0, track) + self.intervals(v0, cov0)
+            picked = track_source == "imu-anchored" and self.track_picks(track)
+            pri = (self.picked_priors(v0, cov0, track) if picked
+                   else self.priors(v0, cov0, track) + self.intervals(v0, cov0))
             starts = np.stack([p[1] for p in pri])
             sup = self._support(self.cells_many(x, starts, st.min_half_window + 1, cache,
                                                 windowed=st.support_range_window), starts)
-            i_best = max(range(len(pri)), key=lambda i: sup[i][0])
+            # with a picked interval only its starts (0, 1) compete, unless the challenger (2) clearly out-supports them
+            cand_i = [0, 1] if picked else list(range(len(pri)))
+            if picked and len(pri) == 3 and sup[2][0] > st.track_challenge_ratio * max(sup[0][0], sup[1][0]):
+                cand_i = [2]
+                self.prior_counts["challenged"] += 1
+            i_best = max(cand_i, key=lambda i: sup[i][0])
             best = (sup[i_best][0], sup[i_best][2], i_best)
-            ok_i = [i for i in range(len(pri)) if sup[i][1]]
+            ok_i = [i for i in cand_i if sup[i][1]]
             if ok_i:  # the best supported of the clearly consistent priors: no search
                 i_best = max(ok_i, key=lambda i: sup[i][0])
                 best = (sup[i_best][0], sup[i_best][2], i_best)
             else:  # no prior is clearly right: search around the best supported one, candidates in one pass
-                cands = self.search(x, pri[i_best][1], pri[i_best][2], cache)
+                # (within the picked interval: over the IMU track's σ, not the network prior's)
+                reach = pri[1][2] if picked and i_best != 2 else pri[i_best][2]
+                cands = self.search(x, pri[i_best][1], reach, cache)
                 if cands:
                     cs = np.stack(cands)
                     for s_ in self._support(self.cells_many(x, cs, st.min_half_window + 1, cache,
@@ -787,7 +858,11 @@ class SpectralRefiner:
                             best = (s_[0], s_[2], i_best)
             v, half = best[1], st.min_half_window
             won, pv, pc = pri[best[2]]
-            if won in ("network", "interval"):  # the prior of the gate and the fusion: the network prior's
+            if picked and won == "imu-track":   # the IMU's own start: the gate's and fusion's prior stays the network's
+                won, pv, pc = pri[0]
+            elif won in ("track", "between") and track_source != "last":  # an IMU track's interval, the network prior
+                pv, pc = self._into_interval(v0, pv)[1], cov0
+            elif won in ("network", "interval"):  # the prior of the gate and the fusion: the network prior's
                 # interval hypothesis nearest the answer (a start's IRLS may have left its interval)
                 cand = [p_ for p_ in pri if p_[0] in ("network", "interval")]
                 won, pv, pc = min(cand, key=lambda p_: float(np.sum((p_[1] - v) ** 2)))
@@ -822,7 +897,7 @@ class SpectralRefiner:
         cov = cov + self._offset_covariance(u, w, v)
         cov = 0.5 * (cov + cov.T)
         cov[2, 2] += max(st.z_sigma_floor_mps ** 2 - cov[2, 2], 0.0)   # adds to the diagonal: stays PD
-        return self._finish(v, cov, pv, pc, "refined", n, frac, spread, keep, won)
+        return self._finish(v, cov, pv, pc, "refined", n, frac, spread, keep, won, picked)
 
     def _offset_covariance(self, u: np.ndarray, w: np.ndarray, v: np.ndarray) -> np.ndarray:
         """``(3, 3)`` covariance of the answer from the two direction offsets the channels' residual phase errors make.
@@ -853,7 +928,8 @@ class SpectralRefiner:
             out += self.azimuth_offset_sigma ** 2 * np.outer(J, J)
         return out
 
-    def _finish(self, v, cov, v0, cov0, reason, n, frac, spread, keep, prior="network") -> RefineResult:
+    def _finish(self, v, cov, v0, cov0, reason, n, frac, spread, keep, prior="network",
+                picked: bool = False) -> RefineResult:
         """The consistency gate against the prior and the optional fusion with it."""
         st = self.settings
         if not (np.isfinite(v).all() and np.isfinite(cov).all()):
@@ -874,7 +950,7 @@ class SpectralRefiner:
             except np.linalg.LinAlgError:
                 return keep("ill_conditioned", n, m2)
         self.counts[reason] += 1
-        return RefineResult(v, cov, True, reason, n, m2, frac, spread, prior)
+        return RefineResult(v, cov, True, reason, n, m2, frac, spread, prior, picked)
 
     def rest_cell_share(self, dc: np.ndarray, x: np.ndarray, cache: dict | None = None) -> float:
         """Share of the occupied beam cells (fine azimuth bin, range bin ≥ ``min_range_bin``) whose zero-Doppler
@@ -953,8 +1029,14 @@ class PriorTrack:
             self.counts[reason] += 1
         self.t_s, self.v, self.cov = None, None, None
 
-    def prior(self, t_s: float, key: object = None) -> tuple[np.ndarray, np.ndarray] | None:
-        """The propagated prior ``(v (3,) m/s, cov (3, 3) (m/s)²)`` at time ``t_s`` of trace ``key``, or None."""
+    #: the last answer never anchors an interval (see :class:`unrio.velocity.imu_track.ImuTrack`)
+    anchored = False
+    #: ``track_source`` of :meth:`SpectralRefiner.refine` for this track
+    source = "last"
+
+    def prior(self, t_s: float, key: object = None, imu: object = None) -> tuple[np.ndarray, np.ndarray] | None:
+        """The propagated prior ``(v (3,) m/s, cov (3, 3) (m/s)²)`` at time ``t_s`` of trace ``key``, or None
+        (``imu`` is not used: the same call as :meth:`unrio.velocity.imu_track.ImuTrack.prior`)."""
         t_s = float(t_s)
         if key != self.key:
             self.reset("trace_change" if self.key is not None else None)
@@ -972,8 +1054,9 @@ class PriorTrack:
         self.counts["used"] += 1
         return self.v.copy(), self.cov + (self.settings.accel_mps2 * dt) ** 2 * np.eye(3)
 
-    def accept(self, t_s: float, v: np.ndarray, cov: np.ndarray, key: object = None) -> None:
-        """Store an accepted answer at ``t_s`` (the trace ``key`` must be the one :meth:`prior` last saw)."""
+    def accept(self, t_s: float, v: np.ndarray, cov: np.ndarray, key: object = None, at_rest: bool = False) -> None:
+        """Store an accepted answer at ``t_s`` (the trace ``key`` must be the one :meth:`prior` last saw; ``at_rest``
+        is not used: the same call as :meth:`unrio.velocity.imu_track.ImuTrack.accept`)."""
         if key != self.key:
             self.reset("trace_change" if self.key is not None else None)
             self.key = key

@@ -1,0 +1,311 @@
+"""An IMU-propagated tracked prior for the refined read-outs: aliased frames at 3–4 v_max (issue #12, H10).
+
+The refiner (:mod:`unrio.velocity.refine`) needs a prior in the right Doppler ambiguity interval; the network
+prior on fast rides is often one or more intervals ``2·v_max`` off along the boresight, and the last accepted
+answer (:class:`unrio.velocity.refine.PriorTrack`, σ grown by ``a_max·Δt``) loses that competition or ages out.
+Between radar frames the IMU measures how the velocity changes, so a track that starts right stays in the right
+interval. :class:`ImuTrack` is a self-contained linear Kalman filter in the body (IMU) frame, no back end:
+
+* state ``x = [v_b (3), g_b (3)]``: the body's velocity and gravity, both in the body frame (FLU, DESIGN.md);
+* propagation with the gyro ``ω`` and the accelerometer's specific force ``f`` (``f = R_wbᵀ (a_w − g_w)``):
+  ``v̇_b = f + g_b − ω × v_b``, ``ġ_b = −ω × g_b`` — linear, time-varying; per IMU segment the trapezoidal mean of
+  its two samples, ``Φ = I + AΔt + (AΔt)²/2``;
+* process noise: the trace's IMU preset (:data:`unrio.constants.IMU_NOISE`, the table behind
+  ``unrio.odometry.imu``: accelerometer white noise, the gyro's through ``ω × v`` and ``ω × g``) plus what the
+  6-state model leaves out (accelerometer bias, rig vibration, the gravity state absorbing the bias):
+  :attr:`ImuTrackSettings.accel_sigma` and :attr:`ImuTrackSettings.gravity_walk`;
+* measurement: an accepted refined radar velocity ``v_r = R_rb (v_b + ω × p_br)`` (``T_body_radar = [R_br | p_br]``
+  from the trace, as the back ends get it), ``H = [R_rb, 0]``, gated by the innovation's Mahalanobis²;
+* gravity is initialised from the accelerometer when the first answer is fused: ``g_b = −f̄·g/|f̄|`` over the last
+  IMU interval (the ``|g_b| = 9.81`` constraint fixes its length; at rest ``f̄ = −g_b`` up to the bias), σ
+  :attr:`ImuTrackSettings.gravity_sigma_rest` when that answer is "at rest", else
+  :attr:`ImuTrackSettings.gravity_sigma_moving` (``f̄`` then carries the linear acceleration);
+* **anchoring**: only an "at rest" answer (``v = 0``: no ambiguity) anchors the track's interval. An anchored track
+  whose boresight σ is small picks the interval outright (:meth:`unrio.velocity.refine.SpectralRefiner.refine`,
+  ``track_source="imu-anchored"``); an unanchored one competes as the last-answer track does;
+* **a wrong lock must not stay wrong**: answers whose innovation fails the gate are not fused and counted; after
+  :attr:`ImuTrackSettings.reset_after` such answers in a row the velocity is reset onto the answer (gravity kept)
+  and the track is unanchored until the next rest. The refiner lets the network prior's own interval win against
+  an anchored track only with clearly more spectral support (``RefineSettings.track_challenge_ratio``), and such an
+  answer is exactly what fails this gate;
+* bad input — a non-finite or non-increasing IMU sample, time going backwards, IMU missing or with a gap over
+  :attr:`ImuTrackSettings.max_gap_s` — resets the track, counted in :attr:`ImuTrack.counts`; never a silent wrong
+  prior.
+
+Deterministic, numpy only, a few hundred µs per frame (6×6 matrices per IMU sample).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+
+from unrio.constants import GRAVITY_MPS2, IMU_NOISE, ImuNoiseDensities
+from unrio.errors import ConfigError
+from unrio.geometry import skew
+from unrio.types import ImuSamples
+
+#: the accelerometer samples (of those given to :meth:`ImuTrack.prior`) averaged for the gravity init: the last 0.25 s
+GRAVITY_WINDOW_S = 0.25
+
+
+@dataclass(frozen=True)
+class ImuTrackSettings:
+    """Settings of :class:`ImuTrack` (measured on the held-out val split, benchmarks/RESULTS_refine.md H10)."""
+
+    #: unmodelled acceleration, white (m/s²/√Hz) on top of the preset's: the accelerometer bias the 6 states do not
+    #: carry (the simulator draws ≈ 0.05 m/s²) and rig vibration
+    accel_sigma: float = 0.1
+    #: random walk of g_b (m/s²/√s): lets the gravity state absorb the accelerometer bias and a slow tilt error
+    gravity_walk: float = 0.05
+    gravity_sigma_rest: float = 0.2      #: σ per axis of the initial g_b from an at-rest interval (m/s²)
+    gravity_sigma_moving: float = 2.0    #: … from a moving one (f̄ carries the linear acceleration)
+    gate_chi2: float = 16.0              #: innovation Mahalanobis² (3 dof) above → the answer is not fused, counted
+    reset_after: int = 3                 #: gated answers in a row → velocity reset onto the answer (unanchored)
+    max_gap_s: float = 0.1               #: IMU samples further apart (or missing at either end) → reset (imu_gap)
+
+    def __post_init__(self) -> None:
+        for name in ("accel_sigma", "gravity_walk", "gravity_sigma_rest", "gravity_sigma_moving", "gate_chi2",
+                     "max_gap_s"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"ImuTrackSettings: field '{name}': expected > 0, found {getattr(self, name)}")
+        if self.reset_after < 1:
+            raise ConfigError(f"ImuTrackSettings: field 'reset_after': expected ≥ 1, found {self.reset_after}")
+
+
+def imu_noise(preset: str | ImuNoiseDensities) -> ImuNoiseDensities:
+    """The noise densities of ``preset`` (a name of :data:`unrio.constants.IMU_NOISE`, or densities)."""
+    if isinstance(preset, ImuNoiseDensities):
+        return preset
+    try:
+        return IMU_NOISE[str(preset)]
+    except KeyError:
+        raise ConfigError(f"ImuTrack: field 'imu_preset': expected one of {sorted(IMU_NOISE)}, found {preset!r}"
+                          ) from None
+
+
+class ImuTrack:
+    """The IMU-propagated velocity of one trace as a prior for the next radar frame (see the module docstring).
+
+    Same calls as :class:`unrio.velocity.refine.PriorTrack`: :meth:`prior` (propagate to ``t_s`` with the IMU
+    samples since the last call; the predicted radar-frame ``(v, Σ)`` or None) and :meth:`accept` (fuse an
+    accepted answer). :attr:`anchored` says whether the track's interval is anchored by an at-rest answer.
+    ``T_body_radar (4, 4)``: the radar's pose in the body frame (the trace's); ``imu_preset``: the trace's IMU noise
+    preset. One instance per front end and trace.
+    """
+
+    def __init__(self, T_body_radar: np.ndarray | None = None, imu_preset: str | ImuNoiseDensities = "mti3",
+                 settings: ImuTrackSettings | None = None) -> None:
+        self.settings = settings or ImuTrackSettings()
+        self.noise = imu_noise(imu_preset)
+        T = np.eye(4) if T_body_radar is None else np.asarray(T_body_radar, dtype=np.float64)
+        if T.shape != (4, 4) or not np.isfinite(T).all():
+            raise ConfigError(f"ImuTrack: field 'T_body_radar': expected a finite (4, 4) transform, found shape "
+                              f"{T.shape}")
+        self.R_br, self.p_br = T[:3, :3].copy(), T[:3, 3].copy()
+        self.key: object = None
+        self.counts: Counter[str] = Counter()
+        self._clear()
+
+    def bind(self, T_body_radar: np.ndarray, imu_preset: str | ImuNoiseDensities | None = None) -> None:
+        """Use the extrinsic (and IMU noise preset) of the next trace; the state resets at its first :meth:`prior`
+        (``trace_change``)."""
+        T = np.asarray(T_body_radar, dtype=np.float64)
+        if T.shape != (4, 4) or not np.isfinite(T).all():
+            raise ConfigError(f"ImuTrack: field 'T_body_radar': expected a finite (4, 4) transform, found shape "
+                              f"{T.shape}")
+        self.R_br, self.p_br = T[:3, :3].copy(), T[:3, 3].copy()
+        if imu_preset is not None:
+            self.noise = imu_noise(imu_preset)
+
+    @property
+    def source(self) -> str:
+        """``track_source`` of :meth:`unrio.velocity.refine.SpectralRefiner.refine` for this track's last prior."""
+        return "imu-anchored" if self.anchored else "imu"
+
+    # ---- state -----------------------------------------------------------------------------------------
+    def _clear(self) -> None:
+        self.t_s: float | None = None          # time the state (or the IMU pointer) is at
+        self.x: np.ndarray | None = None       # [v_b, g_b] once the first answer is fused
+        self.P: np.ndarray | None = None
+        self.anchored = False
+        self.misses = 0
+        self._w = np.zeros(3)                  # gyro at t_s (the lever-arm term)
+        self._f_sum, self._f_n = np.zeros(3), 0  # accelerometer mean of the last interval (gravity init)
+
+    def reset(self, reason: str | None = None) -> None:
+        """Forget the track (``reason`` counted when given)."""
+        if reason is not None:
+            self.counts[reason] += 1
+        self._clear()
+
+    def _radar(self, x: np.ndarray, P: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(v_r, Σ_r)`` of state ``(x, P)`` with gyro ``w``: ``R_rb (v_b + ω × p_br)``, ``R_rb P_vv R_rbᵀ``."""
+        R_rb = self.R_br.T
+        v = R_rb @ (x[:3] + np.cross(w, self.p_br))
+        c = R_rb @ P[:3, :3] @ R_rb.T
+        return v, 0.5 * (c + c.T)
+
+    # ---- propagation -----------------------------------------------------------------------------------
+    def _check_imu(self, t_s: float, imu: ImuSamples | None) -> tuple[np.ndarray, np.ndarray, np.ndarray] | str:
+        """The samples on ``(self.t_s, t_s]`` with the one at or before ``self.t_s`` (``t, acc, gyro``), or why
+        they cannot be used."""
+        if imu is None or len(imu) == 0:
+            return "no_imu"
+        t = np.asarray(imu.t_s, dtype=np.float64)
+        acc = np.asarray(imu.acc, dtype=np.float64)
+        gyro = np.asarray(imu.gyro, dtype=np.float64)
+        if acc.shape != (len(t), 3) or gyro.shape != (len(t), 3):
+            return "bad_imu"
+        if not (np.isfinite(t).all() and np.isfinite(acc).all() and np.isfinite(gyro).all()):
+            return "bad_imu"
+        if len(t) > 1 and not (np.diff(t) > 0).all():
+            return "bad_imu"
+        t0 = t_s if self.t_s is None else self.t_s
+        lo = max(int(np.searchsorted(t, t0, side="right")) - 1, 0)
+        hi = int(np.searchsorted(t, t_s, side="right"))
+        t, acc, gyro = t[lo:hi], acc[lo:hi], gyro[lo:hi]
+        gap = self.settings.max_gap_s
+        if len(t) == 0 or t[0] - t0 > gap or t_s - t[-1] > gap or (len(t) > 1 and np.diff(t).max() > gap):
+            return "imu_gap"
+        return t, acc, gyro
+
+    def _propagate(self, t0: float, t1: float, t: np.ndarray, acc: np.ndarray, gyro: np.ndarray) -> None:
+        """``x, P`` from ``t0`` to ``t1`` over the samples ``t`` (the first at or before ``t0``)."""
+        n = self.noise
+        st = self.settings
+        x, P = self.x, self.P
+        I3 = np.eye(3)
+        # segment boundaries: t0, the samples inside (t0, t1), t1; each segment takes the mean of its end samples
+        knots = np.concatenate([[t0], t[(t > t0) & (t < t1)], [t1]])
+
+        def at(tq: float) -> tuple[np.ndarray, np.ndarray]:
+            j = int(np.clip(np.searchsorted(t, tq, side="right") - 1, 0, len(t) - 1))
+            if j + 1 < len(t) and t[j + 1] > t[j]:
+                a = (tq - t[j]) / (t[j + 1] - t[j])
+                a = float(np.clip(a, 0.0, 1.0))
+                return (1 - a) * acc[j] + a * acc[j + 1], (1 - a) * gyro[j] + a * gyro[j + 1]
+            return acc[j], gyro[j]
+
+        fa, wa = at(knots[0])
+        for k in range(len(knots) - 1):
+            dt = float(knots[k + 1] - knots[k])
+            fb, wb = at(knots[k + 1])
+            if dt <= 0:
+                fa, wa = fb, wb
+                continue
+            f, w = 0.5 * (fa + fb), 0.5 * (wa + wb)
+            W = skew(w)
+            A = np.zeros((6, 6))
+            A[:3, :3], A[:3, 3:], A[3:, 3:] = -W, I3, -W
+            Ad = A * dt
+            Phi = np.eye(6) + Ad + 0.5 * Ad @ Ad
+            u = np.concatenate([f * dt - 0.5 * dt * dt * (W @ f), np.zeros(3)])
+            x = Phi @ x + u
+            sv = float(np.linalg.norm(x[:3]))
+            q_v = n.acc_noise_density ** 2 + st.accel_sigma ** 2 + (n.gyro_noise_density * sv) ** 2
+            q_g = st.gravity_walk ** 2 + (n.gyro_noise_density * GRAVITY_MPS2) ** 2
+            P = Phi @ P @ Phi.T + np.diag([q_v] * 3 + [q_g] * 3) * dt
+            fa, wa = fb, wb
+        self.x, self.P = x, 0.5 * (P + P.T)
+        self._w = wa
+
+    def prior(self, t_s: float, key: object = None, imu: ImuSamples | None = None
+              ) -> tuple[np.ndarray, np.ndarray] | None:
+        """Propagate to ``t_s`` of trace ``key`` with ``imu`` (the samples since the last call; samples before the
+        track's time are skipped, so the runner's tiled intervals and a whole trace's IMU both work) and return the
+        predicted radar-frame ``(v (3,) m/s, cov (3, 3) (m/s)²)``, or None: no answer fused yet, a new trace, or a
+        reset (counted: ``time_backwards``, ``bad_imu``, ``no_imu``, ``imu_gap``)."""
+        t_s = float(t_s)
+        if key != self.key:
+            self.reset("trace_change" if self.key is not None else None)
+            self.key = key
+        if not np.isfinite(t_s):
+            self.reset("bad_time")
+            return None
+        if self.t_s is not None and t_s < self.t_s:
+            self.reset("time_backwards")
+        got = self._check_imu(t_s, imu)
+        if isinstance(got, str):
+            if self.x is not None or got == "bad_imu":
+                self.reset(got)
+            self.t_s = None
+            return None
+        t, acc, gyro = got
+        # the mean specific force of the samples given over the last GRAVITY_WINDOW_S (the gravity init)
+        ti = np.asarray(imu.t_s, dtype=np.float64)
+        win = (ti > t_s - GRAVITY_WINDOW_S) & (ti <= t_s)
+        if win.any():
+            self._f_sum, self._f_n = np.asarray(imu.acc, dtype=np.float64)[win].sum(axis=0), int(win.sum())
+        if self.x is not None and self.t_s is not None:
+            self._propagate(self.t_s, t_s, t, acc, gyro)
+        else:
+            self._w = gyro[-1]
+        self.t_s = t_s
+        if self.x is None:
+            return None
+        self.counts["used"] += 1
+        return self._radar(self.x, self.P, self._w)
+
+    # ---- measurement -----------------------------------------------------------------------------------
+    def _init(self, v_r: np.ndarray, cov_r: np.ndarray, at_rest: bool, keep_gravity: bool) -> None:
+        """Velocity from the answer ``v_r``; gravity from the interval's accelerometer mean unless kept."""
+        st = self.settings
+        v_b = self.R_br @ v_r - np.cross(self._w, self.p_br)
+        P = np.zeros((6, 6))
+        P[:3, :3] = self.R_br @ cov_r @ self.R_br.T
+        if keep_gravity and self.x is not None:
+            g, P[3:, 3:] = self.x[3:].copy(), self.P[3:, 3:]
+        else:
+            f = self._f_sum / max(self._f_n, 1)
+            nf = float(np.linalg.norm(f))
+            g = -f * GRAVITY_MPS2 / nf if nf > 0.5 * GRAVITY_MPS2 else np.array([0.0, 0.0, -GRAVITY_MPS2])
+            s = st.gravity_sigma_rest if at_rest else st.gravity_sigma_moving
+            P[3:, 3:] = s ** 2 * np.eye(3)
+        self.x, self.P = np.concatenate([v_b, g]), 0.5 * (P + P.T)
+        self.anchored, self.misses = bool(at_rest), 0
+
+    def accept(self, t_s: float, v: np.ndarray, cov: np.ndarray, key: object = None, at_rest: bool = False) -> None:
+        """Fuse an accepted answer ``v (3,)`` (radar frame) with ``cov (3, 3)`` at ``t_s`` (the time :meth:`prior`
+        last propagated to; the trace ``key`` must be its). ``at_rest``: the refiner's at-rest answer, which
+        anchors the interval. An answer the innovation gate refuses is counted (``gated``); ``reset_after`` in a row
+        reset the velocity onto it (``reset_disagreement``)."""
+        if key != self.key:
+            self.reset("trace_change" if self.key is not None else None)
+            self.key = key
+        v = np.asarray(v, dtype=np.float64).reshape(3)
+        cov = np.asarray(cov, dtype=np.float64).reshape(3, 3)
+        if not (np.isfinite(v).all() and np.isfinite(cov).all()) or self.t_s is None or float(t_s) != self.t_s:
+            self.counts["not_fused"] += 1       # no IMU up to this time (prior() not called or reset): not used
+            return
+        if self.x is None:
+            self._init(v, cov, at_rest, keep_gravity=False)
+            self.counts["initialised"] += 1
+            return
+        pv, pc = self._radar(self.x, self.P, self._w)
+        H = np.zeros((3, 6))
+        H[:, :3] = self.R_br.T
+        S = pc + cov
+        y = v - pv
+        try:
+            m2 = float(y @ np.linalg.solve(S, y))
+            K = np.linalg.solve(S, H @ self.P).T                 # P Hᵀ S⁻¹ (S symmetric)
+        except np.linalg.LinAlgError:
+            self.counts["ill_conditioned"] += 1
+            return
+        if not m2 <= self.settings.gate_chi2:
+            self.counts["gated"] += 1
+            self.misses += 1
+            if self.misses >= self.settings.reset_after:
+                self.counts["reset_disagreement"] += 1
+                self._init(v, cov, at_rest, keep_gravity=True)
+            return
+        self.x = self.x + K @ y
+        IKH = np.eye(6) - K @ H
+        P = IKH @ self.P @ IKH.T + K @ cov @ K.T                   # Joseph form: stays PSD
+        self.P = 0.5 * (P + P.T)
+        self.misses = 0
+        self.anchored = self.anchored or bool(at_rest)
+        self.counts["fused"] += 1
