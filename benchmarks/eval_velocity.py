@@ -616,7 +616,9 @@ def main() -> None:
     ap.add_argument("--no-track", action="store_true", help="refined read-outs without the tracked prior "
                     "(per-frame, as before the tracking)")
     ap.add_argument("--imu-track", action="store_true", help="refined read-outs with the IMU-propagated tracked "
-                    "prior (unrio.velocity.imu_track) on traces with an IMU; raw files carry '__imu'")
+                    "prior (unrio.velocity.imu_track) on traces with an IMU, as the runner's front end uses it "
+                    "(unrio.velocity.network.IMU_TRACK); without it the last-answer track, as before; raw files "
+                    "carry '__imu'")
     ap.add_argument("--fresh", action="store_true", help="ignore per-(trace, method) results kept in OUT/raw")
     ap.add_argument("--generate", type=int, default=0, help="first simulate test traces 0…N−1 of each suite if missing")
     ap.add_argument("--duration", type=float, default=10.0, help="with --generate: trace length (s)")

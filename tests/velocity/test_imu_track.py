@@ -190,7 +190,8 @@ def test_an_anchored_track_picks_the_interval_the_network_prior_missed():
     res = _ride(tr, ref, frame, v, v + [0.1, 0.05, 0.0] - [step, 0.0, 0.0], 3)
     assert all(r.ok and r.picked and r.prior == "imu" for r in res)
     assert max(np.abs(r.v[:2] - v[:2]).max() for r in res) < 0.05
-    assert ref.prior_counts["imu"] == 3 and tr.counts["fused"] == 3
+    # the slower network interval never challenges an anchored track (the support favours slower hypotheses)
+    assert ref.prior_counts["imu"] == 3 and ref.prior_counts["challenged"] == 0 and tr.counts["fused"] == 3
     # the same frames with the last-answer competition alone (an unanchored IMU track) need the spectrum to decide
     assert SpectralRefiner(cfg, (64, 2, 8, 128)).track_picks(None) is False
 
@@ -203,7 +204,8 @@ def test_a_wrong_lock_loses_to_a_clearly_better_supported_network_interval_and_r
     v = np.array([2.8, 0.1, 0.0])
     tr = ImuTrack(np.eye(4), "mti3", ImuTrackSettings(reset_after=3))
     tr.prior(0.5, "a", imu_block(0.0, 0.5, LEVEL_F, [0.0, 0.0, 0.0]))
-    tr.accept(0.5, v + [step, 0.0, 0.0], 0.04 ** 2 * np.eye(3), "a", at_rest=True)   # locked one interval high
+    # locked one interval low: what a false "at rest" anchor makes (too-fast locks cannot come from one)
+    tr.accept(0.5, v - [step, 0.0, 0.0], 0.04 ** 2 * np.eye(3), "a", at_rest=True)
     ref = SpectralRefiner(cfg, (64, 2, 8, 128))
     res = _ride(tr, ref, frame, v, v + [0.1, 0.05, 0.0], 10)
     assert ref.prior_counts["challenged"] >= 3                 # the network prior's own interval won the support
@@ -242,3 +244,22 @@ def test_network_front_end_uses_the_imu_track_only_on_traces_with_an_imu(tmp_pat
     assert fe._track_for(F(WithImu()), "k2") is fe.imu_track
     assert NetworkFrontEnd(est, "refined", imu_track=False).imu_track is None
     assert NetworkFrontEnd(est, "default", imu_track=True).imu_track is None
+
+
+def test_a_clearly_moving_anchored_track_overrules_the_at_rest_test(monkeypatch):
+    """At a whole number of intervals the static world wraps to zero Doppler and the at-rest tests fire (held-out
+    test outdoor-fast-001 at 7.05 m/s); an anchored IMU track at 4.9 m/s ± 0.05 refines the frame instead."""
+    from unrio.velocity.refine import SpectralRefiner
+
+    cfg, frame = _frames()
+    v = np.array([2 * 2 * cfg.max_velocity_mps, 0.0, 0.0])        # two intervals
+    cube, dc = frame(v, 3)
+    prior, pcov = np.array([0.05, 0.0, 0.0]), np.diag([0.2, 0.2, 0.05]) ** 2
+    ref = SpectralRefiner(cfg, (64, 2, 8, 128))
+    monkeypatch.setattr(ref, "dc_ratio", lambda dc_, x_: 1e3)     # what such a frame's zero-Doppler energy shows
+    assert ref.refine(cube, prior, pcov, dc).reason == "at_rest"
+    r = ref.refine(cube, prior, pcov, dc, track=(v, 0.05 ** 2 * np.eye(3)), track_source="imu-anchored")
+    assert r.ok and r.reason == "refined" and r.prior == "imu" and np.abs(r.v[:2] - v[:2]).max() < 0.05
+    assert ref.prior_counts["rest_overruled"] == 1
+    # not anchored (the same track competing as the last answer does): the at-rest answer stands
+    assert ref.refine(cube, prior, pcov, dc, track=(v, 0.05 ** 2 * np.eye(3)), track_source="imu").reason == "at_rest"

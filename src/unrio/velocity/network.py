@@ -84,8 +84,11 @@ REFINE_COV_SCALE: dict[str, dict[tuple[str, str], float]] = {
 _COV_SCALE_ALIAS = {("doppler", "unc"): ("doppler-unc", "default")}
 
 #: whether the refined read-outs' front ends use the IMU-propagated track (:mod:`unrio.velocity.imu_track`) on
-#: traces with an IMU (benchmarks/RESULTS_refine.md 2026-12-20 H10)
-IMU_TRACK = False
+#: traces with an IMU (else, and on traces without one, the last-answer :class:`~unrio.velocity.refine.PriorTrack`).
+#: On: held-out val (``eval_velocity.py --split val --stride 2 --imu-track``) outdoor-fast x RMSE 4.09 → 0.41 m/s,
+#: indoor forward / lateral unchanged, indoor-dynamic x 0.485 → 0.166, ColoRadar longboard x 0.453 → 0.332
+#: (benchmarks/RESULTS_refine.md 2026-12-20 H10)
+IMU_TRACK = True
 
 
 def refine_cov_scale(branch: str, prior: str = "default", radar_preset: str = "default") -> float:
