@@ -109,6 +109,8 @@ def test_bad_imu_and_time_are_counted_resets_never_a_prior():
         ImuTrack(np.eye(4), "no-such-imu")
     with pytest.raises(ConfigError, match="reset_after"):
         ImuTrackSettings(reset_after=0)
+    with pytest.raises(ConfigError, match="T_body_radar"):
+        ImuTrack(np.full((4, 4), np.nan), "mti3")
 
 
 def test_a_track_locked_on_a_wrong_interval_is_reset_by_persistent_disagreement():

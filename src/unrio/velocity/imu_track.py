@@ -25,9 +25,10 @@ interval. :class:`ImuTrack` is a self-contained linear Kalman filter in the body
   ``track_source="imu-anchored"``); an unanchored one competes as the last-answer track does;
 * **a wrong lock must not stay wrong**: answers whose innovation fails the gate are not fused and counted; after
   :attr:`ImuTrackSettings.reset_after` such answers in a row the velocity is reset onto the answer (gravity kept)
-  and the track is unanchored until the next rest. The refiner lets the network prior's own interval win against
-  an anchored track only with clearly more spectral support (``RefineSettings.track_challenge_ratio``), and such an
-  answer is exactly what fails this gate;
+  and the track is unanchored until the next rest (a reset never anchors). The refiner lets the network prior's own
+  interval win against an anchored track only when it is the faster one and has clearly more spectral support
+  (``RefineSettings.track_challenge_ratio``): an at-rest anchor can only make too-slow locks, and such an answer is
+  exactly what fails this gate;
 * bad input — a non-finite or non-increasing IMU sample, time going backwards, IMU missing or with a gap over
   :attr:`ImuTrackSettings.max_gap_s` — resets the track, counted in :attr:`ImuTrack.counts`; never a silent wrong
   prior.
@@ -99,12 +100,7 @@ class ImuTrack:
     def __init__(self, T_body_radar: np.ndarray | None = None, imu_preset: str | ImuNoiseDensities = "mti3",
                  settings: ImuTrackSettings | None = None) -> None:
         self.settings = settings or ImuTrackSettings()
-        self.noise = imu_noise(imu_preset)
-        T = np.eye(4) if T_body_radar is None else np.asarray(T_body_radar, dtype=np.float64)
-        if T.shape != (4, 4) or not np.isfinite(T).all():
-            raise ConfigError(f"ImuTrack: field 'T_body_radar': expected a finite (4, 4) transform, found shape "
-                              f"{T.shape}")
-        self.R_br, self.p_br = T[:3, :3].copy(), T[:3, 3].copy()
+        self.bind(np.eye(4) if T_body_radar is None else T_body_radar, "mti3" if imu_preset is None else imu_preset)
         self.key: object = None
         self.counts: Counter[str] = Counter()
         self._clear()
@@ -113,7 +109,7 @@ class ImuTrack:
         """Use the extrinsic (and IMU noise preset) of the next trace; the state resets at its first :meth:`prior`
         (``trace_change``)."""
         T = np.asarray(T_body_radar, dtype=np.float64)
-        if T.shape != (4, 4) or not np.isfinite(T).all():
+        if T.shape != (4, 4) or not np.isfinite(T).all():  # a bad extrinsic is refused, never a silent wrong prior
             raise ConfigError(f"ImuTrack: field 'T_body_radar': expected a finite (4, 4) transform, found shape "
                               f"{T.shape}")
         self.R_br, self.p_br = T[:3, :3].copy(), T[:3, 3].copy()

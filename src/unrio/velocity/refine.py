@@ -89,6 +89,13 @@ range increasing; Doppler bin ``k`` (fftshifted) ↔ ``(k − N/2)·Δv``. Steps
    a wrong wrap mis-aligns the TX slots (:meth:`_steering`). A winning interval (``prior = "interval"``) is the
    prior of the gate and the fusion; a frame the gate rejects keeps the network prior. Off by default
    (``interval_top_speed_vmax = 0``; ``None`` takes the preset's top speed).
+12. **IMU track** (:class:`unrio.velocity.imu_track.ImuTrack`, ``track_source``): the IMU-propagated velocity of the
+   trace as the tracked prior. Anchored by an at-rest answer and certain along the boresight (``σ_x <
+   track_pick_sigma_vmax``·v_max), it picks the interval: the network prior moved into it is the prior of the gate
+   and the fusion (``prior = "imu"``), the track's own prediction one more start; the unmoved network prior wins only
+   as the faster hypothesis with ``track_challenge_ratio`` × the moved prior's support; clearly moving, it overrules
+   the at-rest tests (whole intervals look at rest). Unanchored it competes as in step 10, a winning track start
+   handing the gate the network prior moved into its interval: the IMU never enters the answer.
 
 Cost: the at-rest test runs first (a frame at rest costs the virtual array only); the starts and the search
 candidates are each one vectorised ``cells_many`` pass over all hypotheses' azimuth rows; the IRLS
