@@ -80,15 +80,20 @@ def _trace_imu_preset(tr) -> str:
 
 
 def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int = 1, methods=METHODS,
-              raw_dir: Path | None = None, track: bool = True, imu_track: bool = False) -> dict:
+              raw_dir: Path | None = None, track: bool = True, imu_track: bool | None = None) -> dict:
     """Run ``methods`` on one trace; per-(trace, method) results are kept in ``raw_dir`` and reused.
     ``imu_track``: the refined read-outs' tracked prior is the IMU-propagated one (:mod:`unrio.velocity.imu_track`,
-    fed the trace's IMU between the evaluated frames) on traces with an IMU; its raw files carry ``__imu``."""
+    fed the trace's IMU between the evaluated frames) on traces with an IMU; its raw files carry ``__imu``. None:
+    as the runner's front end (:data:`unrio.velocity.network.IMU_TRACK`), so the default is the shipped read-out."""
     from unrio.datasets.registry import open_trace
     from unrio.datasets.sync import imu_between
     from unrio.velocity.imu_track import ImuTrack
     from unrio.velocity.measurement import VelocityMeasurement
+    from unrio.velocity.network import IMU_TRACK
     from unrio.velocity.refine import PriorTrack
+
+    if imu_track is None:
+        imu_track = IMU_TRACK
 
     tr = open_trace(path)
     gt = tr.ground_truth()
@@ -615,10 +620,10 @@ def main() -> None:
                     "covariance scale, printed as 'scale fit')")
     ap.add_argument("--no-track", action="store_true", help="refined read-outs without the tracked prior "
                     "(per-frame, as before the tracking)")
-    ap.add_argument("--imu-track", action="store_true", help="refined read-outs with the IMU-propagated tracked "
-                    "prior (unrio.velocity.imu_track) on traces with an IMU, as the runner's front end uses it "
-                    "(unrio.velocity.network.IMU_TRACK); without it the last-answer track, as before; raw files "
-                    "carry '__imu'")
+    ap.add_argument("--imu-track", action=argparse.BooleanOptionalAction, default=None,
+                    help="refined read-outs with (or, --no-imu-track, without: the last-answer track, as before) the "
+                    "IMU-propagated tracked prior (unrio.velocity.imu_track) on traces with an IMU; default: as the "
+                    "runner's front end (unrio.velocity.network.IMU_TRACK, on); raw files carry '__imu'")
     ap.add_argument("--fresh", action="store_true", help="ignore per-(trace, method) results kept in OUT/raw")
     ap.add_argument("--generate", type=int, default=0, help="first simulate test traces 0…N−1 of each suite if missing")
     ap.add_argument("--duration", type=float, default=10.0, help="with --generate: trace length (s)")

@@ -77,7 +77,7 @@ def evaluate(wdir: Path, out: Path, args) -> dict:
     if not js.is_file():
         cmd = [sys.executable, str(HERE / "eval_velocity.py"), "--data", str(args.data), "--split", args.split,
                "--stride", str(args.stride), "--suites", *args.suites, "--methods", args.method,
-               "--weights-dir", str(wdir), "--out", str(out), "--fresh"]
+               "--weights-dir", str(wdir), "--out", str(out), "--fresh"] + (["--no-imu-track"] if args.no_imu_track else [])
         log = out.with_suffix(".log")
         out.parent.mkdir(parents=True, exist_ok=True)
         with open(log, "w") as f:
@@ -99,6 +99,8 @@ def main() -> None:
     ap.add_argument("--suites", nargs="*", default=list(SUITES))
     ap.add_argument("--stride", type=int, default=2)
     ap.add_argument("--out", type=Path, default=Path("runs/select"))
+    ap.add_argument("--no-imu-track", action="store_true", help="refined read-outs with the last-answer track "
+                    "(default: eval_velocity's, the shipped IMU-propagated track)")
     args = ap.parse_args()
     if args.split == "test":
         raise SystemExit("select_checkpoint: --split test would select on the test split; use val")
@@ -117,7 +119,8 @@ def main() -> None:
         table = evaluate(wdir if (wdir / args.role).is_file() else weights_dir(c, args.role, args.shipped, wdir),
                          args.out / key / "eval", args)
         s, ratios = score(table, base, args.method)
-        rows.append({"name": c.stem, "path": str(c), "score": s, "ratios": ratios, "table": table})
+        name = f"{c.parent.name}/{c.stem}" if c.stem in ("model", "best", "last") else c.stem
+        rows.append({"name": name, "path": str(c), "score": s, "ratios": ratios, "table": table})
         print(f"{c}: score {s:.3f}", flush=True)
     groups = list(base)
     print("\n| candidate | score | " + " | ".join(f"{g} x / y" for g in groups) + " |")

@@ -30,6 +30,7 @@ import logging
 import math
 import os
 import random
+import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -71,7 +72,6 @@ def _keep_snapshot(cfg: TrainConfig, out: Path, n_evals: int, step: int) -> Path
     after every ``keep_every``-th held-out evaluation; returns the copy (None: not kept this time)."""
     if not cfg.keep_every or n_evals % cfg.keep_every:
         return None
-    import shutil
     dst = out / "checkpoints" / f"step{step:07d}.safetensors"
     dst.parent.mkdir(exist_ok=True)
     shutil.copyfile(out / "last.safetensors", dst)
