@@ -71,10 +71,28 @@ def score(table: dict, base: dict, method: str) -> tuple[float, dict[str, float]
     return math.exp(sum(math.log(max(r, 1e-9)) for r in ratios.values()) / len(ratios)), ratios
 
 
-def evaluate(wdir: Path, out: Path, args) -> dict:
-    """Run eval_velocity on ``wdir`` (results kept in ``out``; reused when ``out/eval_velocity.json`` exists)."""
-    js = out / "eval_velocity.json"
-    if not js.is_file():
+def eval_args(args) -> dict:
+    """What an evaluation's numbers depend on besides the weights (a kept result is reused only when they match)."""
+    return {"data": str(args.data), "split": args.split, "stride": args.stride, "suites": list(args.suites),
+            "method": args.method, "imu_track": not args.no_imu_track}
+
+
+def git_revision() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
+                              check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def evaluate(wdir: Path, out: Path, args) -> tuple[dict, str]:
+    """Run eval_velocity on ``wdir``; returns its table and the code revision it was made with. Results are kept in
+    ``out`` with the arguments (``args.json``) and reused only when those match (and not ``--fresh``); the revision
+    is reported, not matched (the final choice should be re-run on one revision: ``--fresh``)."""
+    js, aj = out / "eval_velocity.json", out / "args.json"
+    want = eval_args(args)
+    kept = json.loads(aj.read_text()) if aj.is_file() else None
+    if args.fresh or not js.is_file() or kept is None or kept.get("args") != want:
         cmd = [sys.executable, str(HERE / "eval_velocity.py"), "--data", str(args.data), "--split", args.split,
                "--stride", str(args.stride), "--suites", *args.suites, "--methods", args.method,
                "--weights-dir", str(wdir), "--out", str(out), "--fresh"] + (["--no-imu-track"] if args.no_imu_track else [])
@@ -84,7 +102,9 @@ def evaluate(wdir: Path, out: Path, args) -> dict:
             rc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=ROOT).returncode
         if rc != 0 or not js.is_file():
             raise RuntimeError(f"select_checkpoint: eval_velocity failed (rc {rc}) on {wdir}; see {log}")
-    return json.loads(js.read_text())["table"]
+        kept = {"args": want, "revision": git_revision()}
+        aj.write_text(json.dumps(kept))
+    return json.loads(js.read_text())["table"], kept["revision"]
 
 
 def main() -> None:
@@ -99,38 +119,46 @@ def main() -> None:
     ap.add_argument("--suites", nargs="*", default=list(SUITES))
     ap.add_argument("--stride", type=int, default=2)
     ap.add_argument("--out", type=Path, default=Path("runs/select"))
+    ap.add_argument("--fresh", action="store_true", help="re-evaluate everything (kept results ignored)")
     ap.add_argument("--no-imu-track", action="store_true", help="refined read-outs with the last-answer track "
                     "(default: eval_velocity's, the shipped IMU-propagated track)")
     args = ap.parse_args()
     if args.split == "test":
         raise SystemExit("select_checkpoint: --split test would select on the test split; use val")
+    branch = args.method.split(":")[0].removeprefix("unrio-").split("-")[0]   # velocity | doppler | grt
+    if branch not in args.role:
+        raise SystemExit(f"select_checkpoint: --method {args.method} does not read --role {args.role} (every "
+                         f"candidate would score 1)")
     for c in args.checkpoints:
         if not c.is_file():
             raise SystemExit(f"select_checkpoint: checkpoint {c}: no such file")
     args.out.mkdir(parents=True, exist_ok=True)
     base_key = f"shipped-{_digest(args.shipped / args.role)}"
-    base = evaluate(weights_dir(None, args.role, args.shipped, args.out / base_key / "weights"),
-                    args.out / base_key / "eval", args)
+    base, rev = evaluate(weights_dir(None, args.role, args.shipped, args.out / base_key / "weights"),
+                         args.out / base_key / "eval", args)
     rows = [{"name": "shipped", "path": str(args.shipped / args.role), "score": 1.0,
-             "ratios": dict.fromkeys(base, 1.0), "table": base}]
+             "ratios": dict.fromkeys(base, 1.0), "table": base, "revision": rev}]
     for c in args.checkpoints:
         key = f"{c.stem}-{_digest(c)}"
         wdir = args.out / key / "weights"
-        table = evaluate(wdir if (wdir / args.role).is_file() else weights_dir(c, args.role, args.shipped, wdir),
-                         args.out / key / "eval", args)
+        table, rev = evaluate(wdir if (wdir / args.role).is_file() else weights_dir(c, args.role, args.shipped, wdir),
+                              args.out / key / "eval", args)
         s, ratios = score(table, base, args.method)
         name = f"{c.parent.name}/{c.stem}" if c.stem in ("model", "best", "last") else c.stem
-        rows.append({"name": name, "path": str(c), "score": s, "ratios": ratios, "table": table})
+        rows.append({"name": name, "path": str(c), "score": s, "ratios": ratios, "table": table, "revision": rev})
         print(f"{c}: score {s:.3f}", flush=True)
     groups = list(base)
-    print("\n| candidate | score | " + " | ".join(f"{g} x / y" for g in groups) + " |")
-    print("|---|---|" + "---|" * len(groups))
+    print("\n| candidate | score | " + " | ".join(f"{g} x / y" for g in groups) + " | code |")
+    print("|---|---|" + "---|" * (len(groups) + 1))
     for r in rows:
         cells = []
         for g in groups:
             m = r["table"].get(g, {}).get("methods", {}).get(args.method)
             cells.append(f"{m['rmse_x_mps']:.3f} / {m['rmse_y_mps']:.3f}" if m else "–")
-        print(f"| {r['name']} | {r['score']:.3f} | " + " | ".join(cells) + " |")
+        print(f"| {r['name']} | {r['score']:.3f} | " + " | ".join(cells) + f" | {r['revision']} |")
+    if len({r["revision"] for r in rows}) > 1:
+        print("\nwarning: the rows were evaluated with different code revisions; rerun with --fresh to compare "
+              "them on one")
     best = min(rows, key=lambda r: r["score"])
     print(f"\nchoice: {best['name']} (score {best['score']:.3f}; < 1 beats the shipped file on {args.split})")
     (args.out / "select.json").write_text(json.dumps({"method": args.method, "role": args.role, "split": args.split,

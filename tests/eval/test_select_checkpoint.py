@@ -49,3 +49,29 @@ def test_candidate_folder_holds_the_candidate_under_the_shipped_name(tmp_path):
     assert (w / "unrio-doppler-iq1m.safetensors").read_bytes() == (shipped / "unrio-doppler-iq1m.safetensors").read_bytes()
     with pytest.raises(FileNotFoundError, match="--role nope"):
         sc.weights_dir(None, "nope", shipped, tmp_path / "w2")
+
+
+def test_a_kept_result_is_reused_only_for_the_same_evaluation_arguments(tmp_path, monkeypatch):
+    import argparse
+    import json
+
+    args = argparse.Namespace(data=Path("data/heldout"), split="val", stride=2, suites=["indoor-forward"],
+                              method=M, no_imu_track=False, fresh=False)
+    out = tmp_path / "eval"
+    out.mkdir()
+    (out / "eval_velocity.json").write_text(json.dumps({"table": {"kept": {}}}))
+    (out / "args.json").write_text(json.dumps({"args": sc.eval_args(args), "revision": "abc"}))
+    runs = []
+
+    def fake_run(cmd, **kw):   # what eval_velocity would write, without running it
+        runs.append(cmd)
+        (out / "eval_velocity.json").write_text(json.dumps({"table": {"fresh": {}}}))
+        return argparse.Namespace(returncode=0)
+
+    monkeypatch.setattr(sc.subprocess, "run", fake_run)
+    monkeypatch.setattr(sc, "git_revision", lambda: "def")
+    assert sc.evaluate(tmp_path / "w", out, args) == ({"kept": {}}, "abc") and not runs
+    args.stride, args.no_imu_track = 1, True     # another evaluation: the kept numbers must not be returned
+    assert sc.evaluate(tmp_path / "w", out, args) == ({"fresh": {}}, "def")
+    assert "--no-imu-track" in runs[0] and runs[0][runs[0].index("--stride") + 1] == "1"
+    assert json.loads((out / "args.json").read_text())["args"]["stride"] == 1
