@@ -144,7 +144,10 @@ def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int
             if imu_all is not None:  # the IMU since the last evaluated frame (the first: its last 0.25 s)
                 imu = imu_between(imu_all, t_f - 0.25 if t_prev is None else t_prev, t_f)[0]
                 t_prev = t_f
-            m = est.measurement(t_f, out, 0, "refined", pt, str(path), imu=imu)
+                # fed before the measurement, as the runner's front end does: a frame the WLS refuses keeps its
+                # interval (H11 finding 2)
+                pt.feed(t_f, str(path), imu)
+            m = est.measurement(t_f, out, 0, "refined", pt, str(path))
             t_ref += time.perf_counter() - t1
             t_net += t1 - t0
             if isinstance(m, VelocityMeasurement):

@@ -11,7 +11,7 @@ import pytest
 from unrio.constants import GRAVITY_MPS2
 from unrio.errors import ConfigError
 from unrio.types import ImuSamples
-from unrio.velocity.imu_track import ImuTrack, ImuTrackSettings
+from unrio.velocity.imu_track import ImuTrack, ImuTrackSettings, imu_noise
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -72,45 +72,119 @@ def test_prior_follows_acceleration_and_a_turn_with_the_lever_arm():
     assert np.all(np.abs(v - truth) < 3 * np.sqrt(np.diag(cov))) and np.sqrt(cov[0, 0]) < 1.0
 
 
-def test_gravity_from_the_accelerometer_at_rest_has_its_length_fixed():
-    """A tilted IMU at rest with an accelerometer bias along gravity: g_b = −f̄·g/|f̄| (|g_b| = 9.81), so coasting at
-    rest for 2 s does not invent a velocity."""
+def test_gravity_at_rest_is_the_accelerometer_mean_so_coasting_at_rest_does_not_drift():
+    """A tilted IMU at rest with a 1 % scale error along gravity: at rest g_b = −f̄ (the bias cancels), so coasting
+    2 s at rest keeps v ≈ 0 (fixing |g_b| to 9.81 left 0.1 m/s² along gravity: |v| = 0.196 m/s, H11 finding 9); a
+    moving init takes only the direction of f̄ (it carries the acceleration), |g_b| = 9.81."""
     roll = np.radians(10.0)
     f = 1.01 * GRAVITY_MPS2 * np.array([0.0, np.sin(roll), np.cos(roll)])   # 1 % scale error
     tr = ImuTrack(np.eye(4), "mti3")
     imu = imu_block(0.0, 3.0, f, [0.0, 0.0, 0.0])
     tr.prior(1.0, "a", imu)
     tr.accept(1.0, np.zeros(3), 0.04 ** 2 * np.eye(3), "a", at_rest=True)
-    assert np.linalg.norm(tr.x[3:]) == pytest.approx(GRAVITY_MPS2)
-    np.testing.assert_allclose(tr.x[3:] / GRAVITY_MPS2, -f / np.linalg.norm(f), atol=1e-9)
+    np.testing.assert_allclose(tr.x[3:], -f, atol=1e-9)
     v, _ = tr.prior(3.0, "a", imu)
-    assert np.linalg.norm(v) < 0.25   # the 1 % (0.1 m/s²) along gravity is what is left
+    assert np.linalg.norm(v) < 0.01
+    moving = ImuTrack(np.eye(4), "mti3")
+    moving.prior(1.0, "a", imu)
+    moving.accept(1.0, np.array([3.0, 0.0, 0.0]), 0.04 ** 2 * np.eye(3), "a", at_rest=False)
+    assert np.linalg.norm(moving.x[3:]) == pytest.approx(GRAVITY_MPS2)
 
 
 def test_bad_imu_and_time_are_counted_resets_never_a_prior():
     tr = ImuTrack(np.eye(4), "mti3")
     imu = imu_block(0.0, 2.0, LEVEL_F, [0.0, 0.0, 0.0])
+    assert tr.prior(0.5, "a", None) is None and tr.counts["no_imu"] == 0   # nothing to forget yet
     tr.prior(0.5, "a", imu)
     tr.accept(0.5, np.zeros(3), 0.01 * np.eye(3), "a", at_rest=True)
     assert tr.prior(0.6, "a", imu) is not None
-    bad = ImuSamples(imu.t_s.copy(), imu.acc.copy(), imu.gyro.copy())
-    bad.acc[65] = np.nan
-    assert tr.prior(0.7, "a", bad) is None and tr.counts["bad_imu"] == 1
+    # one non-finite sample is dropped (counted), not a reset of the whole track
+    nan = ImuSamples(imu.t_s.copy(), imu.acc.copy(), imu.gyro.copy())
+    nan.acc[65] = np.nan
+    assert tr.prior(0.7, "a", nan) is not None and tr.counts["imu_dropped"] == 1 and tr.counts["bad_imu"] == 0
+    short = ImuSamples(imu.t_s, imu.acc[:, :2], imu.gyro)           # the wrong shape
+    assert tr.prior(0.75, "a", short) is None and tr.counts["bad_imu"] == 1
     assert tr.x is None and not tr.anchored                 # reset: the next prior waits for an answer
     assert tr.prior(0.8, "a", imu) is None
     tr.accept(0.8, np.zeros(3), 0.01 * np.eye(3), "a", at_rest=True)
     assert tr.prior(0.7, "a", imu) is None and tr.counts["time_backwards"] == 1
+    tr = ImuTrack(np.eye(4), "mti3")          # a fresh buffer: the one above holds the whole block
+    tr.prior(0.7, "a", imu_block(0.0, 0.7, LEVEL_F, [0.0, 0.0, 0.0]))
     tr.accept(0.7, np.zeros(3), 0.01 * np.eye(3), "a", at_rest=True)
     gap = ImuSamples(imu.t_s[imu.t_s < 0.75], imu.acc[imu.t_s < 0.75], imu.gyro[imu.t_s < 0.75])
     assert tr.prior(1.2, "a", gap) is None and tr.counts["imu_gap"] == 1
+    tr.prior(1.25, "a", imu)
+    tr.accept(1.25, np.zeros(3), 0.01 * np.eye(3), "a", at_rest=True)
+    assert tr.prior(float("nan"), "a", imu) is None and tr.counts["bad_time"] == 1 and tr.x is None
+    tr.prior(1.3, "a", imu)
+    tr.accept(1.3, np.zeros(3), 0.01 * np.eye(3), "a", at_rest=True)
+    assert tr.prior(1.4, "a", ImuSamples(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))) is not None  # buffered
+    tr2 = ImuTrack(np.eye(4), "mti3")
+    tr2.prior(0.5, "a", imu)
+    tr2.accept(0.5, np.zeros(3), 0.01 * np.eye(3), "a", at_rest=True)
     back = ImuSamples(imu.t_s[::-1].copy(), imu.acc, imu.gyro)      # time going backwards inside the block
-    assert tr.prior(1.3, "a", back) is None and tr.counts["bad_imu"] == 2
+    assert tr2.prior(1.3, "a", back) is None and tr2.counts["bad_imu"] == 1
     with pytest.raises(ConfigError, match="imu_preset"):
         ImuTrack(np.eye(4), "no-such-imu")
     with pytest.raises(ConfigError, match="reset_after"):
         ImuTrackSettings(reset_after=0)
+    for name in ("rest_gyro_rps", "rest_accel_spread_mps2"):
+        with pytest.raises(ConfigError, match=name):
+            ImuTrackSettings(**{name: float("nan")})
     with pytest.raises(ConfigError, match="T_body_radar"):
         ImuTrack(np.full((4, 4), np.nan), "mti3")
+
+
+def _tiles(imu: ImuSamples, times):
+    """The runner's bundles: samples on [t_prev, t] (sharing the end sample), from sync.imu_between."""
+    from unrio.datasets.sync import imu_between
+
+    return [imu_between(imu, t0, t1)[0] for t0, t1 in zip(times[:-1], times[1:])]
+
+
+def test_a_frame_fed_but_refused_keeps_its_interval_and_a_frame_never_fed_is_a_counted_gap():
+    """2 m/s² forward from 0.51 s, frames every 0.05 s (under max_gap_s): a frame whose IMU is fed but that never
+    reaches prior() (the input gate, a WLS error) still moves the track; a frame never fed is ``imu_gap``, not a held
+    sample (H11 finding 2: 0.11 m/s RMS prediction error per lost 0.05 s)."""
+    imu = imu_block(0.0, 2.0, lambda t: LEVEL_F + ([2.0, 0.0, 0.0] if t >= 0.505 else 0.0), [0.0, 0.0, 0.0])
+    times = np.round(np.arange(0.45, 1.5001, 0.05), 10)
+    tiles = _tiles(imu, times)
+    for skip_feed, expect_gap in ((False, 0), (True, 1)):
+        tr = ImuTrack(np.eye(4), "mti3")
+        tr.prior(times[1], "a", tiles[0])
+        tr.accept(times[1], np.zeros(3), 0.01 ** 2 * np.eye(3), "a", at_rest=True)
+        out = None
+        for k in range(1, len(tiles)):
+            t = times[k + 1]
+            if k % 4 == 0:               # refused before the track: fed only
+                if not skip_feed:
+                    tr.feed(t, "a", tiles[k])
+                continue
+            out, t_out = tr.prior(t, "a", tiles[k]), t
+            if out is not None:
+                tr.accept(t, out[0], 0.3 ** 2 * np.eye(3), "a")
+        assert tr.counts["imu_gap"] == expect_gap
+        if not skip_feed:
+            assert abs(out[0][0] - 2.0 * (t_out - 0.505)) < 0.01   # the samples' trapezoid: from 0.505 s
+
+
+def test_a_reinitialisation_after_a_reset_anchors_only_when_the_imu_says_stationary():
+    """After an imu_gap reset an at-rest answer on a vibrating ride (the simulator's 1.8 m/s² RMS) does not anchor:
+    at whole intervals a fast frame looks at rest (H11 finding 5); with a still IMU it does."""
+    rng = np.random.default_rng(0)
+    t = np.arange(0, 300) / RATE
+    shake = ImuSamples(t, LEVEL_F + rng.normal(0.0, 1.8, (len(t), 3)), rng.normal(0.0, 0.02, (len(t), 3)))
+    still = imu_block(0.0, 2.99, LEVEL_F, [0.0, 0.0, 0.0])
+    for imu, anchored in ((shake, False), (still, True)):
+        tr = ImuTrack(np.eye(4), "mti3")
+        tr.prior(0.5, "a", ImuSamples(imu.t_s[:51], imu.acc[:51], imu.gyro[:51]))
+        tr.accept(0.5, np.zeros(3), 0.01 * np.eye(3), "a", at_rest=True)
+        assert tr.anchored                                      # the trace's first init: as before
+        cut = ImuSamples(imu.t_s[imu.t_s < 0.6], imu.acc[imu.t_s < 0.6], imu.gyro[imu.t_s < 0.6])
+        assert tr.prior(1.0, "a", cut) is None and tr.counts["imu_gap"] == 1
+        tr.prior(1.5, "a", imu)
+        tr.accept(1.5, np.zeros(3), 0.01 * np.eye(3), "a", at_rest=True)
+        assert tr.anchored is anchored and tr.counts["anchor_refused"] == (0 if anchored else 1)
 
 
 def test_a_track_locked_on_a_wrong_interval_is_reset_by_persistent_disagreement():
@@ -265,3 +339,28 @@ def test_a_clearly_moving_anchored_track_overrules_the_at_rest_test(monkeypatch)
     assert ref.prior_counts["rest_overruled"] == 1
     # not anchored (the same track competing as the last answer does): the at-rest answer stands
     assert ref.refine(cube, prior, pcov, dc, track=(v, 0.05 ** 2 * np.eye(3)), track_source="imu").reason == "at_rest"
+
+
+def test_network_front_end_fuses_answers_into_the_imu_track_on_a_simulated_trace(tmp_path):
+    """Through NetworkFrontEnd.__call__ on a 1 s simulated trace (static start) with the runner's frames: the IMU
+    track is bound to the trace's extrinsic and preset, fed every frame's IMU and fuses answers; the last-answer track
+    is fed beside it (H11 finding 6: imu=None by mistake would silently disable tracking)."""
+    from unrio.datasets.registry import open_trace
+    from unrio.datasets.sync import Synchronizer
+    from unrio.sim.suites import simulate_trace
+    from unrio.velocity.measurement import Frame
+    from unrio.velocity.network import NetworkFrontEnd, NetworkVelocityEstimator, random_checkpoint
+
+    trace = open_trace(simulate_trace(tmp_path / "sim", "indoor-forward", split="test", index=0, duration_s=1.0))
+    est = NetworkVelocityEstimator("velocity", random_checkpoint("velocity", trace.radar, directory=tmp_path),
+                                   trace.radar)
+    fe = NetworkFrontEnd(est, "refined", imu_track=True, imu_preset="gx5")
+    n = 0
+    for b in Synchronizer(trace):
+        fe(Frame(trace, b))
+        n += 1
+    c = fe.imu_track.counts
+    assert c["initialised"] == 1 and c["fused"] > 0 and c["used"] == n - 1
+    assert fe.imu_track.noise == imu_noise("gx5")
+    np.testing.assert_array_equal(fe.imu_track.R_br, np.asarray(trace.T_body_radar)[:3, :3])
+    assert fe.track.v is not None and fe.track.t_s == fe.imu_track.t_s   # the last answer, fed beside it

@@ -88,13 +88,15 @@ def build_frontend(m: Method, trace: Trace, cfg: RunConfig, built: dict[tuple, F
         if trace.has_iq and cfg.runner.input_gate:
             fe = SanityGate(fe)
     elif m.frontend.startswith("net:"):
-        from unrio.velocity.network import NetworkFrontEnd  # torch boundary
+        from unrio.velocity.network import ImuFirst, NetworkFrontEnd  # torch boundary
 
         # the refined read-outs' IMU track is fed the trace's IMU with the back ends' noise preset
-        fe = NetworkFrontEnd(network_estimator(m.frontend.split(":", 1)[1], trace, cfg, cache), m.readout,
-                             imu_preset=cfg.backends.imu_preset or default_imu_preset(trace))
+        net_fe = NetworkFrontEnd(network_estimator(m.frontend.split(":", 1)[1], trace, cfg, cache), m.readout,
+                                 imu_preset=cfg.backends.imu_preset or default_imu_preset(trace))
+        fe = net_fe
         if cfg.runner.input_gate:
-            fe = SanityGate(fe)
+            # the IMU track is fed before the gate, so a refused frame's IMU interval is not lost (H11 finding 2)
+            fe = ImuFirst(SanityGate(net_fe), net_fe) if net_fe.imu_track is not None else SanityGate(net_fe)
     elif m.frontend in FRONTENDS:
         fe = FRONTENDS[m.frontend](trace, cfg)
     else:

@@ -474,7 +474,9 @@ def run_trace(trace: Trace | str | Path, config: RunConfig, *, progress: bool = 
                     if key not in live_fe:
                         continue
                     try:
-                        o, cost = frame.timed_call(fs.fe)
+                        # once per frame, shared with a constant-covariance arm over it (H11 finding 1: every answer
+                        # was fused twice into the IMU track otherwise)
+                        o, cost = frame.timed_call_once(fs.fe)
                     except Exception as exc:  # noqa: BLE001 - one bad frame is a rejection, counted
                         o, cost = Rejection(b.t_s, f"error:{type(exc).__name__}: {exc}", fs.fe.name), 0.0
                         fs.errors[type(exc).__name__] += 1
@@ -715,7 +717,7 @@ def run_frontends(trace: Trace | str | Path, config: RunConfig, *, progress: boo
         for m, fe in fes.items():
             if id(fe) not in done:
                 try:
-                    done[id(fe)] = fe(frame)
+                    done[id(fe)] = frame.memo(("frontend", id(fe)), lambda fe=fe: fe(frame))  # once per frame
                 except Exception as exc:  # noqa: BLE001 - a bad frame is a missing row
                     done[id(fe)] = Rejection(b.t_s, f"error:{type(exc).__name__}: {exc}", fe.name)
                 o = done[id(fe)]

@@ -38,6 +38,7 @@ Deterministic, numpy only, a few hundred µs per frame (6×6 matrices per IMU sa
 
 from __future__ import annotations
 
+import logging
 from collections import Counter
 from dataclasses import dataclass
 
@@ -47,6 +48,8 @@ from unrio.constants import GRAVITY_MPS2, IMU_NOISE, ImuNoiseDensities
 from unrio.errors import ConfigError
 from unrio.geometry import skew
 from unrio.types import ImuSamples
+
+log = logging.getLogger(__name__)
 
 #: the accelerometer samples (of those given to :meth:`ImuTrack.prior`) averaged for the gravity init: the last 0.25 s
 GRAVITY_WINDOW_S = 0.25
@@ -66,14 +69,24 @@ class ImuTrackSettings:
     gate_chi2: float = 16.0              #: innovation Mahalanobis² (3 dof) above → the answer is not fused, counted
     reset_after: int = 3                 #: gated answers in a row → velocity reset onto the answer (unanchored)
     max_gap_s: float = 0.1               #: IMU samples further apart (or missing at either end) → reset (imu_gap)
+    #: a re-initialisation after a reset anchors only when the IMU also says stationary over the gravity window:
+    #: |mean gyro| below this (rad/s; 3°/s, a turn or a swaying rig is more) …
+    rest_gyro_rps: float = 0.05
+    #: … and every accelerometer axis' standard deviation below ``hypot(this, 3·σ_white)`` (m/s²; σ_white the preset's
+    #: density times √rate): the simulator's rig vibration once moving is ≈ 1.8 m/s² RMS (0.04 m/s at 3–12 Hz)
+    rest_accel_spread_mps2: float = 0.3
 
     def __post_init__(self) -> None:
         for name in ("accel_sigma", "gravity_walk", "gravity_sigma_rest", "gravity_sigma_moving", "gate_chi2",
-                     "max_gap_s"):
+                     "max_gap_s", "rest_gyro_rps", "rest_accel_spread_mps2"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"ImuTrackSettings: field '{name}': expected > 0, found {getattr(self, name)}")
         if self.reset_after < 1:
             raise ConfigError(f"ImuTrackSettings: field 'reset_after': expected ≥ 1, found {self.reset_after}")
+
+
+def _empty() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3))
 
 
 def imu_noise(preset: str | ImuNoiseDensities) -> ImuNoiseDensities:
@@ -103,6 +116,7 @@ class ImuTrack:
         self.bind(np.eye(4) if T_body_radar is None else T_body_radar, "mti3" if imu_preset is None else imu_preset)
         self.key: object = None
         self.counts: Counter[str] = Counter()
+        self._reinit = False                   # a reset within this trace: the next init anchors only if still
         self._clear()
 
     def bind(self, T_body_radar: np.ndarray, imu_preset: str | ImuNoiseDensities | None = None) -> None:
@@ -122,7 +136,7 @@ class ImuTrack:
         return "imu-anchored" if self.anchored else "imu"
 
     # ---- state -----------------------------------------------------------------------------------------
-    def _clear(self) -> None:
+    def _clear(self, keep_buffer: bool = False) -> None:
         self.t_s: float | None = None          # time the state (or the IMU pointer) is at
         self.x: np.ndarray | None = None       # [v_b, g_b] once the first answer is fused
         self.P: np.ndarray | None = None
@@ -130,12 +144,23 @@ class ImuTrack:
         self.misses = 0
         self._w = np.zeros(3)                  # gyro at t_s (the lever-arm term)
         self._f_sum, self._f_n = np.zeros(3), 0  # accelerometer mean of the last interval (gravity init)
+        self._still = False                    # the IMU over the gravity window says stationary
+        self._bad: str | None = None           # why the fed IMU cannot be used (bad_imu), reset at the next prior
+        self._hole = False                     # the fed IMU does not reach back to the track's time (imu_gap)
+        if not keep_buffer:
+            #: the IMU samples fed (:meth:`feed`) and not yet consumed, with the last GRAVITY_WINDOW_S kept
+            self._buf = _empty()
 
     def reset(self, reason: str | None = None) -> None:
-        """Forget the track (``reason`` counted when given)."""
+        """Forget the track (``reason`` counted when given; the next answer re-initialises it, anchoring only if the
+        IMU also says stationary). The IMU samples fed since are kept for the next interval."""
         if reason is not None:
             self.counts[reason] += 1
-        self._clear()
+            if self.x is not None:
+                log.debug("ImuTrack: reset (%s) at t = %s s", reason, self.t_s)
+            if reason != "trace_change":
+                self._reinit = True
+        self._clear(keep_buffer=reason != "trace_change")
 
     def _radar(self, x: np.ndarray, P: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(v_r, Σ_r)`` of state ``(x, P)`` with gyro ``w``: ``R_rb (v_b + ω × p_br)``, ``R_rb P_vv R_rbᵀ``."""
@@ -145,21 +170,63 @@ class ImuTrack:
         return v, 0.5 * (c + c.T)
 
     # ---- propagation -----------------------------------------------------------------------------------
-    def _check_imu(self, t_s: float, imu: ImuSamples | None) -> tuple[np.ndarray, np.ndarray, np.ndarray] | str:
-        """The samples on ``(self.t_s, t_s]`` with the one at or before ``self.t_s`` (``t, acc, gyro``), or why
-        they cannot be used."""
+    def _key(self, key: object) -> None:
+        if key != self.key:
+            self.reset("trace_change" if self.key is not None else None)
+            self._clear()
+            self._reinit = False
+            self.key = key
+
+    def feed(self, t_s: float, key: object = None, imu: ImuSamples | None = None) -> None:
+        """Buffer ``imu`` (the IMU samples of the frame at ``t_s`` of trace ``key``) for the next :meth:`prior`.
+
+        The front end calls this first, before anything can refuse the frame (the input gate, a WLS error), so a
+        refused frame's interval still reaches the track (H11 finding 2). Samples at or before the last one buffered
+        are skipped (the runner's tiled intervals share their end sample; a whole trace's IMU works too); a
+        non-finite sample is dropped (counted ``imu_dropped``); samples not increasing or of the wrong shape are
+        ``bad_imu``, and samples that start after the track's time with nothing buffered to bridge it are
+        ``imu_gap`` — both reset at the next :meth:`prior`."""
+        self._key(key)
+        t_s = float(t_s)
+        if np.isfinite(t_s) and self.t_s is not None and t_s < self.t_s:
+            self.reset("time_backwards")
         if imu is None or len(imu) == 0:
-            return "no_imu"
-        t = np.asarray(imu.t_s, dtype=np.float64)
+            return
+        t = np.asarray(imu.t_s, dtype=np.float64).reshape(-1)
         acc = np.asarray(imu.acc, dtype=np.float64)
         gyro = np.asarray(imu.gyro, dtype=np.float64)
         if acc.shape != (len(t), 3) or gyro.shape != (len(t), 3):
-            return "bad_imu"
-        if not (np.isfinite(t).all() and np.isfinite(acc).all() and np.isfinite(gyro).all()):
-            return "bad_imu"
+            self._bad = "bad_imu"
+            return
+        ok = np.isfinite(t) & np.isfinite(acc).all(axis=1) & np.isfinite(gyro).all(axis=1)
+        if not ok.all():
+            self.counts["imu_dropped"] += int((~ok).sum())
+            t, acc, gyro = t[ok], acc[ok], gyro[ok]
+        if len(t) == 0:
+            return
         if len(t) > 1 and not (np.diff(t) > 0).all():
-            return "bad_imu"
+            self._bad = "bad_imu"
+            return
+        bt, ba, bw = self._buf
+        if len(bt) and t[0] > bt[-1] and self.t_s is not None and t[0] > self.t_s:
+            self._hole = True                   # an interval never fed (a frame skipped by the caller)
+            bt, ba, bw = _empty()
+        new = t > bt[-1] if len(bt) else np.ones(len(t), bool)
+        self._buf = (np.concatenate([bt, t[new]]), np.concatenate([ba, acc[new]]), np.concatenate([bw, gyro[new]]))
+
+    def _check_imu(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray] | str:
+        """The buffered samples on ``(self.t_s, t_s]`` with the one at or before ``self.t_s`` (``t, acc, gyro``), or
+        why they cannot be used."""
+        if self._bad is not None:
+            return self._bad
+        t, acc, gyro = self._buf
+        if len(t) == 0:
+            return "no_imu"
+        if self._hole:
+            return "imu_gap"
         t0 = t_s if self.t_s is None else self.t_s
+        if self.t_s is not None and t[0] > t0:  # the samples start after the track's time: that time is missing
+            return "imu_gap"
         lo = max(int(np.searchsorted(t, t0, side="right")) - 1, 0)
         hi = int(np.searchsorted(t, t_s, side="right"))
         t, acc, gyro = t[lo:hi], acc[lo:hi], gyro[lo:hi]
@@ -167,6 +234,31 @@ class ImuTrack:
         if len(t) == 0 or t[0] - t0 > gap or t_s - t[-1] > gap or (len(t) > 1 and np.diff(t).max() > gap):
             return "imu_gap"
         return t, acc, gyro
+
+    def _consume(self, t_s: float) -> None:
+        """Drop buffered samples no later interval needs: keep the last GRAVITY_WINDOW_S and the one at or before
+        ``t_s``."""
+        t, acc, gyro = self._buf
+        if len(t) == 0:
+            return
+        lo = min(int(np.searchsorted(t, t_s - GRAVITY_WINDOW_S, side="right")),
+                 max(int(np.searchsorted(t, t_s, side="right")) - 1, 0))
+        self._buf = (t[lo:], acc[lo:], gyro[lo:])
+
+    def _window(self, t_s: float) -> None:
+        """The accelerometer mean over the last GRAVITY_WINDOW_S (the gravity init) and whether the IMU says
+        stationary there (:attr:`ImuTrackSettings.rest_gyro_rps`, :attr:`ImuTrackSettings.rest_accel_spread_mps2`)."""
+        t, acc, gyro = self._buf
+        win = (t > t_s - GRAVITY_WINDOW_S) & (t <= t_s)
+        if not win.any():
+            return
+        a, w = acc[win], gyro[win]
+        self._f_sum, self._f_n = a.sum(axis=0), int(win.sum())
+        st = self.settings
+        rate = (len(a) - 1) / max(float(t[win][-1] - t[win][0]), 1e-9) if len(a) > 1 else 0.0
+        white = 3.0 * self.noise.acc_noise_density * np.sqrt(rate)
+        self._still = bool(len(a) > 2 and np.linalg.norm(w.mean(axis=0)) < st.rest_gyro_rps
+                           and a.std(axis=0).max() < np.hypot(st.rest_accel_spread_mps2, white))
 
     def _propagate(self, t0: float, t1: float, t: np.ndarray, acc: np.ndarray, gyro: np.ndarray) -> None:
         """``x, P`` from ``t0`` to ``t1`` over the samples ``t`` (the first at or before ``t0``)."""
@@ -210,35 +302,35 @@ class ImuTrack:
 
     def prior(self, t_s: float, key: object = None, imu: ImuSamples | None = None
               ) -> tuple[np.ndarray, np.ndarray] | None:
-        """Propagate to ``t_s`` of trace ``key`` with ``imu`` (the samples since the last call; samples before the
-        track's time are skipped, so the runner's tiled intervals and a whole trace's IMU both work) and return the
-        predicted radar-frame ``(v (3,) m/s, cov (3, 3) (m/s)²)``, or None: no answer fused yet, a new trace, or a
-        reset (counted: ``time_backwards``, ``bad_imu``, ``no_imu``, ``imu_gap``)."""
+        """Propagate to ``t_s`` of trace ``key`` with the IMU fed (:meth:`feed`) and ``imu`` (fed here: the samples
+        since the last call; samples already buffered are skipped, so the runner's tiled intervals and a whole
+        trace's IMU both work) and return the predicted radar-frame ``(v (3,) m/s, cov (3, 3) (m/s)²)``, or None: no
+        answer fused yet, a new trace, or a reset (counted: ``time_backwards``, ``bad_imu``, ``no_imu``, ``imu_gap``,
+        ``bad_time``)."""
         t_s = float(t_s)
-        if key != self.key:
-            self.reset("trace_change" if self.key is not None else None)
-            self.key = key
+        self._key(key)
         if not np.isfinite(t_s):
             self.reset("bad_time")
             return None
-        if self.t_s is not None and t_s < self.t_s:
-            self.reset("time_backwards")
-        got = self._check_imu(t_s, imu)
+        self.feed(t_s, key, imu)
+        got = self._check_imu(t_s)
         if isinstance(got, str):
             if self.x is not None or got == "bad_imu":
                 self.reset(got)
+            self._bad, self._hole = None, False
+            if got == "bad_imu":
+                self._buf = _empty()
+            self._window(t_s)
+            self._consume(t_s)
             self.t_s = None
             return None
         t, acc, gyro = got
-        # the mean specific force of the samples given over the last GRAVITY_WINDOW_S (the gravity init)
-        ti = np.asarray(imu.t_s, dtype=np.float64)
-        win = (ti > t_s - GRAVITY_WINDOW_S) & (ti <= t_s)
-        if win.any():
-            self._f_sum, self._f_n = np.asarray(imu.acc, dtype=np.float64)[win].sum(axis=0), int(win.sum())
+        self._window(t_s)
         if self.x is not None and self.t_s is not None:
             self._propagate(self.t_s, t_s, t, acc, gyro)
         else:
             self._w = gyro[-1]
+        self._consume(t_s)
         self.t_s = t_s
         if self.x is None:
             return None
@@ -257,7 +349,13 @@ class ImuTrack:
         else:
             f = self._f_sum / max(self._f_n, 1)
             nf = float(np.linalg.norm(f))
-            g = -f * GRAVITY_MPS2 / nf if nf > 0.5 * GRAVITY_MPS2 else np.array([0.0, 0.0, -GRAVITY_MPS2])
+            if not nf > 0.5 * GRAVITY_MPS2:    # no usable accelerometer mean: level gravity, counted
+                self.counts["gravity_level_fallback"] += 1
+                g = np.array([0.0, 0.0, -GRAVITY_MPS2])
+            elif at_rest:                       # at rest f̄ = −g_b − bias: −f̄ cancels the bias (no drift at rest)
+                g = -f
+            else:                               # moving: f̄ carries the acceleration, only its direction is used
+                g = -f * GRAVITY_MPS2 / nf
             s = st.gravity_sigma_rest if at_rest else st.gravity_sigma_moving
             P[3:, 3:] = s ** 2 * np.eye(3)
         self.x, self.P = np.concatenate([v_b, g]), 0.5 * (P + P.T)
@@ -268,15 +366,19 @@ class ImuTrack:
         last propagated to; the trace ``key`` must be its). ``at_rest``: the refiner's at-rest answer, which
         anchors the interval. An answer the innovation gate refuses is counted (``gated``); ``reset_after`` in a row
         reset the velocity onto it (``reset_disagreement``)."""
-        if key != self.key:
-            self.reset("trace_change" if self.key is not None else None)
-            self.key = key
+        self._key(key)
         v = np.asarray(v, dtype=np.float64).reshape(3)
         cov = np.asarray(cov, dtype=np.float64).reshape(3, 3)
         if not (np.isfinite(v).all() and np.isfinite(cov).all()) or self.t_s is None or float(t_s) != self.t_s:
             self.counts["not_fused"] += 1       # no IMU up to this time (prior() not called or reset): not used
             return
         if self.x is None:
+            # after a reset within the trace (bad input: imu_gap, bad_imu, time_backwards) an at-rest answer anchors
+            # only if the IMU also says stationary: at a whole number of intervals a moving frame looks at rest
+            # (held-out test outdoor-fast-001 at 7.05 m/s) and no moving track is left to overrule it (H11 finding 5)
+            if at_rest and self._reinit and not self._still:
+                self.counts["anchor_refused"] += 1
+                at_rest = False
             self._init(v, cov, at_rest, keep_gravity=False)
             self.counts["initialised"] += 1
             return

@@ -138,6 +138,17 @@ class Frame:
         shared = sum(self.memo_s.get(k, 0.0) for k in self._used)
         return out, dt - self._fresh_s + shared
 
+    def timed_call_once(self, front_end: FrontEnd) -> tuple[Measurement, float]:
+        """:meth:`timed_call` at most once per frame and front end, under the key a :class:`ConstantCovariance` arm
+        over it reads (``("frontend", id(front_end))``): a front end with state (the refined read-outs' tracks) runs
+        once per frame however many arms use it; a second call returns the first's answer and cost."""
+        key = ("frontend", id(front_end))
+        if key in self._memo:
+            return self._memo[key], self.memo_s.get(key, 0.0)  # type: ignore[return-value]
+        out, cost = self.timed_call(front_end)
+        self._memo[key], self.memo_s[key] = out, cost
+        return out, cost
+
 
 @runtime_checkable
 class FrontEnd(Protocol):

@@ -51,7 +51,7 @@ from unrio.radar.spectrum_torch import TorchSpectrum
 from unrio.resources import weights_dir
 from unrio.types import ImuSamples
 from unrio.velocity.imu_track import ImuTrack, ImuTrackSettings
-from unrio.velocity.measurement import Frame, Measurement, Rejection, VelocityMeasurement
+from unrio.velocity.measurement import Frame, FrontEnd, Measurement, Rejection, VelocityMeasurement
 from unrio.velocity.refine import PriorTrack, RefineSettings, SpectralRefiner
 
 log = logging.getLogger(__name__)
@@ -356,14 +356,17 @@ class NetworkVelocityEstimator:
 
     def measurement(self, t_s: float, out: dict[str, np.ndarray], index: int = 0,
                     kind: Readout = "default", track: PriorTrack | ImuTrack | None = None,
-                    trace_key: object = None, imu: ImuSamples | None = None) -> Measurement:
+                    trace_key: object = None, imu: ImuSamples | None = None,
+                    fallback: PriorTrack | None = None) -> Measurement:
         """Row ``index`` of :meth:`infer` outputs as a measurement (or the reason there is none).
 
         Refined read-outs with a ``track`` (:class:`~unrio.velocity.refine.PriorTrack` or
         :class:`~unrio.velocity.imu_track.ImuTrack`, one per front end and trace ``trace_key``; ``imu``: the IMU
         samples since the last frame, for the IMU track): the tracked prior competes with the network prior for
         the ambiguity interval (an IMU track anchored at rest picks it), and an accepted answer updates the track;
-        ``info['refine_prior']`` says which start won, ``info['refine_picked']`` whether an IMU track picked."""
+        ``info['refine_prior']`` says which start won, ``info['refine_picked']`` whether an IMU track picked.
+        ``fallback``: the last-answer track fed beside an IMU track and used while it has no state (a dropout, after
+        a reset; counted in the IMU track's ``last_answer_prior``)."""
         base = {"refined": "default", "unc-refined": "unc"}.get(kind, kind)
         source = self.name if base == "default" else (f"{self.name}:uniform" if base == "uniform"
                                                       else "unrio-doppler-unc")
@@ -376,9 +379,15 @@ class NetworkVelocityEstimator:
         if base != kind:  # refined read-out: the prior above, refined against the spectrum (or kept, counted)
             tp = track.prior(t_s, trace_key, imu=imu) if track is not None else None
             src = track.source if track is not None else "last"
+            fp = fallback.prior(t_s, trace_key) if fallback is not None else None
+            if tp is None and fp is not None:
+                tp, src = fp, fallback.source
+                track.counts["last_answer_prior"] += 1
             r = self.refiner(base).refine(row["cube"][0], v[0], cov[0], row["dc"][0], track=tp, track_source=src)
-            if track is not None and r.ok:
-                track.accept(t_s, r.v, r.cov, trace_key, at_rest=r.reason == "at_rest")
+            if r.ok:
+                for tk in (track, fallback):
+                    if tk is not None:
+                        tk.accept(t_s, r.v, r.cov, trace_key, at_rest=r.reason == "at_rest")
             v, cov = r.v[None], r.cov[None]
             source = f"{source}:refined"
             info.update(refine=r.reason, refine_cells=r.n_cells, refine_prior=r.prior,
@@ -429,19 +438,38 @@ class NetworkFrontEnd:
         if key not in self._trace_imu:
             try:
                 has = len(frame.trace.imu()) > 1
-            except Exception:  # noqa: BLE001 - a trace without a (readable) IMU: the last-answer track
+            except Exception as exc:  # noqa: BLE001 - a trace without a (readable) IMU: the last-answer track
+                log.info("%s: no readable IMU (%s: %s): the refined read-out uses the last-answer track",
+                         getattr(frame.trace, "path", "trace"), type(exc).__name__, exc)
+                self.imu_track.counts["no_trace_imu"] += 1
                 has = False
             self._trace_imu = {key: has}
             if has:
                 self.imu_track.bind(frame.trace.T_body_radar, self.imu_preset)
         return self.imu_track if self._trace_imu[key] else self.track
 
+    @staticmethod
+    def _key(frame: Frame) -> tuple:
+        return (id(frame.trace), str(getattr(frame.trace, "path", "")))
+
+    def feed(self, frame: Frame) -> None:
+        """Hand the frame's IMU interval to the IMU track (once per frame), before anything can refuse the frame:
+        the input gate (:class:`ImuFirst`) or a WLS error, so no interval is lost (H11 finding 2)."""
+        if self.track is None:
+            return
+        key = self._key(frame)
+        if self._track_for(frame, key) is self.imu_track:
+            frame.memo(("imu_feed", id(self)), lambda: self.imu_track.feed(frame.t_s, key, frame.bundle.imu))
+
     def __call__(self, frame: Frame) -> Measurement:
+        self.feed(frame)
         est = self.estimator
         out = frame.memo(("network", id(est)), lambda: est.infer(np.asarray(frame.iq())[None]))
-        key = (id(frame.trace), str(getattr(frame.trace, "path", "")))
+        key = self._key(frame)
         track = self._track_for(frame, key) if self.track is not None else None
-        return est.measurement(frame.t_s, out, 0, self.readout, track, key, imu=frame.bundle.imu)
+        # the last-answer track is fed beside the IMU track and used while that has no state (H11 finding 6)
+        fallback = self.track if track is self.imu_track and track is not None else None
+        return est.measurement(frame.t_s, out, 0, self.readout, track, key, fallback=fallback)
 
     def describe(self) -> dict:
         est = self.estimator
@@ -452,3 +480,20 @@ class NetworkFrontEnd:
                 "imu_track": dict(self.imu_track.counts) if self.imu_track is not None else None,
                 "model": est.model.cfg.model_dump(mode="json"),
                 "checkpoint": {k: est.meta.get(k) for k in ("branch", "stage", "git_revision", "calibration")}}
+
+
+class ImuFirst:
+    """A front end ``inner`` (the input gate around ``network``) that first feeds ``network``'s IMU track the frame's
+    IMU, so a frame the gate refuses still hands its IMU interval on (H11 finding 2). Name and settings are
+    ``inner``'s."""
+
+    def __init__(self, inner: FrontEnd, network: NetworkFrontEnd) -> None:
+        self.inner, self.network = inner, network
+        self.name = inner.name
+
+    def __call__(self, frame: Frame) -> Measurement:
+        self.network.feed(frame)
+        return self.inner(frame)
+
+    def describe(self) -> dict:
+        return self.inner.describe()
