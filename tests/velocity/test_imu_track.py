@@ -133,6 +133,11 @@ def test_bad_imu_and_time_are_counted_resets_never_a_prior():
             ImuTrackSettings(**{name: float("nan")})
     with pytest.raises(ConfigError, match="T_body_radar"):
         ImuTrack(np.full((4, 4), np.nan), "mti3")
+    from unrio.velocity.refine import RefineSettings
+
+    for bad_mps in (float("nan"), -0.1):   # the refiner's moving-track rule: a NaN compared False (rule off)
+        with pytest.raises(ConfigError, match="track_moving_mps"):
+            RefineSettings(track_moving_mps=bad_mps)
 
 
 def _tiles(imu: ImuSamples, times):
@@ -268,8 +273,12 @@ def test_an_anchored_track_picks_the_interval_the_network_prior_missed():
     assert max(np.abs(r.v[:2] - v[:2]).max() for r in res) < 0.05
     # the slower network interval never challenges an anchored track (the support favours slower hypotheses)
     assert ref.prior_counts["imu"] == 3 and ref.prior_counts["challenged"] == 0 and tr.counts["fused"] == 3
-    # the same frames with the last-answer competition alone (an unanchored IMU track) need the spectrum to decide
-    assert SpectralRefiner(cfg, (64, 2, 8, 128)).track_picks(None) is False
+    # control: the same frames without the track answer in the network prior's interval, one interval off
+    ctrl = SpectralRefiner(cfg, (64, 2, 8, 128))
+    for k in range(1, 4):
+        cube, dc = frame(v, 30 + k)
+        r = ctrl.refine(cube, v + [0.1, 0.05, 0.0] - [step, 0.0, 0.0], np.diag([0.2, 0.2, 0.05]) ** 2, dc)
+        assert abs(r.v[0] - (v[0] - step)) < 0.2
 
 
 def test_a_wrong_lock_loses_to_a_clearly_better_supported_network_interval_and_resets():
@@ -300,10 +309,11 @@ def test_network_front_end_uses_the_imu_track_only_on_traces_with_an_imu(tmp_pat
     cfg = preset("iq1m-indoor")
     est = NetworkVelocityEstimator("velocity", random_checkpoint("velocity", cfg, directory=tmp_path), cfg)
     fe = NetworkFrontEnd(est, "refined", imu_track=True, imu_preset="gx5")
-    assert fe.imu_track is not None and "imu_track" in fe.describe()
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = rz(np.radians(20.0)), [0.2, -0.1, 0.05]
 
     class NoImu:
-        T_body_radar = np.eye(4)
+        T_body_radar = T
 
         def imu(self):
             raise OSError("no imu channel")
@@ -318,6 +328,11 @@ def test_network_front_end_uses_the_imu_track_only_on_traces_with_an_imu(tmp_pat
 
     assert fe._track_for(F(NoImu()), "k1") is fe.track
     assert fe._track_for(F(WithImu()), "k2") is fe.imu_track
+    # bound to that trace: its extrinsic and the front end's IMU preset (not the default mti3)
+    np.testing.assert_array_equal(fe.imu_track.R_br, T[:3, :3])
+    np.testing.assert_array_equal(fe.imu_track.p_br, T[:3, 3])
+    assert fe.imu_track.noise == imu_noise("gx5") != imu_noise("mti3")
+    assert fe.describe()["imu_track"] == dict(fe.imu_track.counts)
     assert NetworkFrontEnd(est, "refined", imu_track=False).imu_track is None
     assert NetworkFrontEnd(est, "default", imu_track=True).imu_track is None
 

@@ -91,7 +91,8 @@ def register(app: typer.Typer) -> None:
                                                               "stopping."),
         val_frames: int = typer.Option(None, "--val-frames", help="Stream: held-out validation frames."),
         keep_every: int = typer.Option(None, "--keep-every", help="Copy the weights to checkpoints/step<N>."
-                                                                  "safetensors every this many evaluations."),
+                                                                  "safetensors every this many evaluations (with "
+                                                                  "--resume: from the resumed step on)."),
         workers: int = typer.Option(None, "--workers", help="Stream: DataLoader processes simulating frames."),
         pool: int = typer.Option(None, "--pool", help="Stream: train epoch-wise on this many frames of the stream, "
                                                       "simulated once and cached (faster feed on few cores)."),
@@ -112,7 +113,9 @@ def register(app: typer.Typer) -> None:
 
         logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
         if resume is not None:
-            kw = resume_args(resume, max_minutes=max_minutes, threads=threads, workers=workers)
+            # --keep-every applies from the resumed step on (it was silently ignored: H11 finding 12)
+            kw = resume_args(resume, max_minutes=max_minutes, threads=threads, workers=workers,
+                             keep_every=keep_every)
         else:
             if stage is None or out is None:
                 raise ConfigError("unrio train: options '--stage' and '--out': expected both (or --resume RUN), "

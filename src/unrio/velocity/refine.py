@@ -278,7 +278,7 @@ class RefineSettings:
         for name in ("azimuth_phase_sigma_deg", "monopulse_phase_sigma_deg"):
             if not getattr(self, name) >= 0:
                 raise ConfigError(f"RefineSettings: field '{name}': expected ≥ 0 (0 = off), found {getattr(self, name)}")
-        for name in ("track_pick_sigma_vmax", "track_challenge_ratio"):
+        for name in ("track_pick_sigma_vmax", "track_challenge_ratio", "track_moving_mps"):
             if not getattr(self, name) >= 0:
                 raise ConfigError(f"RefineSettings: field '{name}': expected ≥ 0, found {getattr(self, name)}")
 
