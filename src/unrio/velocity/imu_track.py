@@ -29,9 +29,10 @@ interval. :class:`ImuTrack` is a self-contained linear Kalman filter in the body
   interval win against an anchored track only when it is the faster one and has clearly more spectral support
   (``RefineSettings.track_challenge_ratio``): an at-rest anchor can only make too-slow locks, and such an answer is
   exactly what fails this gate;
-* bad input — a non-finite or non-increasing IMU sample, time going backwards, IMU missing or with a gap over
-  :attr:`ImuTrackSettings.max_gap_s` — resets the track, counted in :attr:`ImuTrack.counts`; never a silent wrong
-  prior.
+* bad input — non-increasing IMU samples, time going backwards, IMU missing, with a gap over
+  :attr:`ImuTrackSettings.max_gap_s` or an interval never fed (:meth:`ImuTrack.feed`) — resets the track, counted in
+  :attr:`ImuTrack.counts` (a non-finite sample is dropped, counted); never a silent wrong prior. After such a reset
+  an at-rest answer anchors only if the IMU also says stationary (:attr:`ImuTrackSettings.rest_gyro_rps`).
 
 Deterministic, numpy only, a few hundred µs per frame (6×6 matrices per IMU sample).
 """
