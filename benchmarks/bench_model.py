@@ -119,6 +119,17 @@ def main() -> None:
         print(f"| {name} | {dtype} | {med:.1f} | {p90:.1f} | {100 * med / period_ms:.0f}% | {med / base:.2f} |")
 
 
+def _track_kw(refiner, r: dict) -> dict:
+    """The recorded frame's tracked prior as ``refine`` keywords; ``track_source`` (the IMU track's, 2026-12-20 H10)
+    only to a refiner that takes it — an older refine.py (``--against``) gets the track as a last-answer one."""
+    import inspect
+
+    kw = {"track": r["track"]}
+    if "track_source" in inspect.signature(refiner.refine).parameters:
+        kw["track_source"] = r.get("track_source", "last")
+    return kw
+
+
 def _record_refine(args) -> tuple[object, list[dict]]:
     """Run the refined read-out of ``args.branch`` over the trace; the refiner and the inputs of the timed frames."""
     from unrio.datasets.registry import open_trace
@@ -137,11 +148,12 @@ def _record_refine(args) -> tuple[object, list[dict]]:
     ref = est.refiner("default")
     run, rec = ref.refine, []
 
-    def keep(cube, v0, cov0, dc=None, track=None):
-        r = run(cube, v0, cov0, dc, track=track)
+    def keep(cube, v0, cov0, dc=None, track=None, track_source="last"):
+        r = run(cube, v0, cov0, dc, track=track, track_source=track_source)
         if len(rec) < args.frames and k >= args.skip:
             rec.append({"args": (np.array(cube), np.array(v0), np.array(cov0), np.array(dc)), "index": k,
-                        "track": None if track is None else tuple(np.array(a) for a in track)})
+                        "track": None if track is None else tuple(np.array(a) for a in track),
+                        "track_source": track_source})
         return r
 
     ref.refine = keep
@@ -191,7 +203,7 @@ def refine_replay(args) -> None:
                 if which == 0 and rep == 0:
                     obj.search = lambda *a, _s=searched, _f=type(obj).search.__get__(obj): (_s.append(1), _f(*a))[1]
                 t0 = time.perf_counter()
-                out[which] = obj.refine(*r["args"], track=r["track"])
+                out[which] = obj.refine(*r["args"], **_track_kw(obj, r))
                 ts[which, i] = min(ts[which, i], time.perf_counter() - t0)
                 if which == 0 and rep == 0:
                     del obj.search
@@ -217,7 +229,7 @@ def refine_replay(args) -> None:
         pr = cProfile.Profile()
         pr.enable()
         for r in rec:
-            ref.refine(*r["args"], track=r["track"])
+            ref.refine(*r["args"], **_track_kw(ref, r))
         pr.disable()
         buf = io.StringIO()
         pstats.Stats(pr, stream=buf).sort_stats("tottime").print_stats(args.profile)
