@@ -144,7 +144,7 @@ def _tiles(imu: ImuSamples, times):
     """The runner's bundles: samples on [t_prev, t] (sharing the end sample), from sync.imu_between."""
     from unrio.datasets.sync import imu_between
 
-    return [imu_between(imu, t0, t1)[0] for t0, t1 in zip(times[:-1], times[1:])]
+    return [imu_between(imu, t0, t1)[0] for t0, t1 in zip(times[:-1], times[1:], strict=True)]
 
 
 def test_a_frame_fed_but_refused_keeps_its_interval_and_a_frame_never_fed_is_a_counted_gap():
