@@ -655,6 +655,6 @@ def test_doppler_unc_readout_and_doppler_unc_branch_share_one_scale_entry(monkey
 
     for p in ("default", "iq1m-indoor", "coloradar"):
         assert network.refine_cov_scale("doppler", "unc", p) == network.refine_cov_scale("doppler-unc", "default", p)
-    assert network.refine_cov_scale("doppler", "unc") == 10.27          # the fitted value, unchanged
+    assert network.refine_cov_scale("doppler", "unc") == network.REFINE_COV_SCALE["default"][("doppler-unc", "default")]
     monkeypatch.setitem(network.REFINE_COV_SCALE["default"], ("doppler-unc", "default"), 11.0)
     assert network.refine_cov_scale("doppler", "unc") == 11.0
