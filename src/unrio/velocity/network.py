@@ -78,7 +78,7 @@ Readout = Literal["default", "uniform", "unc", "refined", "unc-refined"]
 #: has no entry of its own but the alias :data:`_COV_SCALE_ALIAS`, so a refit updates both.
 #: Refitted again 2026-12-20 (third session) for the IMU-propagated track (:data:`IMU_TRACK`, now the read-outs'
 #: default, which changes the dynamic and outdoor answers): 8.96 / 9.59 / 10.27 × 0.879 / 0.821 / 0.855 → 7.87 / 7.88
-#: / 8.78, rerun: velocity 0.982 (kept), Doppler 0.920 and Doppler-unc 0.912 → 7.25 / 8.01 (not rerun); ColoRadar
+#: / 8.78, rerun: velocity 0.982 (kept), Doppler 0.920 and Doppler-unc 0.912 → 7.25 / 8.01, rerun 0.986 / 0.977; ColoRadar
 #: velocity 15.4 × 1.218 → 18.75 (one step, the same y caveat).
 REFINE_COV_SCALE: dict[str, dict[tuple[str, str], float]] = {
     "default": {("velocity", "default"): 7.87, ("doppler", "default"): 7.25, ("doppler-unc", "default"): 8.01},
