@@ -72,13 +72,6 @@ def make_estimators(radar, weights_dir: Path | None, methods=METHODS):
     return out
 
 
-def _trace_imu_preset(tr) -> str:
-    """The trace's IMU noise preset (as the runner's ``default_imu_preset``)."""
-    from unrio.runner.frontends import default_imu_preset
-
-    return default_imu_preset(tr)
-
-
 def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int = 1, methods=METHODS,
               raw_dir: Path | None = None, track: bool = True, imu_track: bool | None = None) -> dict:
     """Run ``methods`` on one trace; per-(trace, method) results are kept in ``raw_dir`` and reused.
@@ -87,6 +80,7 @@ def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int
     as the runner's front end (:data:`unrio.velocity.network.IMU_TRACK`), so the default is the shipped read-out."""
     from unrio.datasets.registry import open_trace
     from unrio.datasets.sync import imu_between
+    from unrio.runner.frontends import default_imu_preset
     from unrio.velocity.imu_track import ImuTrack
     from unrio.velocity.measurement import VelocityMeasurement
     from unrio.velocity.network import IMU_TRACK
@@ -133,7 +127,7 @@ def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int
         priors = [""] * len(frames)
         pt = PriorTrack() if track else None  # the tracked prior, one per trace (as a run's front end)
         if imu_all is not None:
-            pt = ImuTrack(tr.T_body_radar, _trace_imu_preset(tr))
+            pt = ImuTrack(tr.T_body_radar, default_imu_preset(tr))
         t_prev = None
         for j, (f, _) in enumerate(frames):
             t0 = time.perf_counter()

@@ -717,7 +717,7 @@ def run_frontends(trace: Trace | str | Path, config: RunConfig, *, progress: boo
         for m, fe in fes.items():
             if id(fe) not in done:
                 try:
-                    done[id(fe)] = frame.memo(("frontend", id(fe)), lambda fe=fe, frame=frame: fe(frame))  # once per frame
+                    done[id(fe)] = frame.timed_call_once(fe)[0]  # once per frame, shared with an @const arm
                 except Exception as exc:  # noqa: BLE001 - a bad frame is a missing row
                     done[id(fe)] = Rejection(b.t_s, f"error:{type(exc).__name__}: {exc}", fe.name)
                 o = done[id(fe)]
