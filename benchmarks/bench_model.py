@@ -9,7 +9,8 @@
 ``--refine``: the spectral refiner of a refined read-out (issue #12), replayed on a trace's frames. The front end
 runs on frames 0 … skip + frames − 1 as in ``unrio run`` (tracked prior included); the refiner's inputs of the last
 ``frames`` are kept and replayed (min of ``--repeat`` runs per frame), with the path each frame took (at rest,
-prior accepted, searched — the grid search runs when no start's own cells are clearly consistent). ``--profile N``:
+prior accepted, searched — the grid search runs when no start's own cells are clearly consistent; "prior accepted
+(starts agreed)": the two starts of an interval the IMU track picked agreed, ``RefineSettings.start_agree_mps``). ``--profile N``:
 cProfile's top N (internal time) over the replays. ``--against FILE``: another ``refine.py`` (e.g. a patch in a
 private tree) replayed on the same inputs, alternating with this checkout's frame by frame in the same process:
 the time ratio and whether the answers are bit-identical.
@@ -202,12 +203,16 @@ def refine_replay(args) -> None:
                 searched = []
                 if which == 0 and rep == 0:
                     obj.search = lambda *a, _s=searched, _f=type(obj).search.__get__(obj): (_s.append(1), _f(*a))[1]
+                    agreed = obj.prior_counts["starts_agreed"]
                 t0 = time.perf_counter()
                 out[which] = obj.refine(*r["args"], **_track_kw(obj, r))
                 ts[which, i] = min(ts[which, i], time.perf_counter() - t0)
                 if which == 0 and rep == 0:
                     del obj.search
-                    paths.append(_refine_path(out[0], bool(searched)))
+                    # a prior accepted because the picked interval's two starts agreed (RefineSettings.start_agree_mps)
+                    # is listed on its own
+                    paths.append(_refine_path(out[0], bool(searched))
+                                 + (" (starts agreed)" if obj.prior_counts["starts_agreed"] > agreed else ""))
             if other is not None:
                 a, b = out
                 same &= bool(np.array_equal(a.v, b.v) and np.array_equal(a.cov, b.cov) and a.reason == b.reason)

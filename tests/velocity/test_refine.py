@@ -658,3 +658,69 @@ def test_doppler_unc_readout_and_doppler_unc_branch_share_one_scale_entry(monkey
     assert network.refine_cov_scale("doppler", "unc") == network.REFINE_COV_SCALE["default"][("doppler-unc", "default")]
     monkeypatch.setitem(network.REFINE_COV_SCALE["default"], ("doppler-unc", "default"), 11.0)
     assert network.refine_cov_scale("doppler", "unc") == 11.0
+
+
+def _picked_refine(ref: SpectralRefiner, v, prior, track_v, seed=3):
+    """One frame at ``v`` with an anchored IMU track at ``track_v`` (σ 0.03) picking the interval; whether the grid
+    search ran (spied on the instance) and the result."""
+    cube, dc = frame(v, seed=seed)
+    calls = []
+    search = ref.search
+    ref.search = lambda *a: (calls.append(1), search(*a))[1]
+    try:
+        r = ref.refine(cube, prior, np.diag([0.2, 0.2, 0.05]) ** 2, dc, track=(np.asarray(track_v, float),
+                       0.03 ** 2 * np.eye(3)), track_source="imu-anchored")
+    finally:
+        del ref.search
+    return r, bool(calls)
+
+
+# accept_fraction above 1: no start is "clearly consistent" by its inlier share, as in forward motion, where even the
+# truth's cells never reach 0.85 (val median 0.58 indoor-forward, 0.43 outdoor-fast; RESULTS_refine.md H13)
+FORWARD_LIKE = dict(accept_fraction=1.01)
+
+
+def test_agreeing_picked_starts_skip_the_search_and_give_the_searched_answer():
+    step = 2 * CFG.max_velocity_mps
+    v = np.array([2.8, 0.1, 0.0])                                      # aliased: the track picks the interval
+    prior = v + [0.02, -0.01, 0.0] - [step, 0.0, 0.0]                   # the network prior one interval low
+    ref, off = refiner(**FORWARD_LIKE), refiner(**FORWARD_LIKE, start_agree_mps=0.0)
+    r, searched = _picked_refine(ref, v, prior, v + [-0.01, 0.01, 0.0])
+    r_off, searched_off = _picked_refine(off, v, prior, v + [-0.01, 0.01, 0.0])
+    assert searched_off and not searched and ref.prior_counts["starts_agreed"] == 1
+    assert r.ok and r.picked and r.prior == "imu" and r.reason == r_off.reason == "refined"
+    # the answer the search gives, to within the 1 cm/s that counts as moved (here a search candidate out-supports
+    # the starts by a little and the passes land 4 mm away)
+    assert np.abs(r.v - r_off.v).max() < 0.01 and np.abs(r.v[:2] - v[:2]).max() < 0.03
+
+
+def test_disagreeing_picked_starts_search():
+    """The network prior moved into the picked interval is 0.3 m/s off laterally (a wrong network answer in the
+    right interval): the two starts disagree, the search runs, and the answer is the truth."""
+    step = 2 * CFG.max_velocity_mps
+    v = np.array([2.8, 0.1, 0.0])
+    ref = refiner(**FORWARD_LIKE)
+    r, searched = _picked_refine(ref, v, v + [0.0, 0.3, 0.0] - [step, 0.0, 0.0], v + [0.01, -0.01, 0.0])
+    assert searched and ref.prior_counts["starts_agreed"] == 0
+    assert r.ok and np.abs(r.v[:2] - v[:2]).max() < 0.03
+
+
+def test_clearly_moving_track_skips_the_per_cell_at_rest_test_with_the_same_answer(monkeypatch):
+    """An anchored IMU track that is clearly moving overrules the at-rest tests, so the per-cell one (a fifth of a
+    moving frame's refine) is not run; the answer is bit-identical to running it."""
+    step = 2 * CFG.max_velocity_mps
+    v = np.array([2.8, 0.1, 0.0])
+    cube, dc = frame(v, seed=3)
+    kw = dict(track=(v + [0.01, 0.0, 0.0], 0.03 ** 2 * np.eye(3)), track_source="imu-anchored")
+    prior, pcov = v - [step, 0.0, 0.0], np.diag([0.2, 0.2, 0.05]) ** 2
+    ref = refiner()
+    calls = []
+    share = ref.rest_cell_share
+    monkeypatch.setattr(ref, "rest_cell_share", lambda *a: (calls.append(1), share(*a))[1])
+    r = ref.refine(cube, prior, pcov, dc, **kw)
+    assert not calls and r.ok and r.reason == "refined"
+    r_not_moving = ref.refine(cube, prior, pcov, dc, track=kw["track"], track_source="imu")
+    assert calls   # an unanchored track does not overrule it: the test runs
+    full = refiner(track_moving_mps=1e9)                                   # never "clearly moving": the test runs
+    r_full = full.refine(cube, prior, pcov, dc, **kw)
+    assert r_not_moving.ok and np.array_equal(r.v, r_full.v) and np.array_equal(r.cov, r_full.cov)

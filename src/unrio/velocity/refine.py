@@ -39,7 +39,9 @@ range increasing; Doppler bin ``k`` (fftshifted) ↔ ``(k − N/2)·Δv``. Steps
    the static-world score ``Σ_j log(1 + SNR_j)`` of the range-summed power (``aᴴ C_k a``,
    ``C_k = Σ_r x xᴴ``) on the predicted Doppler curve. Each is solved like the prior, and the one whose
    cells within ``inlier_mps`` carry the most weight starts the ``passes`` (3–4 with ±h_min windows). The
-   search keeps the passes out of local minima when the prior is off by more than a few bins. Judging the
+   search keeps the passes out of local minima when the prior is off by more than a few bins. In forward motion even
+   the truth's cells are never that consistent (val: median share 0.58 forward, 0.43 outdoor-fast), so with an
+   interval an anchored IMU track picked, its two starts agreeing (``start_agree_mps``) also skip the search. Judging the
    candidates by per-cell inliers keeps them off constant-Doppler ridges that the range-summed score alone
    likes. With ``support_range_window`` the starts' and candidates' cells come from range-windowed power (Hann
    in fast time, the 3-tap kernel on the range bins): the front end's range FFT is unwindowed, and a strong near
@@ -264,6 +266,18 @@ class RefineSettings:
     track_challenge_ratio: float = 2.0
     #: an anchored IMU track's speed less 3σ above this (m/s) skips the at-rest tests (at whole intervals look at rest)
     track_moving_mps: float = 0.5
+    #: with a picked interval, the two starts — the network prior moved into it and the IMU track's prediction —
+    #: whose answers after their 2 IRLS iterations agree within this (m/s, every axis) are clearly consistent: no
+    #: search (counted ``starts_agreed`` in ``prior_counts``); 0 → off. The ``accept_fraction`` test is mis-posed in
+    #: forward motion: at the TRUE velocity the share of a frame's cells within ``inlier_mps`` (after the start's 2
+    #: iterations) is median 0.58 on val indoor-forward, 0.43 outdoor-fast, 0.60 indoor-dynamic (0.96 lateral), never
+    #: ≥ 0.85 forward or outdoor, so every moving forward frame searched. Two independent starts (the network's per
+    #: frame, the IMU's propagated) landing on one answer are what the search is for — a wrong prior does not land
+    #: there — and the search, spanning the picked track's σ, stays in that answer's basin: replayed on the val
+    #: inputs (stride 2) it skipped 136 / 219 searched forward frames, 57 / 197 dynamic, 18 / 207 outdoor-fast,
+    #: 9 / 11 lateral; 72 / 12 / 34 / 6 of them bit-identical (no search candidate out-supported the starts), 7
+    #: moved by more than 1 cm/s (at most 0.031 m/s), RMSE unchanged (benchmarks/RESULTS_refine.md 2026-12-20 H13)
+    start_agree_mps: float = 0.03
 
     def __post_init__(self) -> None:
         if self.fine_azimuth < 4:
@@ -278,7 +292,7 @@ class RefineSettings:
         for name in ("azimuth_phase_sigma_deg", "monopulse_phase_sigma_deg"):
             if not getattr(self, name) >= 0:
                 raise ConfigError(f"RefineSettings: field '{name}': expected ≥ 0 (0 = off), found {getattr(self, name)}")
-        for name in ("track_pick_sigma_vmax", "track_challenge_ratio", "track_moving_mps"):
+        for name in ("track_pick_sigma_vmax", "track_challenge_ratio", "track_moving_mps", "start_agree_mps"):
             if not getattr(self, name) >= 0:
                 raise ConfigError(f"RefineSettings: field '{name}': expected ≥ 0, found {getattr(self, name)}")
 
@@ -690,6 +704,12 @@ class SpectralRefiner:
                                                       and inl.sum() >= 4 * st.min_cells), vc))
         return out
 
+    def _starts_agree(self, a: tuple[float, bool, np.ndarray], b: tuple[float, bool, np.ndarray]) -> bool:
+        """Whether two starts' :meth:`_support` entries both have inliers (support > 0) and answers (after their 2
+        IRLS iterations) within ``start_agree_mps`` on every axis (0: never)."""
+        tol = self.settings.start_agree_mps
+        return bool(tol > 0 and a[0] > 0 and b[0] > 0 and np.abs(a[2] - b[2]).max() <= tol)
+
     def _inliers(self, u: np.ndarray, d: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Cells within their tolerance ``inlier_mps·σ_i/σ_d`` (:meth:`cell_scale`), at most ``max_inlier_bins``
         Doppler bins: a cell is the peak inside the hypothesis' window, so a tolerance near the window's width
@@ -832,8 +852,11 @@ class SpectralRefiner:
         moving = track is not None and track_source == "imu-anchored" and (
             float(np.linalg.norm(track[0])) - 3.0 * float(np.sqrt(max(np.trace(track[1]), 0.0)))
             > st.track_moving_mps)
+        # clearly moving, the per-cell at-rest test cannot change the answer (its firing is overruled): not run (a
+        # fifth of a moving frame's refine, H13; ``rest_overruled`` then counts the energy test's firings only)
         if dc is not None and (self.dc_ratio(dc, x) >= st.rest_ratio or (
-                st.rest_cell_share <= 1 and self.rest_cell_share(dc, x, cache) >= st.rest_cell_share)):
+                st.rest_cell_share <= 1 and not moving
+                and self.rest_cell_share(dc, x, cache) >= st.rest_cell_share)):
             if moving:
                 self.prior_counts["rest_overruled"] += 1
             else:
@@ -859,6 +882,9 @@ class SpectralRefiner:
             i_best = max(cand_i, key=lambda i: sup[i][0])
             best = (sup[i_best][0], sup[i_best][2], i_best)
             ok_i = [i for i in cand_i if sup[i][1]]
+            if not ok_i and picked and cand_i == [0, 1] and self._starts_agree(sup[0], sup[1]):
+                ok_i = cand_i   # the picked interval's two starts land on one answer: the better supported, no search
+                self.prior_counts["starts_agreed"] += 1
             if ok_i:  # the best supported of the clearly consistent priors: no search
                 i_best = max(ok_i, key=lambda i: sup[i][0])
                 best = (sup[i_best][0], sup[i_best][2], i_best)
