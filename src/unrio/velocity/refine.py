@@ -223,7 +223,13 @@ class RefineSettings:
     min_residual_scale_mps: float = 0.005     #: floor of the robust residual scale
     min_cells: int = 12
     max_condition: float = 1e5
-    gate_chi2: float = 25.0                   #: Mahalanobis² of v − v0 under Σ0 + Σ above → keep the prior
+    gate_chi2: float = 25.0                   #: Mahalanobis² of v − v0 under Σ0 + Σ above → keep the prior …
+    #: … unless an IMU track is given (``track_source`` imu / imu-anchored), v is within this Mahalanobis² of its
+    #: prediction under Σ_track + Σ and the prior is not (under Σ_track + Σ0): then the refined answer stands, unfused
+    #: (two of three agree, the network prior is the outlier:
+    #: ColoRadar handheld test, every frame off by > 0.1 m/s was such a keep, the network 0.5 m/s slow at 1.5 m/s
+    #: with σ 0.09); 0 → off
+    track_gate_chi2: float = 16.0
     cov_scale: float = 1.0                    #: covariance calibration (fitted per read-out on val scenes)
     sigma_floor_mps: float = 0.003            #: added to each axis' σ (quadrature)
     #: floor of the refined answer's σ_z before the fusion: two elevation rows barely see v_z (monopulse), and
@@ -939,7 +945,8 @@ class SpectralRefiner:
         cov = cov + self._offset_covariance(u, w, v)
         cov = 0.5 * (cov + cov.T)
         cov[2, 2] += max(st.z_sigma_floor_mps ** 2 - cov[2, 2], 0.0)   # adds to the diagonal: stays PD
-        return self._finish(v, cov, pv, pc, "refined", n, frac, spread, keep, won, picked)
+        imu = (track if track is not None and track_source != "last" and st.track_gate_chi2 > 0 else None)
+        return self._finish(v, cov, pv, pc, "refined", n, frac, spread, keep, won, picked, imu)
 
     def _offset_covariance(self, u: np.ndarray, w: np.ndarray, v: np.ndarray) -> np.ndarray:
         """``(3, 3)`` covariance of the answer from the two direction offsets the channels' residual phase errors make.
@@ -971,8 +978,13 @@ class SpectralRefiner:
         return out
 
     def _finish(self, v, cov, v0, cov0, reason, n, frac, spread, keep, prior="network",
-                picked: bool = False) -> RefineResult:
-        """The consistency gate against the prior and the optional fusion with it."""
+                picked: bool = False, imu_track: tuple[np.ndarray, np.ndarray] | None = None) -> RefineResult:
+        """The consistency gate against the prior and the optional fusion with it.
+
+        ``imu_track``: an IMU track's prediction ``(v, cov)``. A refined answer the (network) prior's gate refuses
+        but the track's gate (``track_gate_chi2``) accepts, while the same gate refuses the prior, is the answer, not
+        fused with the prior it disagrees with (counted ``track_gate`` in ``prior_counts``): two of the three agree,
+        the network prior is the outlier, and the IMU only gates, it never enters the answer."""
         st = self.settings
         if not (np.isfinite(v).all() and np.isfinite(cov).all()):
             return keep("nonfinite", n)
@@ -981,9 +993,22 @@ class SpectralRefiner:
             m2 = float(dv @ np.linalg.solve(cov0 + cov, dv))
         except np.linalg.LinAlgError:
             return keep("ill_conditioned", n)
+        fuse = st.fuse_prior
         if not m2 <= st.gate_chi2:
-            return keep("prior_disagreement", n, m2, frac, spread)
-        if st.fuse_prior:  # directions the spectrum does not see (v_z of a planar scene) keep the prior
+            if imu_track is None:
+                return keep("prior_disagreement", n, m2, frac, spread)
+            # two of three: the answer agrees with the track, and the prior does not (the prior is the outlier)
+            dt, dp = v - imu_track[0], v0 - imu_track[0]
+            try:
+                m2t = float(dt @ np.linalg.solve(imu_track[1] + cov, dt))
+                m2p = float(dp @ np.linalg.solve(imu_track[1] + cov0, dp))
+            except np.linalg.LinAlgError:
+                m2t, m2p = float("inf"), 0.0
+            if not (m2t <= st.track_gate_chi2 < m2p):
+                return keep("prior_disagreement", n, m2, frac, spread)
+            self.prior_counts["track_gate"] += 1
+            fuse = False
+        if fuse:  # directions the spectrum does not see (v_z of a planar scene) keep the prior
             try:
                 i_ref, i_pri = np.linalg.inv(cov), np.linalg.inv(cov0)
                 cov = np.linalg.inv(i_ref + i_pri)
