@@ -17,7 +17,10 @@ rest / prior kept) and the robust covariance-scale fit that ``--split val`` is f
 (``unrio.velocity.network.REFINE_COV_SCALE``): per suite, and pooled over all traces of the run per radar preset
 and over all (:func:`pooled_scale_fit`, the refit: the ``all`` line of the four IQ1M suites' val run is the
 ``"default"`` entry). Note: the plain ``unrio-velocity`` etc. here are the RAW
-read-outs (``predict``), whatever the methods table's default read-out is.
+read-outs (``predict``), whatever the methods table's default read-out is. ``--kept-prior keep`` evaluates the
+refined read-outs as before H15 (a frame the refiner kept in a picked interval carries the network head's Σ; the
+shipped ``inflate`` adds ``unrio.velocity.network.KEPT_PRIOR_SIGMA_MPS``; ``reject`` leaves it unanswered, said in
+the ``answered`` column and the "kept prior … (of them unanswered: N)" line).
 """
 
 from __future__ import annotations
@@ -72,17 +75,32 @@ def make_estimators(radar, weights_dir: Path | None, methods=METHODS):
     return out
 
 
+def kept_tag() -> str:
+    """Raw-file tag of the refined read-outs' kept-prior policy (:data:`unrio.velocity.network.KEPT_PRIOR`): ``""`` for
+    ``keep`` (the files made before the policy existed), else ``__kept-<policy>`` (and the inflation σ), so a kept
+    result is never reused under another policy."""
+    from unrio.velocity import network
+
+    if network.KEPT_PRIOR == "keep":
+        return ""
+    if network.KEPT_PRIOR == "inflate":
+        return "__kept-inflate" + "-".join(f"{s:g}" for s in network.KEPT_PRIOR_SIGMA_MPS)
+    return f"__kept-{network.KEPT_PRIOR}"
+
+
 def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int = 1, methods=METHODS,
               raw_dir: Path | None = None, track: bool = True, imu_track: bool | None = None) -> dict:
     """Run ``methods`` on one trace; per-(trace, method) results are kept in ``raw_dir`` and reused.
     ``imu_track``: the refined read-outs' tracked prior is the IMU-propagated one (:mod:`unrio.velocity.imu_track`,
     fed the trace's IMU between the evaluated frames) on traces with an IMU; its raw files carry ``__imu``. None:
-    as the runner's front end (:data:`unrio.velocity.network.IMU_TRACK`), so the default is the shipped read-out."""
+    as the runner's front end (:data:`unrio.velocity.network.IMU_TRACK`), so the default is the shipped read-out.
+    A refined frame the read-out turned into a Rejection (``KEPT_PRIOR = "reject"``) stays unanswered (NaN) with its
+    reason in ``reasons`` (``refine_kept:<gate reason>``), counted in ``kept_prior`` and ``kept_rejected``."""
     from unrio.datasets.registry import open_trace
     from unrio.datasets.sync import imu_between
     from unrio.runner.frontends import default_imu_preset
     from unrio.velocity.imu_track import ImuTrack
-    from unrio.velocity.measurement import VelocityMeasurement
+    from unrio.velocity.measurement import Rejection, VelocityMeasurement
     from unrio.velocity.network import IMU_TRACK
     from unrio.velocity.refine import PriorTrack
 
@@ -96,7 +114,7 @@ def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int
     res = {"trace": str(path), "radar": tr.radar.name, "n": len(frames), "v_gt": v_gt.tolist(),
            "t_s": [float(tr.radar_t_s[f]) for f, _ in frames], "methods": {}}
     todo = []
-    tag = "__imu" if imu_track and track else ""
+    tag = ("__imu" if imu_track and track else "") + kept_tag()
 
     def raw_name(name: str) -> str:
         return f"{path.name}__{name.replace(':', '_')}__s{stride}{tag if name.endswith(':refined') else ''}.json"
@@ -122,7 +140,7 @@ def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int
         v = np.full((len(frames), 3), np.nan)
         cov = np.full((len(frames), 3, 3), np.nan)
         t_net = t_ref = 0.0
-        kept = 0
+        kept = rejected = 0
         reasons = [""] * len(frames)
         priors = [""] * len(frames)
         pt = PriorTrack() if track else None  # the tracked prior, one per trace (as a run's front end)
@@ -149,9 +167,14 @@ def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int
                 reasons[j] = str(m.info.get("refine"))
                 priors[j] = str(m.info.get("refine_prior")) + ("+picked" if m.info.get("refine_picked") else "")
                 kept += reasons[j] not in ("refined", "at_rest")
+            elif isinstance(m, Rejection) and m.reason.startswith("refine_kept:"):  # kept, then refused: unanswered
+                reasons[j] = m.reason
+                kept += 1
+                rejected += 1
         res["methods"][name] = {"v": v.tolist(), "cov": cov.tolist(), "seconds": t_net + t_ref,
                                 "ms_network": 1e3 * t_net / len(frames), "ms_refine": 1e3 * t_ref / len(frames),
-                                "kept_prior": kept, "refine_counts": est.refine_counts(), "reasons": reasons,
+                                "kept_prior": kept, "kept_rejected": rejected,
+                                "refine_counts": est.refine_counts(), "reasons": reasons,
                                 "priors": priors, "track_counts": dict(pt.counts) if pt is not None else None,
                                 "track": None if pt is None else ("imu" if imu_all is not None else "last"),
                                 "constant_sigma": None,
@@ -233,6 +256,7 @@ def summarise(results: list[dict]) -> dict:
                 ms = [(r["methods"][name]["ms_network"], r["methods"][name]["ms_refine"]) for r in have]
                 m["ms_network"], m["ms_refine"] = (float(np.mean(x)) for x in zip(*ms, strict=True))
                 m["kept_prior"] = int(sum(r["methods"][name]["kept_prior"] for r in have))
+                m["kept_rejected"] = int(sum(r["methods"][name].get("kept_rejected", 0) for r in have))
                 # covariance scale fit over the refined frames (x, y): median(e²/σ²) / median(χ²₁) — robust,
                 # so the core is calibrated; gross failures stay uncovered and show in the ≤2σ column
                 why = np.concatenate([np.asarray(r["methods"][name]["reasons"]) for r in have])[ok]
@@ -621,6 +645,10 @@ def main() -> None:
                     help="refined read-outs with (or, --no-imu-track, without: the last-answer track, as before) the "
                     "IMU-propagated tracked prior (unrio.velocity.imu_track) on traces with an IMU; default: as the "
                     "runner's front end (unrio.velocity.network.IMU_TRACK, on); raw files carry '__imu'")
+    ap.add_argument("--kept-prior", choices=("keep", "inflate", "reject"), default=None,
+                    help="refined read-outs: what a frame the refiner kept in a picked interval emits "
+                    "(unrio.velocity.network.KEPT_PRIOR; default: the shipped policy); raw files carry '__kept-…' "
+                    "unless keep")
     ap.add_argument("--fresh", action="store_true", help="ignore per-(trace, method) results kept in OUT/raw")
     ap.add_argument("--generate", type=int, default=0, help="first simulate test traces 0…N−1 of each suite if missing")
     ap.add_argument("--duration", type=float, default=10.0, help="with --generate: trace length (s)")
@@ -636,6 +664,10 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(args.threads)
+    if args.kept_prior is not None:
+        from unrio.velocity import network
+
+        network.KEPT_PRIOR = args.kept_prior
     if args.stream_test:
         table = stream_test(args.stream_test, args.weights_dir, args.cache, args.stream or "configs/train/stream.yaml")
         args.out.mkdir(parents=True, exist_ok=True)
@@ -671,7 +703,8 @@ def main() -> None:
             if "ms_refine" in m:
                 print(f"{group} {name}: refine {m['ms_refine']:.1f} ms/frame, network pass {m['ms_network']:.1f} "
                       f"ms/frame (ratio {m['ms_refine'] / m['ms_network']:.2f}), refined {m['refined_share']:.0%}, "
-                      f"at rest {m['at_rest_share']:.0%}, kept prior {m['kept_prior']}, scale fit "
+                      f"at rest {m['at_rest_share']:.0%}, kept prior {m['kept_prior']} (of them unanswered: "
+                      f"{m['kept_rejected']}), scale fit "
                       f"median(e²/σ²)/0.455 (x, y, refined frames) {m['scale_fit']:.2f}")
     for name, per in pooled_scale_fit(results).items():
         for k, p in per.items():

@@ -22,7 +22,8 @@ absent). Every UNRIO branch also offers ``refined`` (and Doppler checkpoints ``u
 (``unc``) read-out as the prior of :class:`unrio.velocity.refine.SpectralRefiner` on the same pass's cube —
 the read-out the methods table uses; its covariance scale :data:`REFINE_COV_SCALE` is fitted on validation
 scenes, and the measurement's ``info['refine']`` says whether it refined, answered "at rest" or kept the prior
-(and why; counts in :meth:`NetworkVelocityEstimator.refine_counts` and the front end's ``describe()``). :class:`NetworkFrontEnd` is the :class:`~unrio.velocity.measurement.FrontEnd`: one read-out of one
+(and why; counts in :meth:`NetworkVelocityEstimator.refine_counts` and the front end's ``describe()``); a prior kept in
+an interval the IMU track picked carries the head's Σ grown by :data:`KEPT_PRIOR_SIGMA_MPS` (:data:`KEPT_PRIOR`). :class:`NetworkFrontEnd` is the :class:`~unrio.velocity.measurement.FrontEnd`: one read-out of one
 estimator; several front ends over the same estimator share one network pass per frame.
 Front end of the network: :class:`unrio.radar.spectrum_torch.TorchSpectrum` with the model preset's angle
 padding and range crop. Default weights: the shipped file for the radar preset in
@@ -93,6 +94,31 @@ _COV_SCALE_ALIAS = {("doppler", "unc"): ("doppler-unc", "default")}
 #: indoor forward / lateral unchanged, indoor-dynamic x 0.485 → 0.166, ColoRadar longboard x 0.453 → 0.332
 #: (benchmarks/RESULTS_refine.md 2026-12-20 H10)
 IMU_TRACK = True
+
+#: what a refined read-out emits on a frame where the refiner KEPT the prior while an anchored IMU track picked the
+#: interval (``info['refine']`` a gate reason such as ``weak_support``, ``RefineResult.picked``): the network prior
+#: moved into the track's interval, whose covariance is the network head's own ``diag(exp(ℓ_v))`` (no
+#: ``REFINE_COV_SCALE``: that scale is the refined answers'). ``"keep"``: that prior as it is; ``"inflate"``: its Σ
+#: plus ``diag(KEPT_PRIOR_SIGMA_MPS²)`` (``info['refine_kept_sigma_mps']``); ``"reject"``: a
+#: :class:`~unrio.velocity.measurement.Rejection` ``refine_kept:<reason>`` (counted by the runner; the back end coasts
+#: on the IMU for that frame). Frames kept without a picked interval are left as they are (none on val: every kept
+#: frame below was in a picked interval). Chosen 2026-12-20 (H15, issue #12) on the val split, ``unrio-velocity``
+#: through the pose graph (every frame; outdoor-fast val 000–006, indoor-dynamic val 000–007): the kept frames (199
+#: of 1080 outdoor-fast, 37 of 1130 indoor-dynamic, all picked) are heavy-tailed — the head's σ is large on most
+#: (median σ_x 1.86 m/s outdoor) but confident on a few wrong ones (within-interval x errors of 1.3–1.7 m/s at
+#: σ_x 0.4–0.6, indoor ``prior_disagreement`` frames at σ 0.03–0.06): ≤2σ x / y 0.88 / 0.97 pooled, indoor-dynamic
+#: 0.76 / 0.78. End to end the three policies are within 0.001 m of each other (mean RPE(10 m) outdoor-fast 0.0666
+#: keep / 0.0669 reject / 0.0665 inflate; indoor-dynamic, shorter than 10 m, RPE(5 m) 0.0313 / 0.0309 / 0.0311),
+#: while "reject" leaves 18 % of the outdoor-fast frames unanswered: "inflate" makes the kept frames' Σ cover their
+#: error at no end-to-end cost. Test (outdoor-fast 000–003, indoor-dynamic 000–001), keep → inflate: RPE(10 m)
+#: outdoor-fast 0.120 → 0.117, indoor-dynamic RPE(5 m) 0.050 → 0.050; kept picked frames ≤2σ x 0.92 → 0.96
+#: (benchmarks/RESULTS_refine.md, H15).
+KEPT_PRIOR: Literal["keep", "inflate", "reject"] = "inflate"
+#: additive σ per axis (x, y, z; m/s, radar frame) of the ``"inflate"`` policy, fitted on the val kept frames above:
+#: per axis the smallest σ (0.05 m/s steps) with ≤2σ ≥ 0.95 pooled and ≥ 0.90 in each suite. After: ≤2σ x / y 0.95 /
+#: 0.99 pooled, outdoor-fast 0.94 / 1.00, indoor-dynamic 1.00 / 0.95 (≤1σ x 0.74 → 0.84 pooled: one σ cannot put both
+#: levels of a two-population error in the band; the tail is what pulls a pose graph). z: kept frames ≤1σ 1.00 already.
+KEPT_PRIOR_SIGMA_MPS: tuple[float, float, float] = (0.45, 0.15, 0.0)
 
 
 def refine_cov_scale(branch: str, prior: str = "default", radar_preset: str = "default") -> float:
@@ -396,6 +422,14 @@ class NetworkVelocityEstimator:
             source = f"{source}:refined"
             info.update(refine=r.reason, refine_cells=r.n_cells, refine_prior=r.prior,
                         refine_tracked=tp is not None, refine_picked=r.picked)
+            if not r.ok and r.picked and KEPT_PRIOR != "keep":   # the kept prior of a picked interval
+                if KEPT_PRIOR == "reject":
+                    return Rejection(float(t_s), f"refine_kept:{r.reason}", source)
+                if KEPT_PRIOR != "inflate":
+                    raise ConfigError(f"unrio.velocity.network: field 'KEPT_PRIOR': expected 'keep', 'inflate' or "
+                                      f"'reject', found {KEPT_PRIOR!r}")
+                cov = cov + np.diag(np.square(np.asarray(KEPT_PRIOR_SIGMA_MPS, dtype=np.float64)))[None]
+                info["refine_kept_sigma_mps"] = tuple(float(s) for s in KEPT_PRIOR_SIGMA_MPS)
         m = VelocityMeasurement(float(t_s), v[0], cov[0], source, info)
         if not m.is_valid():
             return Rejection(float(t_s), "non-finite or non-PD network output", source)
