@@ -118,6 +118,10 @@ KEPT_PRIOR: Literal["keep", "inflate", "reject"] = "inflate"
 #: per axis the smallest σ (0.05 m/s steps) with ≤2σ ≥ 0.95 pooled and ≥ 0.90 in each suite. After: ≤2σ x / y 0.95 /
 #: 0.99 pooled, outdoor-fast 0.94 / 1.00, indoor-dynamic 1.00 / 0.95 (≤1σ x 0.74 → 0.84 pooled: one σ cannot put both
 #: levels of a two-population error in the band; the tail is what pulls a pose graph). z: kept frames ≤1σ 1.00 already.
+#: Fitted (and the numbers above measured) on bad1a53; re-checked after refine's track gate (5fb4e99, which turns 8 of
+#: the indoor-dynamic ``prior_disagreement`` frames into answers: 29 kept there): the rule gives (0.45, 0.0, 0.0), the
+#: shipped σ gives ≤2σ x / y 0.95 / 1.00 pooled, indoor-dynamic 1.00 / 0.97 (0.93 in y without it); σ_y 0.15 is kept as
+#: the value measured end to end.
 KEPT_PRIOR_SIGMA_MPS: tuple[float, float, float] = (0.45, 0.15, 0.0)
 
 
