@@ -78,14 +78,15 @@ def make_estimators(radar, weights_dir: Path | None, methods=METHODS):
 def kept_tag() -> str:
     """Raw-file tag of the refined read-outs' kept-prior policy (:data:`unrio.velocity.network.KEPT_PRIOR`): ``""`` for
     ``keep`` (the files made before the policy existed), else ``__kept-<policy>`` (and the inflation σ), so a kept
-    result is never reused under another policy."""
+    result is never reused under another policy; ``__pitch`` with :data:`unrio.velocity.network.PITCH_CALIB` on."""
     from unrio.velocity import network
 
+    pitch = "__pitch" if network.PITCH_CALIB else ""
     if network.KEPT_PRIOR == "keep":
-        return ""
+        return pitch
     if network.KEPT_PRIOR == "inflate":
-        return "__kept-inflate" + "-".join(f"{s:g}" for s in network.KEPT_PRIOR_SIGMA_MPS)
-    return f"__kept-{network.KEPT_PRIOR}"
+        return "__kept-inflate" + "-".join(f"{s:g}" for s in network.KEPT_PRIOR_SIGMA_MPS) + pitch
+    return f"__kept-{network.KEPT_PRIOR}" + pitch
 
 
 def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int = 1, methods=METHODS,
@@ -99,9 +100,11 @@ def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int
     from unrio.datasets.registry import open_trace
     from unrio.datasets.sync import imu_between
     from unrio.runner.frontends import default_imu_preset
+    from unrio.velocity import network
     from unrio.velocity.imu_track import ImuTrack
     from unrio.velocity.measurement import Rejection, VelocityMeasurement
     from unrio.velocity.network import IMU_TRACK
+    from unrio.velocity.pitch_calib import PitchCalibration
     from unrio.velocity.refine import PriorTrack
 
     if imu_track is None:
@@ -144,8 +147,11 @@ def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int
         reasons = [""] * len(frames)
         priors = [""] * len(frames)
         pt = PriorTrack() if track else None  # the tracked prior, one per trace (as a run's front end)
+        pc = None
         if imu_all is not None:
             pt = ImuTrack(tr.T_body_radar, default_imu_preset(tr))
+            # the runner's front end corrects the answers by the trace's pitch fit when network.PITCH_CALIB is on
+            pc = PitchCalibration(tr.T_body_radar, default_imu_preset(tr)) if network.PITCH_CALIB else None
         t_prev = None
         for j, (f, _) in enumerate(frames):
             t0 = time.perf_counter()
@@ -159,7 +165,11 @@ def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int
                 # fed before the measurement, as the runner's front end does: a frame the WLS refuses keeps its
                 # interval (H11 finding 2)
                 pt.feed(t_f, str(path), imu)
+                if pc is not None:
+                    pc.feed(t_f, str(path), imu)
             m = est.measurement(t_f, out, 0, "refined", pt, str(path))
+            if pc is not None and isinstance(m, VelocityMeasurement):
+                m = pc.correct(str(path), m)
             t_ref += time.perf_counter() - t1
             t_net += t1 - t0
             if isinstance(m, VelocityMeasurement):
@@ -176,6 +186,7 @@ def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int
                                 "kept_prior": kept, "kept_rejected": rejected,
                                 "refine_counts": est.refine_counts(), "reasons": reasons,
                                 "priors": priors, "track_counts": dict(pt.counts) if pt is not None else None,
+                                "pitch_counts": dict(pc.counts) if pc is not None else None,
                                 "track": None if pt is None else ("imu" if imu_all is not None else "last"),
                                 "constant_sigma": None,
                                 "weights": str(est.weights),
@@ -649,6 +660,10 @@ def main() -> None:
                     help="refined read-outs: what a frame the refiner kept in a picked interval emits "
                     "(unrio.velocity.network.KEPT_PRIOR; default: the shipped policy); raw files carry '__kept-…' "
                     "unless keep")
+    ap.add_argument("--pitch-calib", action=argparse.BooleanOptionalAction, default=None,
+                    help="refined read-outs with (or without) the per-trace pitch calibration against the IMU "
+                    "(unrio.velocity.pitch_calib; default: as the runner's front end, network.PITCH_CALIB); raw files "
+                    "carry '__pitch' when on")
     ap.add_argument("--fresh", action="store_true", help="ignore per-(trace, method) results kept in OUT/raw")
     ap.add_argument("--generate", type=int, default=0, help="first simulate test traces 0…N−1 of each suite if missing")
     ap.add_argument("--duration", type=float, default=10.0, help="with --generate: trace length (s)")
@@ -668,6 +683,10 @@ def main() -> None:
         from unrio.velocity import network
 
         network.KEPT_PRIOR = args.kept_prior
+    if args.pitch_calib is not None:
+        from unrio.velocity import network
+
+        network.PITCH_CALIB = args.pitch_calib
     if args.stream_test:
         table = stream_test(args.stream_test, args.weights_dir, args.cache, args.stream or "configs/train/stream.yaml")
         args.out.mkdir(parents=True, exist_ok=True)

@@ -127,3 +127,48 @@ def test_bad_settings_and_extrinsic_are_refused():
         PitchCalibSettings(min_frames=0)
     with pytest.raises(ConfigError, match="T_body_radar"):
         PitchCalibration(np.eye(3))
+
+
+def test_correct_gives_the_front_ends_measurement_with_the_fit_in_its_info():
+    """``correct`` (the call the runner's front end and eval_velocity make) answers what ``apply`` answers, and says
+    the pitch so far and whether it was applied."""
+    from unrio.velocity.measurement import VelocityMeasurement
+
+    imu, frames = ride([1.0, 0.0, 0.0], pitch=0.04)
+    ref = run(imu, frames, PitchCalibration(T_BR, "mti3"))
+    cal, t_prev, out = PitchCalibration(T_BR, "mti3"), None, []
+    for tf, _v, ans, why in frames:
+        m = (imu.t_s > (tf - 0.25 if t_prev is None else t_prev)) & (imu.t_s <= tf)
+        cal.feed(tf, "trace", ImuSamples(imu.t_s[m], imu.acc[m], imu.gyro[m]))
+        t_prev = tf
+        out.append(cal.correct("trace", VelocityMeasurement(tf, ans, 0.03 ** 2 * np.eye(3), "net", {"refine": why})))
+    assert all(np.array_equal(o.v_radar, r[0]) and np.array_equal(o.cov, r[1]) for o, r in zip(out, ref, strict=True))
+    assert out[0].info["pitch_active"] is False and out[-1].info["pitch_active"] is True
+    assert abs(out[-1].info["pitch"] - 0.04) < 0.006 and out[-1].info["refine"] == "refined"
+
+
+@pytest.mark.parametrize("on", [True, False])
+def test_network_front_end_corrects_through_the_calibration_only_when_on(tmp_path, monkeypatch, on):
+    """``network.PITCH_CALIB`` on: the refined front end binds a calibration to the trace's extrinsic, feeds it every
+    frame's IMU and hands out its measurements (``info['pitch']``); off: none, and the info has no pitch."""
+    from unrio.datasets.registry import open_trace
+    from unrio.datasets.sync import Synchronizer
+    from unrio.sim.suites import simulate_trace
+    from unrio.velocity import network
+    from unrio.velocity.measurement import Frame, VelocityMeasurement
+
+    monkeypatch.setattr(network, "PITCH_CALIB", on)
+    trace = open_trace(simulate_trace(tmp_path / "sim", "indoor-forward", split="test", index=0, duration_s=3.0))
+    est = network.NetworkVelocityEstimator("velocity", network.random_checkpoint("velocity", trace.radar,
+                                                                                 directory=tmp_path), trace.radar)
+    fe = network.NetworkFrontEnd(est, "refined", imu_track=True, imu_preset="gx5")
+    ms = [fe(Frame(trace, b)) for b in Synchronizer(trace)]
+    ms = [m for m in ms if isinstance(m, VelocityMeasurement)]
+    assert ms
+    if not on:
+        assert fe.pitch_calib is None and fe.describe()["pitch_calib"] is None
+        assert all("pitch" not in m.info for m in ms)
+        return
+    assert all("pitch" in m.info and m.info["pitch_active"] is False for m in ms)   # 1 s moving: too little
+    np.testing.assert_array_equal(fe.pitch_calib.R_br, np.asarray(trace.T_body_radar)[:3, :3])
+    assert fe.describe()["pitch_calib"] == dict(fe.pitch_calib.counts) and fe.pitch_calib.counts["anchored"] >= 1

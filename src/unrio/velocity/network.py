@@ -53,6 +53,7 @@ from unrio.resources import weights_dir
 from unrio.types import ImuSamples
 from unrio.velocity.imu_track import ImuTrack, ImuTrackSettings
 from unrio.velocity.measurement import Frame, FrontEnd, Measurement, Rejection, VelocityMeasurement
+from unrio.velocity.pitch_calib import PitchCalibration
 from unrio.velocity.refine import PriorTrack, RefineSettings, SpectralRefiner
 
 log = logging.getLogger(__name__)
@@ -94,6 +95,9 @@ _COV_SCALE_ALIAS = {("doppler", "unc"): ("doppler-unc", "default")}
 #: indoor forward / lateral unchanged, indoor-dynamic x 0.485 → 0.166, ColoRadar longboard x 0.453 → 0.332
 #: (benchmarks/RESULTS_refine.md 2026-12-20 H10)
 IMU_TRACK = True
+#: the refined read-outs' answers corrected by the per-trace pitch fitted against the IMU (unrio.velocity.pitch_calib)
+#: on traces with an IMU track; off: measured (RESULTS_refine.md H14), the lead's call
+PITCH_CALIB = False
 
 #: what a refined read-out emits on a frame where the refiner KEPT the prior while an anchored IMU track picked the
 #: interval (``info['refine']`` a gate reason such as ``weak_support``, ``RefineResult.picked``): the network prior
@@ -471,6 +475,9 @@ class NetworkFrontEnd:
         self.imu_track = (ImuTrack(imu_preset=imu_preset, settings=use if isinstance(use, ImuTrackSettings) else None)
                           if refined and use else None)
         self._trace_imu: dict[object, bool] = {}
+        #: the per-trace pitch calibration of the answers against the IMU (only beside the IMU track)
+        self.pitch_calib = PitchCalibration(imu_preset=imu_preset) if self.imu_track is not None and PITCH_CALIB \
+            else None
 
     def _track_for(self, frame: Frame, key: object) -> PriorTrack | ImuTrack | None:
         """The IMU track on a trace with an IMU (bound to its extrinsic when the trace changes), else the last-answer
@@ -488,6 +495,8 @@ class NetworkFrontEnd:
             self._trace_imu = {key: has}
             if has:
                 self.imu_track.bind(frame.trace.T_body_radar, self.imu_preset)
+                if self.pitch_calib is not None:
+                    self.pitch_calib.bind(frame.trace.T_body_radar, self.imu_preset)
         return self.imu_track if self._trace_imu[key] else self.track
 
     @staticmethod
@@ -501,7 +510,12 @@ class NetworkFrontEnd:
             return
         key = self._key(frame)
         if self._track_for(frame, key) is self.imu_track:
-            frame.memo(("imu_feed", id(self)), lambda: self.imu_track.feed(frame.t_s, key, frame.bundle.imu))
+            frame.memo(("imu_feed", id(self)), lambda: self._feed_imu(frame, key))
+
+    def _feed_imu(self, frame: Frame, key: object) -> None:
+        self.imu_track.feed(frame.t_s, key, frame.bundle.imu)
+        if self.pitch_calib is not None:
+            self.pitch_calib.feed(frame.t_s, key, frame.bundle.imu)
 
     def __call__(self, frame: Frame) -> Measurement:
         self.feed(frame)
@@ -511,7 +525,11 @@ class NetworkFrontEnd:
         track = self._track_for(frame, key) if self.track is not None else None
         # the last-answer track is fed beside the IMU track and used while that has no state (H11 finding 6)
         fallback = self.track if track is self.imu_track and track is not None else None
-        return est.measurement(frame.t_s, out, 0, self.readout, track, key, fallback=fallback)
+        m = est.measurement(frame.t_s, out, 0, self.readout, track, key, fallback=fallback)
+        if self.pitch_calib is not None and track is self.imu_track and isinstance(m, VelocityMeasurement):
+            # downstream of the refiner and the track: the answer pitched back by the trace's fit so far
+            m = self.pitch_calib.correct(key, m)
+        return m
 
     def describe(self) -> dict:
         est = self.estimator
@@ -520,6 +538,7 @@ class NetworkFrontEnd:
                 "refine_prior": est.refine_prior_counts(),
                 "track": dict(self.track.counts) if self.track is not None else None,
                 "imu_track": dict(self.imu_track.counts) if self.imu_track is not None else None,
+                "pitch_calib": dict(self.pitch_calib.counts) if self.pitch_calib is not None else None,
                 "model": est.model.cfg.model_dump(mode="json"),
                 "checkpoint": {k: est.meta.get(k) for k in ("branch", "stage", "git_revision", "calibration")}}
 

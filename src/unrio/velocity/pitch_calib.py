@@ -39,6 +39,7 @@ from unrio.constants import ImuNoiseDensities
 from unrio.errors import ConfigError
 from unrio.types import ImuSamples
 from unrio.velocity.imu_track import imu_noise
+from unrio.velocity.measurement import VelocityMeasurement
 
 
 @dataclass(frozen=True)
@@ -258,6 +259,13 @@ class PitchCalibration:
             self.counts["corrected"] += 1
         self._update(t_s, v, reason)
         return out_v, out_c
+
+    def correct(self, key: object, m: VelocityMeasurement) -> VelocityMeasurement:
+        """:meth:`apply` to a front end's measurement (its ``info['refine']`` the reason); the info gains ``pitch``
+        (the fit's p̂ so far) and ``pitch_active``. The one call of the runner's front end and of eval_velocity."""
+        v, cov = self.apply(m.t_s, key, m.v_radar, m.cov, str(m.info.get("refine")))
+        return VelocityMeasurement(m.t_s, v, cov, m.source, {**m.info, "pitch": self.pitch()[0],
+                                                             "pitch_active": self.active})
 
     @property
     def z_ref(self) -> float | None:
