@@ -81,10 +81,27 @@ Readout = Literal["default", "uniform", "unc", "refined", "unc-refined"]
 #: Refitted again 2026-12-20 (third session) for the IMU-propagated track (:data:`IMU_TRACK`, now the read-outs'
 #: default, which changes the dynamic and outdoor answers): 8.96 / 9.59 / 10.27 × 0.879 / 0.821 / 0.855 → 7.87 / 7.88
 #: / 8.78, rerun: velocity 0.982 (kept), Doppler 0.920 and Doppler-unc 0.912 → 7.25 / 8.01, rerun 0.986 / 0.977; ColoRadar
-#: velocity 15.4 × 1.218 → 18.75 (one step, the same y caveat).
+#: velocity 15.4 × 1.218 → 18.75 (one step, the same y caveat). ColoRadar velocity refitted 2026-12-20 (H16) with its
+#: prior fused in v_z only (:data:`REFINE_SETTINGS`), which removes that caveat: per-axis val factors x / y 0.65 / 2.91
+#: (the prior's σ_y in the fused answer) → 0.58 / 0.59 at 18.75; 18.75 × 0.569 → 10.67 × 0.890 → 9.49 × 0.966 → 9.16,
+#: rerun 0.969 (x / y 1.17 / 0.81). Stopped there: the factor moves little with the scale (on longboard rides the
+#: unscaled azimuth-offset term carries most of σ_y), benchmarks/RESULTS_refine.md H16.
 REFINE_COV_SCALE: dict[str, dict[tuple[str, str], float]] = {
     "default": {("velocity", "default"): 7.87, ("doppler", "default"): 7.25, ("doppler-unc", "default"): 8.01},
-    "coloradar": {("velocity", "default"): 18.75},
+    "coloradar": {("velocity", "default"): 9.16},
+}
+#: radar preset → (branch, prior read-out) → the :class:`~unrio.velocity.refine.RefineSettings` fields of that refined
+#: read-out that differ from the defaults (besides ``cov_scale``, :data:`REFINE_COV_SCALE`); what is not listed takes
+#: the defaults (look-up: :func:`refine_settings`). ColoRadar velocity: the network prior enters the fusion in ``v_z``
+#: only (``fuse_prior_axes``; it still gates in all three). Its velocity head's σ_y is far too small on longboard rides: held-out val (3 traces, refined frames) median σ_y 0.011 m/s against
+#: a y RMSE of 0.040–0.042 per trace (≤1σ 0.16–0.25), while the refined answer alone has y RMSE 0.022–0.038 with
+#: σ_y 0.040–0.045; the full product took the prior's y (RMSE 0.038–0.042, ≤1σ 0.19–0.31), and no refined-Σ scale
+#: reached it. Val, z only + the refit scale: longboard y RMSE 0.036 → 0.025, ≤1σ / ≤2σ y 0.37 / 0.58 → 0.81 / 0.97, x
+#: 0.88 / 1.00 → 0.77 / 0.96; handheld y 0.72 / 0.92 → 0.70 / 0.89 (benchmarks/RESULTS_refine.md H16). Not measured
+#: here, so not listed: the Doppler read-outs (their prior is the Doppler WLS, ColoRadar longboard test y ≤1σ 0.78 in H7)
+#: and the IQ1M presets (the full product; val answers bit-identical with this table).
+REFINE_SETTINGS: dict[str, dict[tuple[str, str], dict[str, object]]] = {
+    "coloradar": {("velocity", "default"): {"fuse_prior_axes": (2,)}},
 }
 #: (branch, prior read-out) → the ``REFINE_COV_SCALE`` key it shares
 _COV_SCALE_ALIAS = {("doppler", "unc"): ("doppler-unc", "default")}
@@ -139,6 +156,13 @@ def refine_cov_scale(branch: str, prior: str = "default", radar_preset: str = "d
     key = _COV_SCALE_ALIAS.get((branch, prior), (branch, prior))
     own = REFINE_COV_SCALE.get(radar_preset, {})
     return float(own[key] if key in own else REFINE_COV_SCALE["default"].get(key, 1.0))
+
+
+def refine_settings(branch: str, prior: str = "default", radar_preset: str = "default") -> dict[str, object]:
+    """The :data:`REFINE_SETTINGS` fields of the refined read-out over ``prior`` of ``branch`` on ``radar_preset``
+    (``{}``: the defaults); an aliased read-out (:data:`_COV_SCALE_ALIAS`) takes its alias' entry."""
+    key = _COV_SCALE_ALIAS.get((branch, prior), (branch, prior))
+    return dict(REFINE_SETTINGS.get(radar_preset, {}).get(key, {}))
 
 
 @dataclass(frozen=True)
@@ -264,7 +288,8 @@ class NetworkVelocityEstimator:
     def refiner(self, prior: str = "default") -> SpectralRefiner:
         """The :class:`~unrio.velocity.refine.SpectralRefiner` of the refined read-out over ``prior``."""
         if prior not in self._refiners:
-            st = RefineSettings(cov_scale=refine_cov_scale(self.branch, prior, self.radar.name))
+            st = RefineSettings(cov_scale=refine_cov_scale(self.branch, prior, self.radar.name),
+                                **refine_settings(self.branch, prior, self.radar.name))
             self._refiners[prior] = SpectralRefiner(self.radar, self.frontend.out_shape, st,
                                                     tdm_compensated=self.frontend.spec.tdm_compensation)
         return self._refiners[prior]

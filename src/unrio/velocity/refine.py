@@ -77,7 +77,8 @@ range increasing; Doppler bin ``k`` (fftshifted) ↔ ``(k − N/2)·Δv``. Steps
    - a result whose Mahalanobis² to ``v0`` under ``Σ0 + Σ`` exceeds ``gate_chi2`` (``prior_disagreement``).
 9. With ``fuse_prior``, the answer is the product of the refined and the prior Gaussians (the spectrum barely
    sees ``v_z`` of a planar scene; the refined σ_z is floored at ``z_sigma_floor_mps`` first, so the prior
-   keeps it).
+   keeps it). ``fuse_prior_axes`` narrows the prior's part to its marginal on those axes (a prior whose σ on the
+   others is not to be trusted: ColoRadar's velocity head in ``v_y``, :data:`unrio.velocity.network.REFINE_SETTINGS`).
 10. **Tracked prior** (:class:`PriorTrack`, optional ``track`` of :meth:`SpectralRefiner.refine`): velocity is
    continuous, so the last accepted answer, its covariance grown by ``(a_max·Δt)²``, is a second prior. When
    it lies in another ambiguity interval than the network prior, it (and the intervals between) compete with
@@ -256,6 +257,12 @@ class RefineSettings:
     rest_floor_db: float = 15.0               #: a beam cell is occupied this far over the median beam power
     rest_sigma_mps: float = 0.04              #: σ per axis of the at-rest answer v = 0 (≈ one Doppler bin)
     fuse_prior: bool = True                   #: return the product of the refined and the prior Gaussians
+    #: the axes (radar frame x, y, z = 0, 1, 2) whose prior information enters that product: the prior's marginal
+    #: on them (the others' σ taken as unbounded; the refined answer's correlations still carry it to them). All
+    #: three: the full product. The gate still uses the whole prior. Per radar preset and read-out,
+    #: :data:`unrio.velocity.network.REFINE_SETTINGS` (ColoRadar velocity: z only, its head's σ_y is ~4× too small on
+    #: longboard rides, benchmarks/RESULTS_refine.md H16)
+    fuse_prior_axes: tuple[int, ...] = (0, 1, 2)
     #: an anchored IMU track (:class:`unrio.velocity.imu_track.ImuTrack`, ``track_source="imu-anchored"``) whose σ
     #: along the boresight is below this × v_max picks the ambiguity interval outright (the network prior moved into
     #: it); a younger or less certain track competes as the last-answer track does (RESULTS_refine.md H10)
@@ -301,6 +308,12 @@ class RefineSettings:
         for name in ("track_pick_sigma_vmax", "track_challenge_ratio", "track_moving_mps", "start_agree_mps"):
             if not getattr(self, name) >= 0:
                 raise ConfigError(f"RefineSettings: field '{name}': expected ≥ 0, found {getattr(self, name)}")
+        ax = tuple(self.fuse_prior_axes) if isinstance(self.fuse_prior_axes, (tuple, list)) else ()
+        if not (ax and all(isinstance(a, (int, np.integer)) and not isinstance(a, bool) for a in ax)
+                and list(ax) == sorted(set(ax)) and set(ax) <= {0, 1, 2}):
+            raise ConfigError(f"RefineSettings: field 'fuse_prior_axes': expected increasing distinct axes from "
+                              f"(0, 1, 2), found {self.fuse_prior_axes!r}")
+        object.__setattr__(self, "fuse_prior_axes", tuple(int(a) for a in ax))
 
 
 @dataclass
@@ -1010,7 +1023,13 @@ class SpectralRefiner:
             fuse = False
         if fuse:  # directions the spectrum does not see (v_z of a planar scene) keep the prior
             try:
-                i_ref, i_pri = np.linalg.inv(cov), np.linalg.inv(cov0)
+                i_ref = np.linalg.inv(cov)
+                ax = st.fuse_prior_axes
+                if len(ax) == 3:
+                    i_pri = np.linalg.inv(cov0)
+                else:   # the prior's marginal on those axes: the information of (v0, cov0) restricted to them
+                    i_pri = np.zeros((3, 3))
+                    i_pri[np.ix_(ax, ax)] = np.linalg.inv(cov0[np.ix_(ax, ax)])
                 cov = np.linalg.inv(i_ref + i_pri)
                 v = cov @ (i_ref @ v + i_pri @ v0)
                 cov = 0.5 * (cov + cov.T)
