@@ -90,6 +90,22 @@ def _empty() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3))
 
 
+def imu_arrays(imu: ImuSamples, counts: Counter) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """``(t, acc, gyro)`` of ``imu`` as float64, non-finite samples dropped (counted ``imu_dropped`` in ``counts``); None
+    when ``acc`` / ``gyro`` are not ``(n, 3)`` (the caller says what that means for it). The IMU intake of
+    :class:`ImuTrack` and :class:`~unrio.velocity.pitch_calib.PitchCalibration`."""
+    t = np.asarray(imu.t_s, dtype=np.float64).reshape(-1)
+    acc = np.asarray(imu.acc, dtype=np.float64)
+    gyro = np.asarray(imu.gyro, dtype=np.float64)
+    if acc.shape != (len(t), 3) or gyro.shape != (len(t), 3):
+        return None
+    ok = np.isfinite(t) & np.isfinite(acc).all(axis=1) & np.isfinite(gyro).all(axis=1)
+    if not ok.all():
+        counts["imu_dropped"] += int((~ok).sum())
+        t, acc, gyro = t[ok], acc[ok], gyro[ok]
+    return t, acc, gyro
+
+
 def imu_noise(preset: str | ImuNoiseDensities) -> ImuNoiseDensities:
     """The noise densities of ``preset`` (a name of :data:`unrio.constants.IMU_NOISE`, or densities)."""
     if isinstance(preset, ImuNoiseDensities):
@@ -193,16 +209,11 @@ class ImuTrack:
             self.reset("time_backwards")
         if imu is None or len(imu) == 0:
             return
-        t = np.asarray(imu.t_s, dtype=np.float64).reshape(-1)
-        acc = np.asarray(imu.acc, dtype=np.float64)
-        gyro = np.asarray(imu.gyro, dtype=np.float64)
-        if acc.shape != (len(t), 3) or gyro.shape != (len(t), 3):
+        arr = imu_arrays(imu, self.counts)
+        if arr is None:
             self._bad = "bad_imu"
             return
-        ok = np.isfinite(t) & np.isfinite(acc).all(axis=1) & np.isfinite(gyro).all(axis=1)
-        if not ok.all():
-            self.counts["imu_dropped"] += int((~ok).sum())
-            t, acc, gyro = t[ok], acc[ok], gyro[ok]
+        t, acc, gyro = arr
         if len(t) == 0:
             return
         if len(t) > 1 and not (np.diff(t) > 0).all():

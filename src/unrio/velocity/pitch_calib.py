@@ -38,7 +38,7 @@ import numpy as np
 from unrio.constants import ImuNoiseDensities
 from unrio.errors import ConfigError
 from unrio.types import ImuSamples
-from unrio.velocity.imu_track import imu_noise
+from unrio.velocity.imu_track import imu_arrays, imu_noise
 from unrio.velocity.measurement import VelocityMeasurement
 
 
@@ -169,16 +169,11 @@ class PitchCalibration:
         self._key(key)
         if imu is None or len(imu) == 0:
             return
-        t = np.asarray(imu.t_s, dtype=np.float64).reshape(-1)
-        acc = np.asarray(imu.acc, dtype=np.float64)
-        gyro = np.asarray(imu.gyro, dtype=np.float64)
-        if acc.shape != (len(t), 3) or gyro.shape != (len(t), 3):
-            raise ConfigError(f"PitchCalibration.feed: fields 'acc', 'gyro': expected ({len(t)}, 3), found "
-                              f"{acc.shape}, {gyro.shape}")
-        ok = np.isfinite(t) & np.isfinite(acc).all(axis=1) & np.isfinite(gyro).all(axis=1)
-        if not ok.all():
-            self.counts["imu_dropped"] += int((~ok).sum())
-            t, acc, gyro = t[ok], acc[ok], gyro[ok]
+        arr = imu_arrays(imu, self.counts)
+        if arr is None:
+            raise ConfigError(f"PitchCalibration.feed: fields 'acc', 'gyro': expected ({np.size(imu.t_s)}, 3), found "
+                              f"{np.shape(imu.acc)}, {np.shape(imu.gyro)}")
+        t, acc, gyro = arr
         if len(t) > 1 and not (np.diff(t) > 0).all():
             self.counts["bad_imu"] += 1
             self._end_segment()
