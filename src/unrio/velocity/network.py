@@ -113,11 +113,14 @@ _COV_SCALE_ALIAS = {("doppler", "unc"): ("doppler-unc", "default")}
 #: (benchmarks/RESULTS_refine.md 2026-12-20 H10)
 IMU_TRACK = True
 #: the refined read-outs' answers corrected by the per-trace pitch fitted against the IMU (unrio.velocity.pitch_calib)
-#: on traces with an IMU track. On: held-out val, refined UNRIO-velocity, live (``eval_velocity.py --split val --stride
-#: 2 --pitch-calib`` against ``--no-pitch-calib``, 5fb4e99 + the wiring), z RMSE / bias: forward 0.020 / −0.006 →
-#: 0.020 / +0.004, dynamic 0.044 → 0.038, outdoor-fast 0.161 / +0.018 → 0.117 / +0.012, ColoRadar longboard 0.118 /
-#: −0.060 → 0.095 / −0.024, handheld 0.050 → 0.052, lateral unchanged; x and y unchanged (RESULTS_refine.md H14)
-PITCH_CALIB = True
+#: on traces with an IMU track. Per frame it does what it is for — held-out val, refined UNRIO-velocity, live
+#: (``eval_velocity.py --split val --stride 2 --pitch-calib`` against ``--no-pitch-calib``), z RMSE / bias: forward
+#: 0.020 / −0.006 → 0.020 / +0.004, dynamic 0.044 → 0.038, outdoor-fast 0.161 / +0.018 → 0.117 / +0.012, ColoRadar
+#: longboard 0.118 / −0.060 → 0.095 / −0.024, handheld 0.050 → 0.052; x and y unchanged — but the trajectories on the
+#: same val traces got worse (``unrio run … --mode 2d``, 23 traces: geometric-mean APE 0.0101 → 0.0109 m, summed
+#: RPE(10 m) 0.670 → 0.680; indoor-dynamic-val-003 APE 0.008 → 0.021, indoor-forward-val-002 RPE 0.010 → 0.027), so it
+#: is OFF by default (RESULTS_refine.md H14, "wired"); ``eval_velocity.py --pitch-calib`` measures it
+PITCH_CALIB = False
 
 #: what a refined read-out emits on a frame where the refiner KEPT the prior while an anchored IMU track picked the
 #: interval (``info['refine']`` a gate reason such as ``weak_support``, ``RefineResult.picked``): the network prior
