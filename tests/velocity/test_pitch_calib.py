@@ -172,3 +172,30 @@ def test_network_front_end_corrects_through_the_calibration_only_when_on(tmp_pat
     assert all("pitch" in m.info and m.info["pitch_active"] is False for m in ms)   # 1 s moving: too little
     np.testing.assert_array_equal(fe.pitch_calib.R_br, np.asarray(trace.T_body_radar)[:3, :3])
     assert fe.describe()["pitch_calib"] == dict(fe.pitch_calib.counts) and fe.pitch_calib.counts["anchored"] >= 1
+
+
+def test_run_config_switches_the_calibration_on_for_the_runner_front_end(tmp_path):
+    """``frontends.network.pitch_calib: true`` in a run config (default None → ``network.PITCH_CALIB``, off) gives the
+    runner's refined front end a calibration; a wrong type is refused naming the field."""
+    from pydantic import ValidationError
+
+    from unrio.datasets.registry import open_trace
+    from unrio.runner.config import load_run_config
+    from unrio.runner.frontends import build_frontend
+    from unrio.runner.methods import method
+    from unrio.sim.suites import simulate_trace
+    from unrio.velocity import network
+
+    trace = open_trace(simulate_trace(tmp_path / "sim", "indoor-forward", split="test", index=0, duration_s=1.0))
+
+    def front(over):
+        cfg = load_run_config(None, {"frontends": {"network": {"weights": "random", **over}}})
+        fe = build_frontend(method("unrio-velocity"), trace, cfg, {})
+        while not isinstance(fe, network.NetworkFrontEnd):   # the input gate / ImuFirst wrappers
+            fe = getattr(fe, "inner", None) or getattr(fe, "front", None) or fe.frontend
+        return fe
+
+    assert network.PITCH_CALIB is False and front({}).pitch_calib is None
+    assert front({"pitch_calib": True}).pitch_calib is not None
+    with pytest.raises((ValidationError, ConfigError), match="pitch_calib"):
+        load_run_config(None, {"frontends": {"network": {"pitch_calib": "sometimes"}}})

@@ -48,6 +48,10 @@ class NetworkSettings(_Strict):
     random_model: str = "tiny"
     random_seed: int = 0
     wls_ridge: float = Field(1e-6, ge=0, description="conditioning guard of the Doppler WLS")
+    pitch_calib: bool | None = Field(None, description="refined read-outs: correct the answers by the per-trace "
+                                     "pitch fitted against the IMU (unrio.velocity.pitch_calib); None: the default, "
+                                     "unrio.velocity.network.PITCH_CALIB (off: it lowered the per-frame z bias but "
+                                     "made val trajectories worse)")
 
 
 class GroundTruthSettings(_Strict):

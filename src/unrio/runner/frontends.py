@@ -92,7 +92,8 @@ def build_frontend(m: Method, trace: Trace, cfg: RunConfig, built: dict[tuple, F
 
         # the refined read-outs' IMU track is fed the trace's IMU with the back ends' noise preset
         net_fe = NetworkFrontEnd(network_estimator(m.frontend.split(":", 1)[1], trace, cfg, cache), m.readout,
-                                 imu_preset=cfg.backends.imu_preset or default_imu_preset(trace))
+                                 imu_preset=cfg.backends.imu_preset or default_imu_preset(trace),
+                                 pitch_calib=cfg.frontends.network.pitch_calib)
         fe = net_fe
         if cfg.runner.input_gate:
             # the IMU track is fed before the gate, so a refused frame's IMU interval is not lost (H11 finding 2)

@@ -487,7 +487,8 @@ class NetworkFrontEnd:
     """
 
     def __init__(self, estimator: NetworkVelocityEstimator, readout: Readout = "default",
-                 imu_track: bool | ImuTrackSettings | None = None, imu_preset: str = "mti3") -> None:
+                 imu_track: bool | ImuTrackSettings | None = None, imu_preset: str = "mti3",
+                 pitch_calib: bool | None = None) -> None:
         if readout not in estimator.readouts():
             raise ConfigError(f"{estimator.weights}: field 'readout': expected one of {estimator.readouts()} for "
                               f"branch '{estimator.branch}', found {readout!r}")
@@ -506,9 +507,10 @@ class NetworkFrontEnd:
         self.imu_track = (ImuTrack(imu_preset=imu_preset, settings=use if isinstance(use, ImuTrackSettings) else None)
                           if refined and use else None)
         self._trace_imu: dict[object, bool] = {}
-        #: the per-trace pitch calibration of the answers against the IMU (only beside the IMU track)
-        self.pitch_calib = PitchCalibration(imu_preset=imu_preset) if self.imu_track is not None and PITCH_CALIB \
-            else None
+        on = PITCH_CALIB if pitch_calib is None else pitch_calib
+        #: the per-trace pitch calibration of the answers against the IMU (only beside the IMU track; ``pitch_calib``
+        #: None → :data:`PITCH_CALIB`, the run config's ``frontends.network.pitch_calib``)
+        self.pitch_calib = PitchCalibration(imu_preset=imu_preset) if self.imu_track is not None and on else None
 
     def _track_for(self, frame: Frame, key: object) -> PriorTrack | ImuTrack | None:
         """The IMU track on a trace with an IMU (bound to its extrinsic when the trace changes), else the last-answer
