@@ -18,6 +18,7 @@ from unrio.cli.app import main
 REPO = Path(__file__).resolve().parents[2]
 
 
+
 def cli(argv: list[str], capsys) -> tuple[int, str]:
     with pytest.raises(SystemExit) as e:
         main(argv)
@@ -25,12 +26,12 @@ def cli(argv: list[str], capsys) -> tuple[int, str]:
     return e.value.code, out.out + out.err
 
 
-def test_sigint_during_simulate_exits_130_naming_it_and_leaves_no_half_trace(tmp_path):
+def test_sigint_during_simulate_exits_130_naming_it_and_leaves_no_half_trace(tmp_path, sigint_default):
     out = tmp_path / "sim"
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(REPO / "src")}
     p = subprocess.Popen([sys.executable, "-m", "unrio.cli.app", "simulate", "indoor-forward", "--traces", "1",
                           "--duration", "60", "--split", "test", "--out", str(out)], env=env,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=sigint_default)
     split = out / "indoor-forward" / "test"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and p.poll() is None and not (split.is_dir() and any(split.iterdir())):

@@ -26,6 +26,7 @@ from unrio.velocity.sanity import iq_sanity
 REPO = Path(__file__).resolve().parents[2]
 
 
+
 # ---- fault injectors -----------------------------------------------------------------------------------
 def copy_trace(src: Path, dst: Path) -> Path:
     shutil.copytree(src, dst)
@@ -324,12 +325,13 @@ def test_evaluate_recompute_names_a_bad_tum_file(two_runs, tmp_path, capsys):
 
 
 # ---- nothing lost --------------------------------------------------------------------------------------
-def test_sigint_writes_what_was_done_and_exits_130(tiny_path, tmp_path):
+def test_sigint_writes_what_was_done_and_exits_130(tiny_path, tmp_path, sigint_default):
     out = tmp_path / "runs"
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(REPO / "src")}
     p = subprocess.Popen([sys.executable, "-m", "unrio.cli.app", "run", str(tiny_path), "-m", "pc", "-m",
                           "unrio-velocity", "--weights", "random", "--threads", "1", "--out", str(out),
-                          "--no-progress"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                          "--no-progress"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=sigint_default)
     partial = None
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and p.poll() is None:
