@@ -106,6 +106,16 @@ def imu_arrays(imu: ImuSamples, counts: Counter) -> tuple[np.ndarray, np.ndarray
     return t, acc, gyro
 
 
+def imu_still(acc: np.ndarray, gyro: np.ndarray, rate_hz: float, noise: ImuNoiseDensities, gyro_rps: float,
+              accel_spread_mps2: float) -> bool:
+    """Whether IMU samples say stationary: more than 2 samples, ``|mean gyro| < gyro_rps`` and every accelerometer axis'
+    standard deviation below ``hypot(accel_spread_mps2, 3·σ_white)`` (σ_white the preset's white noise at
+    ``rate_hz``). The at-rest test of :class:`ImuTrack` and :class:`~unrio.velocity.pitch_calib.PitchCalibration`."""
+    white = 3.0 * noise.acc_noise_density * np.sqrt(rate_hz)
+    return bool(len(acc) > 2 and np.linalg.norm(gyro.mean(axis=0)) < gyro_rps
+                and acc.std(axis=0).max() < np.hypot(accel_spread_mps2, white))
+
+
 def imu_noise(preset: str | ImuNoiseDensities) -> ImuNoiseDensities:
     """The noise densities of ``preset`` (a name of :data:`unrio.constants.IMU_NOISE`, or densities)."""
     if isinstance(preset, ImuNoiseDensities):
@@ -268,9 +278,7 @@ class ImuTrack:
         self._f_sum, self._f_n = a.sum(axis=0), int(win.sum())
         st = self.settings
         rate = (len(a) - 1) / max(float(t[win][-1] - t[win][0]), 1e-9) if len(a) > 1 else 0.0
-        white = 3.0 * self.noise.acc_noise_density * np.sqrt(rate)
-        self._still = bool(len(a) > 2 and np.linalg.norm(w.mean(axis=0)) < st.rest_gyro_rps
-                           and a.std(axis=0).max() < np.hypot(st.rest_accel_spread_mps2, white))
+        self._still = imu_still(a, w, rate, self.noise, st.rest_gyro_rps, st.rest_accel_spread_mps2)
 
     def _propagate(self, t0: float, t1: float, t: np.ndarray, acc: np.ndarray, gyro: np.ndarray) -> None:
         """``x, P`` from ``t0`` to ``t1`` over the samples ``t`` (the first at or before ``t0``)."""

@@ -38,7 +38,7 @@ import numpy as np
 from unrio.constants import ImuNoiseDensities
 from unrio.errors import ConfigError
 from unrio.types import ImuSamples
-from unrio.velocity.imu_track import imu_arrays, imu_noise
+from unrio.velocity.imu_track import imu_arrays, imu_noise, imu_still
 from unrio.velocity.measurement import VelocityMeasurement
 
 
@@ -198,10 +198,8 @@ class PitchCalibration:
 
     def _still(self, acc: np.ndarray, gyro: np.ndarray, dt_s: float) -> bool:
         st = self.settings
-        rate = (len(acc) - 1) / max(dt_s, 1e-9)
-        white = 3.0 * self.noise.acc_noise_density * np.sqrt(rate)
-        return bool(len(acc) > 2 and np.linalg.norm(gyro.mean(axis=0)) < st.rest_gyro_rps
-                    and acc.std(axis=0).max() < np.hypot(st.rest_accel_spread_mps2, white))
+        return imu_still(acc, gyro, (len(acc) - 1) / max(dt_s, 1e-9), self.noise, st.rest_gyro_rps,
+                         st.rest_accel_spread_mps2)
 
     def _propagate(self, t: np.ndarray, acc: np.ndarray, gyro: np.ndarray, t0: float, t1: float) -> None:
         """The reference ``s = e·v_b`` and gravity ``g_b`` from ``t0`` to ``t1`` (trapezoid per IMU segment):
