@@ -1,6 +1,8 @@
 """Reliability acceptance test of the shipped uncertainty: a frame unlike anything in training (all-zero I/Q,
 white noise, random int16 words) must get a σ at least 10× the σ of ordinary held-out frames, so the pose
-graph leans on the IMU instead of trusting it."""
+graph leans on the IMU instead of trusting it. For the IQ1M files and the ColoRadar velocity file (the one trained on
+the ColoRadar stream). Not the ColoRadar Doppler file: it never saw OOD negatives, and its σ ratios are 2.4 / 0.67 /
+0.67 (measured 2026-12-21), a known failure (weights README)."""
 
 import numpy as np
 import pytest
@@ -12,16 +14,21 @@ from unrio.radar.iq import decode_iiqq
 torch.set_num_threads(1)
 
 
-@pytest.fixture(scope="module")
-def held_out_iq():
-    """Four ordinary frames of held-out stream scenes (val split) and three out-of-distribution ones."""
+_HELD_OUT: dict[str, tuple] = {}
+
+
+def held_out_iq(name: str):
+    """Four ordinary frames of held-out stream scenes (val split) of radar preset ``name`` and three
+    out-of-distribution ones (cached per preset)."""
+    if name in _HELD_OUT:
+        return _HELD_OUT[name]
     from unrio.radar.spectrum import SpectrumConfig
     from unrio.sim.stream import SimStream, StreamConfig
 
-    radar = preset("iq1m-indoor")
-    s = SimStream(StreamConfig(split="val", presets={"iq1m-indoor": 1.0}, frames_per_scene=2, pedestrian_fraction=0.0,
-                               max_speed_vmax={"iq1m-indoor": 0.9}),
-                  {"iq1m-indoor": SpectrumConfig()}, {"iq1m-indoor": (1.0, 1.0)}, 1)
+    radar = preset(name)
+    s = SimStream(StreamConfig(split="val", presets={name: 1.0}, frames_per_scene=2, pedestrian_fraction=0.0,
+                               max_speed_vmax={name: 0.9}),
+                  {name: SpectrumConfig()}, {name: (1.0, 1.0)}, 1)
     ordinary = np.stack([s.sample(j, f)["_iq"] for j in range(2) for f in range(2)])
     rng = np.random.default_rng(0)
     shape = radar.iq_shape
@@ -29,14 +36,16 @@ def held_out_iq():
            "noise": (30 * (rng.standard_normal(shape) + 1j * rng.standard_normal(shape))).astype(np.complex64),
            "garbage": decode_iiqq(rng.integers(-32768, 32768, size=shape[:3] + (2 * shape[3],), dtype=np.int16),
                                   shape)}
-    return radar, ordinary, ood
+    _HELD_OUT[name] = radar, ordinary, ood
+    return _HELD_OUT[name]
 
 
-@pytest.mark.parametrize("branch", ["velocity", "doppler-unc"])
-def test_sigma_grows_tenfold_on_inputs_unlike_training(branch, held_out_iq):
+@pytest.mark.parametrize("radar_name, branch", [("iq1m-indoor", "velocity"), ("iq1m-indoor", "doppler-unc"),
+                                                ("coloradar", "velocity")])
+def test_sigma_grows_tenfold_on_inputs_unlike_training(radar_name, branch):
     from unrio.velocity.network import NetworkVelocityEstimator
 
-    radar, ordinary, ood = held_out_iq
+    radar, ordinary, ood = held_out_iq(radar_name)
     est = NetworkVelocityEstimator(branch, radar_cfg=radar)
     typical = np.median(np.sqrt(np.diagonal(est.predict(ordinary)["cov"], axis1=1, axis2=2)))
     for name, iq in ood.items():

@@ -86,9 +86,11 @@ Readout = Literal["default", "uniform", "unc", "refined", "unc-refined"]
 #: (the prior's σ_y in the fused answer) → 0.58 / 0.59 at 18.75; 18.75 × 0.569 → 10.67 × 0.890 → 9.49 × 0.966 → 9.16,
 #: rerun 0.969 (x / y 1.17 / 0.81). Stopped there: the factor moves little with the scale (on longboard rides the
 #: unscaled azimuth-offset term carries most of σ_y), benchmarks/RESULTS_refine.md H16.
+#: 2026-12-21: the ColoRadar velocity file retrained on the ColoRadar stream (H17) — its pooled val factor 0.925 at
+#: 9.16 → 8.47, rerun: see benchmarks/RESULTS_model.md H17.
 REFINE_COV_SCALE: dict[str, dict[tuple[str, str], float]] = {
     "default": {("velocity", "default"): 7.87, ("doppler", "default"): 7.25, ("doppler-unc", "default"): 8.01},
-    "coloradar": {("velocity", "default"): 9.16},
+    "coloradar": {("velocity", "default"): 8.47},
 }
 #: radar preset → (branch, prior read-out) → the :class:`~unrio.velocity.refine.RefineSettings` fields of that refined
 #: read-out that differ from the defaults (besides ``cov_scale``, :data:`REFINE_COV_SCALE`); what is not listed takes
