@@ -1,28 +1,33 @@
 #!/usr/bin/env bash
-# H17 (issue #12): the ColoRadar UNRIO-velocity model trained on the ColoRadar stream for the first time. The shipped
-# src/unrio/weights/unrio-velocity-coloradar.safetensors was transferred from the 2026-12-15 IQ1M model on six
-# fixed ColoRadar suite traces (configs/train/transfer-coloradar.yaml) and never saw the randomised stream.
-# This continues it on a pool of configs/train/stream-coloradar.yaml (ColoRadar preset only, 128 Doppler bins):
-#   1. the pool: POOL frames = POOL/4 distinct train-split scenes, and the 256-frame val pool (val split, no OOD),
-#      built in ONE process (stream_pool workers=1) with the model config of the --init file, so that
-#      `unrio train` finds both in cache/spectra and does not rebuild them (same cache key);
-#   2. stage 2 of the velocity branch from the shipped file, peak LR LR2 (it continues an annealed file), capped
-#      at M2 minutes (the cosine schedule anneals to the cap), a weights snapshot after every held-out evaluation
-#      (--keep-every 1, for benchmarks/select_checkpoint.py);
-#   3. stage 3 (log-variance head + calibration) from stage 2's best held-out checkpoint, capped at M3 minutes.
+# Continue a shipped UNRIO-velocity file on a stream pool, then fit its uncertainty (issue #12). Parameters (env):
+#   SC    the stream YAML (configs/train/*.yaml),   INIT  the file to continue,   R  the run folder,
+#   POOL  train-pool frames (POOL/4 distinct train-split scenes),   M2 / M3  stage-2 / stage-3 minutes,   LR2  peak LR.
+# Steps:
+#   1. the pool: POOL frames and the 256-frame val pool (val split, no OOD), built in ONE process (stream_pool
+#      workers=1) with the model config of the --init file, so that `unrio train` finds both in cache/spectra and
+#      does not rebuild them (same cache key);
+#   2. stage 2 of the velocity branch from INIT, peak LR LR2 (it continues an annealed file), capped at M2 minutes
+#      (the cosine schedule anneals to the cap), a weights snapshot after every held-out evaluation (--keep-every 1,
+#      for benchmarks/select_checkpoint.py);
+#   3. stage 3 (log-variance head + calibration) from stage 2's best held-out checkpoint, capped at M3 minutes, and
+#      3b. from stage 2's final weights.
 # Everything runs at nice 5 with one torch thread (the lead's jobs share the 2 cores). Every run resumes exactly:
-# `unrio train --resume runs-train/1220f-cr/<run>`; rerunning this script skips finished steps (a pool is reused
-# from its cache, a run folder with model.safetensors is not retrained).
-#   R=runs-train/1220f-cr POOL=4000 M2=35 M3=8 setsid nohup bash experiments/train_coloradar_2026-12-20.sh \
-#       > runs-train/1220f-cr.log 2>&1 &
-#   (this session: the log went to runs/h17/train.log; the stage-3b lines were added while stage 2 ran and ran by
-#   hand with the same command.)
-# Judged afterwards on the suites' val split by the shipped read-out (select_checkpoint.py, see runs/h17/).
+# `unrio train --resume R/<run>`; rerunning this script skips finished steps (a pool is reused from its cache, a run
+# folder with model.safetensors is not retrained). Judged afterwards on the suites' val split by the shipped read-out
+# (benchmarks/select_checkpoint.py).
+# Runs made with it:
+#   * 2026-12-20 (H17, the ColoRadar velocity file shipped 2026-12-21; the defaults below):
+#       R=runs-train/1220f-cr POOL=4000 M2=35 M3=8 setsid nohup bash experiments/train_velocity_stream.sh > LOG 2>&1 &
+#     (its INIT then was the 2026-12-15 transfer file, `git show b4cc337:src/unrio/weights/unrio-velocity-coloradar.safetensors`;
+#     its log went to runs/h17/train.log; the stage-3b lines were added while stage 2 ran and ran by hand.)
+#   * 2026-12-21 (H18, IQ1M velocity on a walker-heavy, faster stream):
+#       SC=configs/train/stream-walkers.yaml INIT=src/unrio/weights/unrio-velocity-iq1m.safetensors \
+#       R=runs-train/1221-walkers POOL=10000 M2=60 M3=8 setsid nohup bash experiments/train_velocity_stream.sh > LOG 2>&1 &
 cd "$(dirname "$0")/.." || exit 1
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 U=".venv/bin/unrio"; PY=.venv/bin/python; W=src/unrio/weights; R=${R:-runs-train/1220f-cr}
 POOL=${POOL:-4000}; M2=${M2:-35}; M3=${M3:-8}; LR2=${LR2:-1e-4}; N="nice -n 5"
-SC=configs/train/stream-coloradar.yaml; INIT=$W/unrio-velocity-coloradar.safetensors
+SC=${SC:-configs/train/stream-coloradar.yaml}; INIT=${INIT:-$W/unrio-velocity-coloradar.safetensors}
 mkdir -p "$R"
 echo "pool start $(date)"
 $N "$PY" - "$POOL" "$SC" "$INIT" <<'PYEOF'
