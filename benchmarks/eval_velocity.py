@@ -280,6 +280,55 @@ def summarise(results: list[dict]) -> dict:
     return table
 
 
+#: speed bins of :func:`speed_bins`, in multiples of the trace radar's unambiguous velocity v_max (the issue's aliased
+#: target is "frames aliased up to 3 × v_max"; the outdoor-fast suite rides up to 4.5 × v_max)
+SPEED_BINS = ((0.0, 1.0), (1.0, 2.0), (2.0, 3.0), (3.0, float("inf")))
+
+
+def speed_bins(results: list[dict]) -> dict:
+    """Per suite group with aliased frames: per speed bin (|v_gt| / v_max, :data:`SPEED_BINS`) and method, the frames,
+    the share answered and the per-axis RMSE of the answered ones. Also ``≤ 3 v_max``: every frame below 3 v_max."""
+    from unrio.radar.config import preset
+
+    out = {}
+    for group, suites in GROUPS.items():
+        rows = [r for r in results if any(f"/{s}/test/" in r["trace"] or f"/{s}/val/" in r["trace"]
+                                          for s in suites)]
+        if not rows:
+            continue
+        x = np.concatenate([np.linalg.norm(r["v_gt"], axis=1) / preset(r["radar"]).max_velocity_mps for r in rows])
+        if not (x >= 1.0).any():
+            continue
+        bins = {f"{lo:g}–{hi:g}" if np.isfinite(hi) else f"≥ {lo:g}": (x >= lo) & (x < hi) for lo, hi in SPEED_BINS}
+        bins["< 3 (all below)"] = x < 3.0
+        g = {}
+        for name in METHODS + REFINED:
+            have = [r for r in rows if name in r["methods"]]
+            if len(have) != len(rows):
+                continue
+            v, _, gt = _pooled(have, name)
+            for b, m in bins.items():
+                if not m.any():
+                    continue
+                ok = m & np.isfinite(v).all(1)
+                e = v[ok] - gt[ok]
+                g.setdefault(b, {"n_frames": int(m.sum()), "methods": {}})["methods"][name] = {
+                    "answered": float(ok.sum() / m.sum()),
+                    "rmse_mps": np.sqrt(np.mean(e ** 2, axis=0)).tolist() if ok.any() else [float("nan")] * 3}
+        out[group] = g
+    return out
+
+
+def speed_markdown(bins: dict) -> str:
+    lines = ["| suite | speed / v_max | frames | method | RMSE x / y / z | answered |", "|---|---|---|---|---|---|"]
+    for group, g in bins.items():
+        for b, row in g.items():
+            for name, m in row["methods"].items():
+                r = " / ".join(f"{v:.3f}" for v in m["rmse_mps"])
+                lines.append(f"| {group} | {b} | {row['n_frames']} | {name} | {r} | {m['answered']:.0%} |")
+    return "\n".join(lines)
+
+
 #: refined method → (branch, prior read-out) of its ``REFINE_COV_SCALE`` entry
 _SCALE_KEY = {"unrio-velocity:refined": ("velocity", "default"), "unrio-doppler:refined": ("doppler", "default"),
               "unrio-doppler-unc:refined": ("doppler-unc", "default")}
@@ -714,9 +763,12 @@ def main() -> None:
         for f in figures(results, args.figures, f" {args.tag}" if args.tag else ""):
             print(f"wrote {f}")
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "eval_velocity.json").write_text(json.dumps({"table": table, "traces": [r["trace"] for r in results]},
-                                                            indent=1))
+    by_speed = speed_bins(results)
+    (args.out / "eval_velocity.json").write_text(json.dumps({"table": table, "by_speed": by_speed,
+                                                             "traces": [r["trace"] for r in results]}, indent=1))
     print(markdown(table))
+    if by_speed:
+        print("\nby speed (|v| / v_max of the trace's radar; aliased suites):\n" + speed_markdown(by_speed))
     for group, g in table.items():
         for name, m in g["methods"].items():
             if "ms_refine" in m:
