@@ -54,6 +54,7 @@ def test_bench_over_trace_frames(trace, tmp_path):
     assert uv["dtype"] == "fp32" and pc["dtype"] == gt["dtype"] == "—"      # no network: no dtype
     # every timed frame took one refiner path; the at-rest ones are the frames the refiner answered at rest
     assert sum(uv["refine_paths"].values()) == 12
+    assert set(uv["refine_paths"]) == {"at rest", "prior accepted", "starts agreed", "searched"}
     assert uv["refine_paths"]["at rest"] == uv["refine_reason"].count("at_rest") >= 1   # the static start
     # a path no frame took has no median (null, not NaN)
     assert all(m is None or m >= 0 for m in uv["refine_ms_by_path"].values())
@@ -132,3 +133,16 @@ def test_bench_model_refine_against_an_older_refine_py(trace, tmp_path, monkeypa
                                                       "--skip", "0", "--repeat", "1", "--against", older])
     assert code == 0
     assert "answers bit-identical: True" in out and "support_power" in out
+
+
+def test_refine_path_names_the_way_the_refiner_went():
+    """A frame whose picked interval's starts agreed is not reported as a prior the refiner accepted."""
+    from types import SimpleNamespace
+
+    from unrio.eval.runtime import _refine_path
+
+    assert _refine_path(SimpleNamespace(reason="at_rest"), searched=True) == "at rest"
+    res = SimpleNamespace(reason="refined")
+    assert _refine_path(res, searched=True, starts_agreed=False) == "searched"
+    assert _refine_path(res, searched=False, starts_agreed=True) == "starts agreed"
+    assert _refine_path(res, searched=False) == "prior accepted"

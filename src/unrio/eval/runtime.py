@@ -5,7 +5,7 @@ Two ways, batch 1, one radar frame at a time as the online system runs:
 
 * :func:`bench_trace` (``unrio bench``): each method as ``unrio run`` builds it, over ``frames`` consecutive frames
   of a trace after ``warmup`` untimed ones, every stage timed per frame (mean / median / p95) and the refiner's
-  path per frame (at rest / prior accepted / searched, and the frames it kept the prior on). The refiner's cost
+  path per frame (at rest / prior accepted / starts agreed / searched, and the frames it kept the prior on). The refiner's cost
   depends on the frame: the grid search runs when no start's own cells are clearly consistent — on the held-out
   indoor-forward test trace every moving frame (the network prior's inlier share median 0.53 against the 0.85
   needed), on indoor-lateral 1–3 of 120 (2026-12-20, ``benchmarks/RESULTS_model.md`` H6).
@@ -211,7 +211,7 @@ DEFAULT_BENCH_SUITE = "indoor-forward"
 #: stage, "CFAR/RANSAC" for the classical one, "front end" for any other, e.g. gt-velocity's)
 STAGES = ("input gate", "FFT", "network", "refine", "CFAR/RANSAC", "front end", "back end")
 #: the refiner's paths per frame, in table order (:func:`_refine_path`)
-REFINE_PATHS = ("at rest", "prior accepted", "searched")
+REFINE_PATHS = ("at rest", "prior accepted", "starts agreed", "searched")
 
 
 class _Probe:
@@ -249,7 +249,7 @@ def _stats(ms: np.ndarray) -> dict:
 @dataclass
 class TraceStageTimes:
     """One method's per-frame stage times (ms) over ``frames`` timed frames of a trace (frame indices
-    ``frame_index``), the refiner's path per frame (``refine_path``: ``at rest`` / ``prior accepted`` /
+    ``frame_index``), the refiner's path per frame (``refine_path``: ``at rest`` / ``prior accepted`` / ``starts agreed`` /
     ``searched``, "" without a refiner) and its answer (``refine_reason``: ``refined``, ``at_rest`` or why it kept
     the prior)."""
 
@@ -326,13 +326,17 @@ def _unwrap(fe: object) -> object:
     return fe
 
 
-def _refine_path(result, searched: bool) -> str:
+def _refine_path(result, searched: bool, starts_agreed: bool = False) -> str:
     """Which way the refiner went on a frame: ``at rest`` (the at-rest test answered, before any cell),
-    ``searched`` (no start was clearly consistent: the grid search ran), else ``prior accepted`` (a prior's own
-    cells were clearly consistent: no search). A frame it kept the prior on is counted by its gate reason too."""
+    ``searched`` (no start was clearly consistent: the grid search ran), ``starts agreed`` (no start was clearly
+    consistent, but the two starts of the interval the IMU track picked landed on one answer: no search,
+    ``RefineSettings.start_agree_mps``), else ``prior accepted`` (a prior's own cells were clearly consistent: no
+    search). A frame it kept the prior on is counted by its gate reason too."""
     if result is not None and result.reason == "at_rest":
         return "at rest"
-    return "searched" if searched else "prior accepted"
+    if searched:
+        return "searched"
+    return "starts agreed" if starts_agreed else "prior accepted"
 
 
 def bench_trace(trace: Trace | str | Path | None = None, methods=("unrio-velocity", "unrio-doppler"),
@@ -417,6 +421,7 @@ def bench_trace(trace: Trace | str | Path | None = None, methods=("unrio-velocit
             for p in (fft, refine, search):
                 if p is not None:
                     p.reset()
+            agreed0 = ref.prior_counts["starts_agreed"] if refine is not None else 0
             t0 = clock()
             meas = fe(frame)
             t1 = clock()
@@ -437,7 +442,8 @@ def bench_trace(trace: Trace | str | Path | None = None, methods=("unrio-velocit
             row.frame_index.append(int(b.index))
             if refine is not None:
                 res = refine.last
-                row.refine_path.append(_refine_path(res, search.calls > 0) if refine.calls else "")
+                agreed = ref.prior_counts["starts_agreed"] > agreed0
+                row.refine_path.append(_refine_path(res, search.calls > 0, agreed) if refine.calls else "")
                 row.refine_reason.append(res.reason if res is not None else "")
         keep = ["input gate"] + (["FFT", "network"] if est is not None else [other])
         keep += (["refine"] if refine is not None else []) + ["back end"]
@@ -449,7 +455,7 @@ def bench_trace(trace: Trace | str | Path | None = None, methods=("unrio-velocit
 
 def trace_runtime_markdown(rep: TraceRuntimeReport) -> str:
     """Per method: each stage's mean / median / p95 ms per frame and the per-frame total (its median as a share of
-    the frame period); then the refiner's paths (at rest / prior accepted / searched, frames it kept the prior on
+    the frame period); then the refiner's paths (at rest / prior accepted / starts agreed / searched, frames it kept the prior on
     by reason, median refine ms per path)."""
     head = ["Method", "dtype", "Stage", "mean ms", "median ms", "p95 ms", "share of frame (median)"]
     body = []
