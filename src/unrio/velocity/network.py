@@ -153,6 +153,16 @@ KEPT_PRIOR: Literal["keep", "inflate", "reject"] = "inflate"
 #: the value measured end to end.
 KEPT_PRIOR_SIGMA_MPS: tuple[float, float, float] = (0.45, 0.15, 0.0)
 
+#: a refined answer that an IMU track (``track.source`` ``imu`` / ``imu-anchored``) disagrees with — the innovation
+#: ``y = v − v_track`` has a Mahalanobis² above :data:`TRACK_CONFLICT_CHI2` under ``Σ + P_track``, the track's own
+#: fusion gate (:attr:`~unrio.velocity.imu_track.ImuTrackSettings.gate_chi2`) — is emitted with the covariance of the
+#: two hypotheses' union, ``Σ + P_track + y yᵀ`` (``info['refine_track_conflict']``, counted ``track_conflict`` in
+#: :meth:`NetworkVelocityEstimator.refine_prior_counts`); the answer itself is unchanged. On held-out val indoor-dynamic
+#: the refined answers off by > 0.15 m/s (17 of 462, moving people pulling the fit) sat |v − track| 0.27 m/s (median)
+#: from the track at σ 0.02–0.05; the good ones 0.016 (H19, benchmarks/RESULTS_refine.md). False → off.
+TRACK_CONFLICT_INFLATE = True
+TRACK_CONFLICT_CHI2 = 16.0
+
 
 def refine_cov_scale(branch: str, prior: str = "default", radar_preset: str = "default") -> float:
     """``RefineSettings.cov_scale`` of the refined read-out over ``prior`` of ``branch`` on ``radar_preset``: the
@@ -253,6 +263,22 @@ def random_checkpoint(branch: str, radar: RadarConfig, *, model: str = "tiny", s
     meta = {"branch": branch_spec(branch).trained, "stage": 3, "random_init": True,
             "radar_presets": {radar.name: {"radar": radar.model_dump(mode="json")}}}
     return save_checkpoint(net, path, meta)
+
+
+def _conflict_union(v: np.ndarray, cov: np.ndarray, v_track: np.ndarray, cov_track: np.ndarray,
+                    chi2: float) -> np.ndarray | None:
+    """``Σ + P + y yᵀ`` (``y = v − v_track``) when ``y``'s Mahalanobis² under ``Σ + P`` exceeds ``chi2``, else None
+    (:data:`TRACK_CONFLICT_INFLATE`). A singular ``Σ + P`` is not a conflict it can measure: None."""
+    y = np.asarray(v, dtype=np.float64) - np.asarray(v_track, dtype=np.float64)
+    S = np.asarray(cov, dtype=np.float64) + np.asarray(cov_track, dtype=np.float64)
+    try:
+        m2 = float(y @ np.linalg.solve(S, y))
+    except np.linalg.LinAlgError:
+        return None
+    if not np.isfinite(m2) or m2 <= chi2:
+        return None
+    out = S + np.outer(y, y)
+    return 0.5 * (out + out.T)
 
 
 class NetworkVelocityEstimator:
@@ -460,6 +486,13 @@ class NetworkVelocityEstimator:
                     if tk is not None:
                         tk.accept(t_s, r.v, r.cov, trace_key, at_rest=r.reason == "at_rest")
             v, cov = r.v[None], r.cov[None]
+            if (TRACK_CONFLICT_INFLATE and r.ok and r.reason == "refined" and tp is not None
+                    and src in ("imu", "imu-anchored")):
+                grown = _conflict_union(r.v, r.cov, tp[0], tp[1], TRACK_CONFLICT_CHI2)
+                if grown is not None:
+                    cov = grown[None]
+                    info["refine_track_conflict"] = True
+                    self.refiner(base).prior_counts["track_conflict"] += 1
             source = f"{source}:refined"
             info.update(refine=r.reason, refine_cells=r.n_cells, refine_prior=r.prior,
                         refine_tracked=tp is not None, refine_picked=r.picked)
