@@ -374,11 +374,11 @@ def pooled_scale_fit(results: list[dict]) -> dict[str, dict[str, dict]]:
     return out
 
 
-def markdown(table: dict) -> str:
+def markdown(table: dict, split: str = "test") -> str:
     def f(x, p=3):
         return "–" if x is None else f"{x:.{p}f}"
 
-    lines = ["| suite (held-out test) | frames | method | RMSE x / y / z | bias x / y / z | ≤1σ x / y / z | "
+    lines = [f"| suite (held-out {split}) | frames | method | RMSE x / y / z | bias x / y / z | ≤1σ x / y / z | "
              "≤2σ x / y / z | NLL | NLL const σ | answered |", "|---|---|---|---|---|---|---|---|---|---|"]
     for group, g in table.items():
         for name, m in g["methods"].items():
@@ -766,7 +766,7 @@ def main() -> None:
     by_speed = speed_bins(results)
     (args.out / "eval_velocity.json").write_text(json.dumps({"table": table, "by_speed": by_speed,
                                                              "traces": [r["trace"] for r in results]}, indent=1))
-    print(markdown(table))
+    print(markdown(table, args.split))
     if by_speed:
         print("\nby speed (|v| / v_max of the trace's radar; aliased suites):\n" + speed_markdown(by_speed))
     for group, g in table.items():
