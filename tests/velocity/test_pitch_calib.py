@@ -169,7 +169,12 @@ def test_network_front_end_corrects_through_the_calibration_only_when_on(tmp_pat
         assert fe.pitch_calib is None and fe.describe()["pitch_calib"] is None
         assert all("pitch" not in m.info for m in ms)
         return
-    assert all("pitch" in m.info and m.info["pitch_active"] is False for m in ms)   # 1 s moving: too little
+    assert all("pitch" in m.info for m in ms)
+    # no correction before the calibration has min_frames refined moving answers (the static start and the first
+    # moving second carry pitch_active False)
+    first = next((k for k, m in enumerate(ms) if m.info["pitch_active"]), len(ms))
+    assert sum(m.info.get("refine") == "refined" for m in ms[:first]) >= fe.pitch_calib.settings.min_frames
+    assert not any(m.info["pitch_active"] for m in ms if m.info.get("refine") == "at_rest")
     np.testing.assert_array_equal(fe.pitch_calib.R_br, np.asarray(trace.T_body_radar)[:3, :3])
     assert fe.describe()["pitch_calib"] == dict(fe.pitch_calib.counts) and fe.pitch_calib.counts["anchored"] >= 1
 

@@ -172,8 +172,9 @@ def test_network_refined_readout_reuses_the_pass_and_reports_the_gate(tmp_path):
 
 
 def test_refined_covariance_scale_is_per_radar_preset_with_a_default(tmp_path):
-    """ColoRadar's refined velocity read-out has its own fitted scale (its val fit differs from IQ1M's); read-outs and
-    presets without their own entry take the default table's, branches without a fit 1."""
+    """ColoRadar's refined read-outs and iq1m-outdoor's velocity read-out (the residual model) have their own fitted
+    scales (their val fits differ from the default's); read-outs and presets without their own entry take the default
+    table's, branches without a fit 1."""
     from unrio.velocity.network import (
         REFINE_COV_SCALE,
         NetworkVelocityEstimator,
@@ -185,8 +186,11 @@ def test_refined_covariance_scale_is_per_radar_preset_with_a_default(tmp_path):
     own = REFINE_COV_SCALE["coloradar"][("velocity", "default")]
     assert own != default[("velocity", "default")]
     assert refine_cov_scale("velocity", "default", "coloradar") == own
-    assert refine_cov_scale("doppler", "default", "coloradar") == default[("doppler", "default")]
-    for name in ("iq1m-indoor", "iq1m-outdoor", "a-preset-without-entry"):
+    assert refine_cov_scale("doppler", "default", "coloradar") == REFINE_COV_SCALE["coloradar"][("doppler", "default")]
+    assert refine_cov_scale("doppler", "default", "iq1m-outdoor") == default[("doppler", "default")]
+    outdoor = REFINE_COV_SCALE["iq1m-outdoor"][("velocity", "default")]
+    assert outdoor != default[("velocity", "default")] and refine_cov_scale("velocity", "default", "iq1m-outdoor") == outdoor
+    for name in ("iq1m-indoor", "a-preset-without-entry"):
         assert refine_cov_scale("velocity", "default", name) == default[("velocity", "default")]
     assert refine_cov_scale("grt", "default", "coloradar") == 1.0
     for radar, want in ((CFG, default[("velocity", "default")]), (preset("coloradar"), own)):
@@ -415,8 +419,10 @@ def test_refine_settings_refuse_support_power_and_phase_sigmas_out_of_range(fiel
         RefineSettings(**{field: value})
 
 
-#: the residual model with the σ measured on val (RefineSettings: off by default)
+#: the residual model with the σ measured on val (the Gaussian-ML σ_uz; network.RESIDUAL_MODEL, on for iq1m-outdoor,
+#: takes the robust core's 0.06)
 AT_SPEED = dict(azimuth_sigma_sine=0.01, elevation_sigma_sine=0.13)
+FLAT = dict(azimuth_sigma_sine=0.0, elevation_sigma_sine=0.0)
 
 
 def test_cell_tolerance_follows_the_elevation_error_at_speed():
@@ -430,7 +436,7 @@ def test_cell_tolerance_follows_the_elevation_error_at_speed():
     u_true = np.stack([np.sqrt(1 - uy ** 2 - uz ** 2), uy, uz], -1)
     uz_m = uz + rng.normal(0.0, 0.13, n)                                 # the monopulse's error
     u_m = np.stack([np.sqrt(np.clip(1 - uy ** 2 - uz_m ** 2, 0, None)), uy, uz_m], -1)
-    ref, flat = refiner(**AT_SPEED), refiner()          # the residual model on / off (the shipped default)
+    ref, flat = refiner(**AT_SPEED), refiner(**FLAT)    # the residual model on / off
     for v, lo, hi in ((np.array([6.0, 0.1, 0.0]), 0.0, 0.45), (np.array([0.3, 0.1, 0.0]), 0.8, 1.0)):
         d = -(u_true @ v) + rng.normal(0.0, 0.01, n)
         fixed = float(np.mean(np.abs(d + u_m @ v) < 0.03))
@@ -464,12 +470,13 @@ def test_interval_test_resolves_an_aliased_frame_without_a_track():
     v = np.array([3.5 * CFG.max_velocity_mps, 0.1, 0.0])
     prior, cov = v + [0.1 - step, 0.05, 0.0], np.diag([0.5, 0.3, 0.05]) ** 2
     cube, dc = bounce_frame(v, seed=5)
-    ref = refiner(interval_top_speed_vmax=4.0, **AT_SPEED)   # an outdoor-like reach (iq1m-indoor's is 2·v_max)
+    # an outdoor-like reach (iq1m-indoor's is 2·v_max), the residual model in the starts' support too (off by default)
+    ref = refiner(interval_top_speed_vmax=4.0, support_residual_model=True, **AT_SPEED)
     r = ref.refine(cube, prior, cov, dc)
     assert r.ok and r.reason == "refined" and r.prior == "interval"
     assert abs(r.v[0] - v[0]) < 0.06 and abs(r.v[1] - v[1]) < 0.2   # the mixed elevations cost some v_y
     assert ref.prior_counts["interval"] == 1
-    old = refiner(**AT_SPEED).refine(cube, prior, cov, dc)                  # no interval hypotheses
+    old = refiner(support_residual_model=True, **AT_SPEED).refine(cube, prior, cov, dc)   # no interval hypotheses
     assert abs(old.v[0] - v[0]) > 1.0
     old = refiner().refine(cube, prior, cov, dc)                            # the shipped defaults
     assert abs(old.v[0] - v[0]) > 1.0
@@ -724,3 +731,21 @@ def test_clearly_moving_track_skips_the_per_cell_at_rest_test_with_the_same_answ
     full = refiner(track_moving_mps=1e9)                                   # never "clearly moving": the test runs
     r_full = full.refine(cube, prior, pcov, dc, **kw)
     assert r_not_moving.ok and np.array_equal(r.v, r_full.v) and np.array_equal(r.cov, r_full.cov)
+
+
+def test_residual_model_is_on_for_the_outdoor_velocity_read_out_only(tmp_path):
+    """network.RESIDUAL_MODEL (H21): the iq1m-outdoor velocity read-out weighs its cells by the residual model, the
+    indoor one and the Doppler read-outs keep the fixed tolerance (the indoor trajectories got worse with it)."""
+    from unrio.velocity.network import RESIDUAL_MODEL, NetworkVelocityEstimator, random_checkpoint
+
+    got = {}
+    for name in ("iq1m-indoor", "iq1m-outdoor"):
+        radar = preset(name)
+        for branch in ("velocity", "doppler"):
+            est = NetworkVelocityEstimator(branch, random_checkpoint(branch, radar, directory=tmp_path / name / branch),
+                                           radar)
+            st = est.refiner("default").settings
+            got[name, branch] = (st.azimuth_sigma_sine, st.elevation_sigma_sine)
+    want = (RESIDUAL_MODEL["azimuth_sigma_sine"], RESIDUAL_MODEL["elevation_sigma_sine"])
+    assert want[1] > 0 and got["iq1m-outdoor", "velocity"] == want
+    assert got["iq1m-indoor", "velocity"] == got["iq1m-indoor", "doppler"] == got["iq1m-outdoor", "doppler"] == (0, 0)

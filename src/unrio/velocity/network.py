@@ -88,10 +88,24 @@ Readout = Literal["default", "uniform", "unc", "refined", "unc-refined"]
 #: unscaled azimuth-offset term carries most of σ_y), benchmarks/RESULTS_refine.md H16.
 #: 2026-12-21: the ColoRadar velocity file retrained on the ColoRadar stream (H17) — its pooled val factor 0.925 at
 #: 9.16 → 8.47, rerun: see benchmarks/RESULTS_model.md H17.
+#: 2026-12-21 (H21): the iq1m-outdoor velocity read-out with the refiner's cell residual model (:data:`RESIDUAL_MODEL`)
+#: has its own entry, fitted on the outdoor-fast val rides with the model on: 9.46 × 1.036 → 9.80. The ColoRadar
+#: Doppler read-outs, until then the default's, got their own entries for the retrained ColoRadar Doppler file (H20):
+#: pooled val factors 1.507 / 1.441 at 7.25 / 8.01, then × 1.180 / 1.192 and × 1.076 / 0.987 (kept) → 13.88 / 13.75
+#: (benchmarks/RESULTS_refine.md H21, RESULTS_model.md H20).
 REFINE_COV_SCALE: dict[str, dict[tuple[str, str], float]] = {
     "default": {("velocity", "default"): 7.87, ("doppler", "default"): 7.25, ("doppler-unc", "default"): 8.01},
-    "coloradar": {("velocity", "default"): 8.47},
+    "iq1m-outdoor": {("velocity", "default"): 9.80},
+    "coloradar": {("velocity", "default"): 8.47, ("doppler", "default"): 13.88, ("doppler-unc", "default"): 13.75},
 }
+#: the refiner's cell residual model (:meth:`~unrio.velocity.refine.SpectralRefiner.cell_scale`) with the σ measured on
+#: val cells at the true velocity (σ_uy 0.01; σ_uz 0.06, the robust core): on for the iq1m-outdoor velocity read-out
+#: (:data:`REFINE_SETTINGS`). Val, refined velocity (benchmarks/RESULTS_refine.md H21): outdoor-fast x / y RMSE 0.649 /
+#: 0.518 → 0.514 / 0.401 (frames below 3 v_max 0.115 / 0.138 → 0.027 / 0.041) and its 7 trajectories better (APE 5 of
+#: 7, summed RPE of the 23 val traces 0.665 → 0.625). Indoor it lowered the per-frame RMSE too (dynamic x 0.141 →
+#: 0.079) but made the 16 indoor val trajectories worse (geometric-mean APE up, forward-val-002 RPE 0.010 → 0.045),
+#: with the old scale as with a refitted one: not listed for iq1m-indoor.
+RESIDUAL_MODEL: dict[str, float] = {"azimuth_sigma_sine": 0.01, "elevation_sigma_sine": 0.06}
 #: radar preset → (branch, prior read-out) → the :class:`~unrio.velocity.refine.RefineSettings` fields of that refined
 #: read-out that differ from the defaults (besides ``cov_scale``, :data:`REFINE_COV_SCALE`); what is not listed takes
 #: the defaults (look-up: :func:`refine_settings`). ColoRadar velocity: the network prior enters the fusion in ``v_z``
@@ -101,8 +115,10 @@ REFINE_COV_SCALE: dict[str, dict[tuple[str, str], float]] = {
 #: reached it. Val, z only + the refit scale: longboard y RMSE 0.036 → 0.025, ≤1σ / ≤2σ y 0.37 / 0.58 → 0.81 / 0.97, x
 #: 0.88 / 1.00 → 0.77 / 0.96; handheld y 0.72 / 0.92 → 0.70 / 0.89 (benchmarks/RESULTS_refine.md H16). Not measured
 #: here, so not listed: the Doppler read-outs (their prior is the Doppler WLS, ColoRadar longboard test y ≤1σ 0.78 in H7)
-#: and the IQ1M presets (the full product; val answers bit-identical with this table).
+#: and the iq1m-indoor preset (the full product; val answers bit-identical with this table); iq1m-outdoor: the
+#: residual model (:data:`RESIDUAL_MODEL`).
 REFINE_SETTINGS: dict[str, dict[tuple[str, str], dict[str, object]]] = {
+    "iq1m-outdoor": {("velocity", "default"): dict(RESIDUAL_MODEL)},
     "coloradar": {("velocity", "default"): {"fuse_prior_axes": (2,)}},
 }
 #: (branch, prior read-out) → the ``REFINE_COV_SCALE`` key it shares

@@ -189,13 +189,25 @@ class RefineSettings:
     #: the cells' residual model (:meth:`SpectralRefiner.cell_scale`): σ_i² = σ_d² + (g_y·σ_uy)² + (g_z·σ_uz)², g =
     #: ∂(u·v)/∂(u_y, u_z) = (v_y − v_x·u_y/u_x, v_z − v_x·u_z/u_x); a cell's inlier tolerance is inlier_mps·σ_i/σ_d and
     #: its IRLS weight ∝ (σ_d/σ_i)². Gaussian ML on the cells at the true velocity (val, 4 suites, 2026-12-20): σ_d
-    #: 0.013–0.031, σ_uy 0.000–0.010, σ_uz 0.10–0.14 (the robust core, MAD per |g_z| bin: σ_uz ≈ 0.05–0.07). OFF by
-    #: default (σ_uy = σ_uz = 0: one fixed tolerance, the shipped answers): it raises the inliers at the truth and the
-    #: refined share at speed, but did not lower the RMSE robustly on val (benchmarks/RESULTS_refine.md, 2026-12-20 H3)
+    #: 0.013–0.031, σ_uy 0.000–0.010, σ_uz 0.10–0.14 (the robust core, MAD per |g_z| bin: σ_uz ≈ 0.05–0.07). Off
+    #: (σ_uy = σ_uz = 0: one fixed tolerance) until 2026-12-21: before the IMU track it raised the inliers at the truth
+    #: and the refined share at speed but did not lower the RMSE robustly on val (2026-12-20 H3). Off by default still;
+    #: since 2026-12-21 (H21) on for the iq1m-outdoor preset's velocity read-out with the measured σ_uy 0.01 and the
+    #: robust core's σ_uz 0.06 (``network.RESIDUAL_MODEL`` in ``network.REFINE_SETTINGS``): with the IMU track picking
+    #: the interval, val outdoor-fast refined x / y 0.649 / 0.518 → 0.514 / 0.401 and its trajectories better (summed
+    #: RPE of the 23 val traces 0.665 → 0.625); indoor it lowered the per-frame RMSE (dynamic 0.141 → 0.079 in x) but
+    #: made the trajectories worse (geometric-mean APE of the 16 indoor val traces up, forward-val-002 RPE 0.010 →
+    #: 0.045), so indoor stays flat (benchmarks/RESULTS_refine.md H21)
     doppler_sigma_mps: float = 0.02
     max_inlier_bins: float = 1.0              #: the per-cell tolerance at most this many Doppler bins (see _inliers)
     azimuth_sigma_sine: float = 0.0           #: σ_uy (measured 0.01)
     elevation_sigma_sine: float = 0.0         #: σ_uz (measured 0.13 Gaussian ML, 0.05–0.07 robust core)
+    #: the starts' support competition (:meth:`SpectralRefiner._support`) with the residual model too; off: their
+    #: support stays the fixed-tolerance one, the residual model weighs the final fit and its weak-support test.
+    #: With it on, a track locked one interval low kept winning half the frames of a closed-form aliased ride at
+    #: 2.8 m/s (the faster truth's cells gain tolerance but the slower lock's support rises too), and never reset
+    #: (tests/velocity/test_imu_track.py)
+    support_residual_model: bool = False
     accept_fraction: float = 0.85             #: the prior's cells this consistent (and ≥ 4·min_cells): no search
     min_inlier_fraction: float = 0.3          #: final cells within inlier_mps: fewer (or < min_cells) → prior
     min_azimuth_spread: float = 0.15          #: weighted std of the inliers' u_y below (one moving object) → prior
@@ -651,14 +663,16 @@ class SpectralRefiner:
         return out
 
     def _irls(self, u: np.ndarray, d: np.ndarray, w0: np.ndarray, v: np.ndarray,
-              iterations: int | None = None, final: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+              iterations: int | None = None, final: bool = True, model: bool = True
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Cauchy IRLS from ``v``: the iterations solve the 3×3 normal equations inline (no per-call overhead);
         with ``final`` the last one goes through :func:`unrio.geometry.wls_velocity` (covariance, condition
-        check). :class:`EstimationError` for an ill-conditioned system."""
+        check). ``model``: the cells' residual model weighs them (:meth:`cell_scale`; False: all alike).
+        :class:`EstimationError` for an ill-conditioned system."""
         st = self.settings
         cov = np.eye(3)
         n_it = st.irls_iterations if iterations is None else iterations
-        sc = self.cell_scale(u, v)                       # per-cell σ ratio at the start (fixed in the call)
+        sc = self.cell_scale(u, v, model)                # per-cell σ ratio at the start (fixed in the call)
         w0 = w0 / sc ** 2
         w = w0 / w0.mean()
         for i in range(n_it):
@@ -678,7 +692,7 @@ class SpectralRefiner:
                 v = np.linalg.solve(A, -(wu.T @ d))
         return v, cov, w
 
-    def cell_scale(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    def cell_scale(self, u: np.ndarray, v: np.ndarray, model: bool = True) -> np.ndarray:
         """``(N,)`` ratio ``σ_i / σ_d`` of each cell's residual σ to the Doppler-only σ at velocity ``v``.
 
         A cell's direction is measured: its azimuth sine to ``σ_uy`` (sub-bin interpolation, mixed scatterers)
@@ -688,7 +702,7 @@ class SpectralRefiner:
         a cell at ``u_z = 0.3`` has ``σ_i ≈ 0.18`` m/s against ``σ_d ≈ 0.02``, and one fixed inlier tolerance
         counts it out (val outdoor-fast: 21–62 % of the cells within 0.03 m/s at the TRUE velocity)."""
         st = self.settings
-        if st.azimuth_sigma_sine <= 0 and st.elevation_sigma_sine <= 0:
+        if not model or (st.azimuth_sigma_sine <= 0 and st.elevation_sigma_sine <= 0):
             return np.ones(len(u))
         ux = np.maximum(u[:, 0], 1e-3)
         gy = (v[1] - v[0] * u[:, 1] / ux) * st.azimuth_sigma_sine
@@ -709,11 +723,11 @@ class SpectralRefiner:
                 continue
             try:
                 w0 = snr ** st.weight_power
-                vc, _, _ = self._irls(u, d, w0, c, 2, final=False)
+                vc, _, _ = self._irls(u, d, w0, c, 2, final=False, model=st.support_residual_model)
             except EstimationError:
                 out.append((-1.0, False, c))
                 continue
-            inl = self._inliers(u, d, vc)
+            inl = self._inliers(u, d, vc, model=st.support_residual_model)
             if st.support_power == 1.0:
                 sup = float(np.sum(w0[inl]))
             else:
@@ -729,7 +743,7 @@ class SpectralRefiner:
         tol = self.settings.start_agree_mps
         return bool(tol > 0 and a[0] > 0 and b[0] > 0 and np.abs(a[2] - b[2]).max() <= tol)
 
-    def _inliers(self, u: np.ndarray, d: np.ndarray, v: np.ndarray) -> np.ndarray:
+    def _inliers(self, u: np.ndarray, d: np.ndarray, v: np.ndarray, model: bool = True) -> np.ndarray:
         """Cells within their tolerance ``inlier_mps·σ_i/σ_d`` (:meth:`cell_scale`), at most ``max_inlier_bins``
         Doppler bins: a cell is the peak inside the hypothesis' window, so a tolerance near the window's width
         counts every cell and wrong locks gain support (val: a cap at 2 bins let them win more often than 1).
@@ -739,7 +753,8 @@ class SpectralRefiner:
         truth against its boresight aliases m = −3…−1: won 85 of 86 frames unweighted, 54 weighted, 82 with
         the fixed 0.03 m/s tolerance)."""
         st = self.settings
-        tol = np.minimum(st.inlier_mps * self.cell_scale(u, v), max(st.inlier_mps, st.max_inlier_bins * self.dv))
+        tol = np.minimum(st.inlier_mps * self.cell_scale(u, v, model),
+                         max(st.inlier_mps, st.max_inlier_bins * self.dv))
         return np.abs(d + u @ v) < tol
 
     def priors(self, v0: np.ndarray, cov0: np.ndarray, track: tuple[np.ndarray, np.ndarray] | None
