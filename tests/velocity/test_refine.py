@@ -172,7 +172,7 @@ def test_network_refined_readout_reuses_the_pass_and_reports_the_gate(tmp_path):
 
 
 def test_refined_covariance_scale_is_per_radar_preset_with_a_default(tmp_path):
-    """ColoRadar's refined read-outs and iq1m-outdoor's velocity read-out (the residual model) have their own fitted
+    """ColoRadar's and iq1m-outdoor's velocity read-outs (the latter: the residual model) have their own fitted
     scales (their val fits differ from the default's); read-outs and presets without their own entry take the default
     table's, branches without a fit 1."""
     from unrio.velocity.network import (
@@ -186,7 +186,7 @@ def test_refined_covariance_scale_is_per_radar_preset_with_a_default(tmp_path):
     own = REFINE_COV_SCALE["coloradar"][("velocity", "default")]
     assert own != default[("velocity", "default")]
     assert refine_cov_scale("velocity", "default", "coloradar") == own
-    assert refine_cov_scale("doppler", "default", "coloradar") == REFINE_COV_SCALE["coloradar"][("doppler", "default")]
+    assert refine_cov_scale("doppler", "default", "coloradar") == default[("doppler", "default")]
     assert refine_cov_scale("doppler", "default", "iq1m-outdoor") == default[("doppler", "default")]
     outdoor = REFINE_COV_SCALE["iq1m-outdoor"][("velocity", "default")]
     assert outdoor != default[("velocity", "default")] and refine_cov_scale("velocity", "default", "iq1m-outdoor") == outdoor

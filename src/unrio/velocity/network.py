@@ -89,14 +89,12 @@ Readout = Literal["default", "uniform", "unc", "refined", "unc-refined"]
 #: 2026-12-21: the ColoRadar velocity file retrained on the ColoRadar stream (H17) — its pooled val factor 0.925 at
 #: 9.16 → 8.47, rerun: see benchmarks/RESULTS_model.md H17.
 #: 2026-12-21 (H21): the iq1m-outdoor velocity read-out with the refiner's cell residual model (:data:`RESIDUAL_MODEL`)
-#: has its own entry, fitted on the outdoor-fast val rides with the model on: 9.46 × 1.036 → 9.80. The ColoRadar
-#: Doppler read-outs, until then the default's, got their own entries for the retrained ColoRadar Doppler file (H20):
-#: pooled val factors 1.507 / 1.441 at 7.25 / 8.01, then × 1.180 / 1.192 and × 1.076 / 0.987 (kept) → 13.88 / 13.75
-#: (benchmarks/RESULTS_refine.md H21, RESULTS_model.md H20).
+#: has its own entry, fitted on the outdoor-fast val rides with the model on: 9.46 × 1.036 → 9.80
+#: (benchmarks/RESULTS_refine.md H21).
 REFINE_COV_SCALE: dict[str, dict[tuple[str, str], float]] = {
     "default": {("velocity", "default"): 7.87, ("doppler", "default"): 7.25, ("doppler-unc", "default"): 8.01},
     "iq1m-outdoor": {("velocity", "default"): 9.80},
-    "coloradar": {("velocity", "default"): 8.47, ("doppler", "default"): 13.88, ("doppler-unc", "default"): 13.75},
+    "coloradar": {("velocity", "default"): 8.47},
 }
 #: the refiner's cell residual model (:meth:`~unrio.velocity.refine.SpectralRefiner.cell_scale`) with the σ measured on
 #: val cells at the true velocity (σ_uy 0.01; σ_uz 0.06, the robust core): on for the iq1m-outdoor velocity read-out
