@@ -235,15 +235,21 @@ def _pooled(rows: list[dict], name: str) -> tuple[np.ndarray, np.ndarray, np.nda
             np.concatenate([np.asarray(r["v_gt"]) for r in rows]))
 
 
+def _groups(results: list[dict]):
+    """``(group, its trace results)`` for every :data:`GROUPS` row with results (a trace belongs to a suite by its
+    ``/<suite>/test/`` or ``/<suite>/val/`` folder)."""
+    for group, suites in GROUPS.items():
+        rows = [r for r in results if any(f"/{s}/test/" in r["trace"] or f"/{s}/val/" in r["trace"]
+                                          for s in suites)]
+        if rows:
+            yield group, rows
+
+
 def summarise(results: list[dict]) -> dict:
     from unrio.model.training import velocity_metrics
 
     table = {}
-    for group, suites in GROUPS.items():
-        rows = [r for r in results if any(f"/{s}/test/" in r["trace"] or f"/{s}/val/" in r["trace"]
-                                          for s in suites)]
-        if not rows:
-            continue
+    for group, rows in _groups(results):
         g = {"n_traces": len(rows), "n_frames": int(sum(r["n"] for r in rows)),
              "speed_rms": float(np.sqrt(np.mean(np.concatenate([np.sum(np.square(r["v_gt"]), 1) for r in rows])))),
              "methods": {}}
@@ -291,11 +297,7 @@ def speed_bins(results: list[dict]) -> dict:
     from unrio.radar.config import preset
 
     out = {}
-    for group, suites in GROUPS.items():
-        rows = [r for r in results if any(f"/{s}/test/" in r["trace"] or f"/{s}/val/" in r["trace"]
-                                          for s in suites)]
-        if not rows:
-            continue
+    for group, rows in _groups(results):
         x = np.concatenate([np.linalg.norm(r["v_gt"], axis=1) / preset(r["radar"]).max_velocity_mps for r in rows])
         if not (x >= 1.0).any():
             continue
