@@ -24,7 +24,7 @@
 #   * 2026-12-21 (H18, IQ1M velocity on a walker-heavy, faster stream):
 #       SC=configs/train/stream-walkers.yaml INIT=src/unrio/weights/unrio-velocity-iq1m.safetensors \
 #       R=runs-train/1221-walkers POOL=10000 M2=60 M3=8 setsid nohup bash experiments/train_stream_branch.sh > LOG 2>&1 &
-#     (run as experiments/train_velocity_stream.sh, this script before BRANCH)
+#     (run as experiments/train_velocity_stream.sh, this script before BRANCH was added; that copy is gone)
 #   * 2026-12-21 (H20, the ColoRadar Doppler file on the ColoRadar stream, the H17 pool):
 #       BRANCH=doppler INIT=src/unrio/weights/unrio-doppler-coloradar.safetensors R=runs-train/1221-cr-doppler \
 #       POOL=4000 M2=35 M3=8 setsid nohup bash experiments/train_stream_branch.sh > LOG 2>&1 &
