@@ -100,7 +100,7 @@ REFINE_COV_SCALE: dict[str, dict[tuple[str, str], float]] = {
 #: val cells at the true velocity (σ_uy 0.01; σ_uz 0.06, the robust core): on for the iq1m-outdoor velocity read-out
 #: (:data:`REFINE_SETTINGS`). Val, refined velocity (benchmarks/RESULTS_refine.md H21): outdoor-fast x / y RMSE 0.649 /
 #: 0.518 → 0.514 / 0.401 (frames below 3 v_max 0.115 / 0.138 → 0.027 / 0.041) and its 7 trajectories better (APE 5 of
-#: 7, summed RPE of the 23 val traces 0.665 → 0.625). Indoor it lowered the per-frame RMSE too (dynamic x 0.141 →
+#: 7, summed RPE of the 23 val traces 0.665 → 0.628). Indoor it lowered the per-frame RMSE too (dynamic x 0.141 →
 #: 0.079) but made the 16 indoor val trajectories worse (geometric-mean APE up, forward-val-002 RPE 0.010 → 0.045),
 #: with the old scale as with a refitted one: not listed for iq1m-indoor.
 RESIDUAL_MODEL: dict[str, float] = {"azimuth_sigma_sine": 0.01, "elevation_sigma_sine": 0.06}
