@@ -99,8 +99,8 @@ REFINE_COV_SCALE: dict[str, dict[tuple[str, str], float]] = {
 #: the refiner's cell residual model (:meth:`~unrio.velocity.refine.SpectralRefiner.cell_scale`) with the σ measured on
 #: val cells at the true velocity (σ_uy 0.01; σ_uz 0.06, the robust core): on for the iq1m-outdoor velocity read-out
 #: (:data:`REFINE_SETTINGS`). Val, refined velocity (benchmarks/RESULTS_refine.md H21): outdoor-fast x / y RMSE 0.649 /
-#: 0.518 → 0.514 / 0.401 (frames below 3 v_max 0.115 / 0.138 → 0.027 / 0.041) and its 7 trajectories better (APE 5 of
-#: 7, summed RPE of the 23 val traces 0.665 → 0.628). Indoor it lowered the per-frame RMSE too (dynamic x 0.141 →
+#: 0.518 → 0.523 / 0.400 (frames below 3 v_max 0.115 / 0.138 → 0.031 / 0.042) and its 7 trajectories better (summed
+#: RPE of the 23 val traces 0.665 → 0.628). Indoor it lowered the per-frame RMSE too (dynamic x 0.141 →
 #: 0.079) but made the 16 indoor val trajectories worse (geometric-mean APE up, forward-val-002 RPE 0.010 → 0.045),
 #: with the old scale as with a refitted one: not listed for iq1m-indoor.
 RESIDUAL_MODEL: dict[str, float] = {"azimuth_sigma_sine": 0.01, "elevation_sigma_sine": 0.06}
@@ -175,7 +175,8 @@ KEPT_PRIOR_SIGMA_MPS: tuple[float, float, float] = (0.45, 0.15, 0.0)
 #: the refined answers off by > 0.15 m/s (17 of 462, moving people pulling the fit) sat |v − track| 0.27 m/s (median)
 #: from the track at σ 0.02–0.05; the good ones 0.016 (H19, benchmarks/RESULTS_refine.md). False → off.
 TRACK_CONFLICT_INFLATE = True
-TRACK_CONFLICT_CHI2 = 16.0
+#: the default of the gate; a front end's IMU track uses its own ``settings.gate_chi2``
+TRACK_CONFLICT_CHI2 = ImuTrackSettings().gate_chi2
 
 
 def refine_cov_scale(branch: str, prior: str = "default", radar_preset: str = "default") -> float:
@@ -502,7 +503,9 @@ class NetworkVelocityEstimator:
             v, cov = r.v[None], r.cov[None]
             if (TRACK_CONFLICT_INFLATE and r.ok and r.reason == "refined" and tp is not None
                     and src in ("imu", "imu-anchored")):
-                grown = _conflict_union(r.v, r.cov, tp[0], tp[1], TRACK_CONFLICT_CHI2)
+                # the gate of the track in use (its settings may not be the defaults)
+                chi2 = getattr(getattr(track, "settings", None), "gate_chi2", TRACK_CONFLICT_CHI2)
+                grown = _conflict_union(r.v, r.cov, tp[0], tp[1], chi2)
                 if grown is not None:
                     cov = grown[None]
                     info["refine_track_conflict"] = True

@@ -194,7 +194,7 @@ class RefineSettings:
     #: and the refined share at speed but did not lower the RMSE robustly on val (2026-12-20 H3). Off by default still;
     #: since 2026-12-21 (H21) on for the iq1m-outdoor preset's velocity read-out with the measured σ_uy 0.01 and the
     #: robust core's σ_uz 0.06 (``network.RESIDUAL_MODEL`` in ``network.REFINE_SETTINGS``): with the IMU track picking
-    #: the interval, val outdoor-fast refined x / y 0.649 / 0.518 → 0.514 / 0.401 and its trajectories better (summed
+    #: the interval, val outdoor-fast refined x / y 0.649 / 0.518 → 0.523 / 0.400 and its trajectories better (summed
     #: RPE of the 23 val traces 0.665 → 0.628); indoor it lowered the per-frame RMSE (dynamic 0.141 → 0.079 in x) but
     #: made the trajectories worse (geometric-mean APE of the 16 indoor val traces up, forward-val-002 RPE 0.010 →
     #: 0.045), so indoor stays flat (benchmarks/RESULTS_refine.md H21)
