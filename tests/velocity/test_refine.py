@@ -410,13 +410,69 @@ def test_azimuth_offset_covariance_matches_a_finite_difference_of_the_wls_answer
                                          ("support_power", float("nan")), ("azimuth_phase_sigma_deg", -7.0),
                                          ("azimuth_phase_sigma_deg", float("nan")),
                                          ("monopulse_phase_sigma_deg", -5.0),
-                                         ("monopulse_phase_sigma_deg", float("nan"))])
+                                         ("monopulse_phase_sigma_deg", float("nan")),
+                                         ("elevation_shrink", 0.0), ("elevation_shrink", 1.2),
+                                         ("elevation_shrink", float("nan")), ("elevation_spread_sine", -0.05),
+                                         ("elevation_spread_sine", 0.6), ("elevation_spread_sine", float("nan"))])
 def test_refine_settings_refuse_support_power_and_phase_sigmas_out_of_range(field, value):
     """support_power ≤ 0 makes every beam's support 1 or inverts it (the weakest start wins), NaN makes every start's
     support NaN; a negative or NaN phase σ is no σ (a NaN compares False: the term silently off): ConfigError naming
     the field, not an answer."""
     with pytest.raises(ConfigError, match=f"'{field}'"):
         RefineSettings(**{field: value})
+
+
+def _mirrored_frames(v, e_deg: float, n_frames: int = 4):
+    """Closed-form static frames in which every scatterer has a twin at the mirrored elevation (floor and ceiling at
+    one range and azimuth, ±``e_deg``): each cell's monopulse sine reads the centroid ≈ 0 while both scatterers' Doppler
+    is ``−v·u`` at ``|u_z| = sin e``."""
+    for seed in range(n_frames):
+        t = []
+        for s in static_scene_targets(60, seed, v, el_deg=0.0):
+            for el in (np.radians(e_deg), -np.radians(e_deg)):
+                u = np.array([np.cos(el) * np.cos(s["azimuth_rad"]), np.cos(el) * np.sin(s["azimuth_rad"]), np.sin(el)])
+                t.append(dict(s, elevation_rad=float(el), velocity_mps=float(-(u @ v))))
+        iq = point_targets_iq(CFG, t, noise_std=0.05, seed=seed)
+        yield spectrum_cube(iq, CFG, SPEC), dc_of(iq)
+
+
+def test_mixed_elevation_cells_bias_the_speed_low_and_the_spread_model_removes_it():
+    """A cell that mixes elevations ±e has its monopulse centroid at 0 and ``u_x`` = 1 from it, while its Doppler is
+    that of ``u_x = cos e``: the refined speed comes out low by ≈ ``sin²e / 2`` and more (2 % at ±10°). With the spread
+    known (``elevation_spread_sine`` = sin e) the fit uses the conditional mean of ``u_x`` and the speed is unbiased
+    (val indoor forward, the same effect: −0.24 … −0.58 % per trace, benchmarks/RESULTS_refine.md H23)."""
+    v = np.array([1.5, 0.1, 0.0])
+
+    def speed_error(**kw) -> float:
+        ref = refiner(fuse_prior=False, z_sigma_floor_mps=0.0, **kw)
+        rs = [ref.refine(c, v + [0.05, 0.05, 0.0], PRIOR_COV, dc) for c, dc in _mirrored_frames(v, 10.0)]
+        assert all(r.ok and r.reason == "refined" for r in rs)
+        return float(np.mean([(r.v - v) @ v / (v @ v) for r in rs]))
+
+    assert speed_error() < -0.015                                            # −2 % without the model
+    assert abs(speed_error(elevation_spread_sine=float(np.sin(np.radians(10.0))))) < 0.003
+    # the shrinkage alone (k < 1) lengthens u_x of off-centre cells only: at centroid 0 it changes nothing here
+    assert abs(speed_error(elevation_shrink=0.8) - speed_error()) < 0.002
+
+
+def test_cell_direction_model_reaches_every_refined_read_out_of_its_preset(tmp_path, monkeypatch):
+    """network.CELL_DIRECTION_MODEL is per radar preset, for the velocity and the Doppler read-outs alike (the cells are
+    the spectrum's); a read-out's own REFINE_SETTINGS entry overrides it; other presets keep the centroid directions."""
+    from unrio.velocity import network
+
+    monkeypatch.setitem(network.CELL_DIRECTION_MODEL, "iq1m-indoor", {"elevation_spread_sine": 0.07})
+    monkeypatch.setitem(network.REFINE_SETTINGS, "iq1m-indoor",
+                        {("doppler", "default"): {"elevation_spread_sine": 0.05}})
+    got = {}
+    for name in ("iq1m-indoor", "iq1m-outdoor"):
+        for branch in ("velocity", "doppler"):
+            est = network.NetworkVelocityEstimator(
+                branch, network.random_checkpoint(branch, preset(name), directory=tmp_path / name / branch), preset(name))
+            got[name, branch] = est.refiner("default").settings.elevation_spread_sine
+    assert got == {("iq1m-indoor", "velocity"): 0.07, ("iq1m-indoor", "doppler"): 0.05,
+                   ("iq1m-outdoor", "velocity"): 0.0, ("iq1m-outdoor", "doppler"): 0.0}
+    # the Doppler-unc read-out has its own key (doppler-unc): the preset's value
+    assert network.refine_settings("doppler", "unc", "iq1m-indoor") == {"elevation_spread_sine": 0.07}
 
 
 #: the residual model with the σ measured on val (the Gaussian-ML σ_uz; network.RESIDUAL_MODEL, on for iq1m-outdoor,

@@ -119,6 +119,17 @@ REFINE_SETTINGS: dict[str, dict[tuple[str, str], dict[str, object]]] = {
     "iq1m-outdoor": {("velocity", "default"): dict(RESIDUAL_MODEL)},
     "coloradar": {("velocity", "default"): {"fuse_prior_axes": (2,)}},
 }
+#: radar preset → the :class:`~unrio.velocity.refine.RefineSettings` fields of the cells' direction model
+#: (``elevation_shrink`` k, ``elevation_spread_sine`` s: in the final passes the cells' ``u_x`` is the conditional mean
+#: given their monopulse elevation sine), for every refined read-out of that preset (the cells are the spectrum's, not
+#: the branch's; a read-out's own :data:`REFINE_SETTINGS` entry overrides). EMPTY by default (measured 2026-12-21, H23,
+#: benchmarks/RESULTS_refine.md): the refined read-out's speed is biased low on val indoor forward (−0.24 … −0.58 % per
+#: trace, unfused), cells mixing elevations (floor and ceiling) being the cause, and ``{"elevation_spread_sine": 0.07}``
+#: for iq1m-indoor removes it on average (−0.04 %) and made 3 of 4 val forward trajectories better (APE 0.0194 → 0.0058
+#: on forward-val-003), but the traces differ in their own bias (val dynamic-000 +0.01 % without it) and the 16 indoor
+#: val trajectories were not better by the declared rule (geometric-mean APE 0.0067 → 0.0068, summed RPE 0.198 →
+#: 0.197); with H21's residual model as well, worse (0.0069, 0.209).
+CELL_DIRECTION_MODEL: dict[str, dict[str, float]] = {}
 #: (branch, prior read-out) → the ``REFINE_COV_SCALE`` key it shares
 _COV_SCALE_ALIAS = {("doppler", "unc"): ("doppler-unc", "default")}
 
@@ -192,7 +203,7 @@ def refine_settings(branch: str, prior: str = "default", radar_preset: str = "de
     """The :data:`REFINE_SETTINGS` fields of the refined read-out over ``prior`` of ``branch`` on ``radar_preset``
     (``{}``: the defaults); an aliased read-out (:data:`_COV_SCALE_ALIAS`) takes its alias' entry."""
     key = _COV_SCALE_ALIAS.get((branch, prior), (branch, prior))
-    return dict(REFINE_SETTINGS.get(radar_preset, {}).get(key, {}))
+    return dict(CELL_DIRECTION_MODEL.get(radar_preset, {})) | dict(REFINE_SETTINGS.get(radar_preset, {}).get(key, {}))
 
 
 @dataclass(frozen=True)

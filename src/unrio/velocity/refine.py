@@ -170,6 +170,15 @@ class RefineSettings:
     max_azimuth_sine: float = 0.87            #: cells with |u_y| above (≈ 60°) are left out
     max_elevation_sine: float = 0.7           #: monopulse elevation sines clipped here
     elevation_offset_sine: float = 0.0        #: known monopulse sine offset (the rows' phase calibration), taken off
+    #: the cells' boresight component from their monopulse elevation sine ``m``: ``u_x = √(1 − u_y² − (k·m)² − s²)``
+    #: (:meth:`SpectralRefiner.cell_directions`: in the final passes only), the conditional mean of ``u_x`` given ``m``. A cell mixes scatterers at
+    #: several elevations (floor and ceiling at one range and azimuth); its one Doppler peak is their power-weighted
+    #: ``v·u``, its monopulse sine their centroid, so ``u_x`` from the centroid alone is too long by the spread ``s²/2``
+    #: and the answer's speed too low; and ``|m|`` scatters wider than the centroids (``k`` < 1: the shrinkage to the
+    #: mean). The ``v_z`` column keeps ``m``. Defaults (k = 1, s = 0): off. Per radar preset
+    #: (``network.CELL_DIRECTION_MODEL``), measured on val cells at the true velocity (benchmarks/RESULTS_refine.md H23).
+    elevation_shrink: float = 1.0             #: k (1 = none)
+    elevation_spread_sine: float = 0.0        #: s (0 = none)
     min_range_bin: int = 3                    #: range bins below are left out (TX→RX leakage, near field)
     range_peaks: bool = True                  #: keep only cells that are local maxima in range too
     window_sigmas: float = 3.0                #: k_σ: half window = k_σ · σ_d of the prior (in Doppler bins)
@@ -317,6 +326,9 @@ class RefineSettings:
         for name in ("azimuth_phase_sigma_deg", "monopulse_phase_sigma_deg"):
             if not getattr(self, name) >= 0:
                 raise ConfigError(f"RefineSettings: field '{name}': expected ≥ 0 (0 = off), found {getattr(self, name)}")
+        if not (0.0 < self.elevation_shrink <= 1.0 and 0.0 <= self.elevation_spread_sine < 0.5):
+            raise ConfigError(f"RefineSettings: fields 'elevation_shrink' in (0, 1] and 'elevation_spread_sine' in "
+                              f"[0, 0.5): found {self.elevation_shrink}, {self.elevation_spread_sine}")
         for name in ("track_pick_sigma_vmax", "track_challenge_ratio", "track_moving_mps", "start_agree_mps"):
             if not getattr(self, name) >= 0:
                 raise ConfigError(f"RefineSettings: field '{name}': expected ≥ 0, found {getattr(self, name)}")
@@ -692,6 +704,22 @@ class SpectralRefiner:
                 v = np.linalg.solve(A, -(wu.T @ d))
         return v, cov, w
 
+    def cell_directions(self, u: np.ndarray, d: np.ndarray, snr: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The final passes' cells with ``u_x`` the conditional mean given the monopulse sine ``m``:
+        ``u_x = √(1 − u_y² − (k·m)² − s²)`` (``elevation_shrink`` k, ``elevation_spread_sine`` s; cells left with
+        ``u_x ≤ 0`` dropped). Only the fit of the chosen start sees it: the starts' support competition and the search
+        keep the centroid directions (which hypothesis is the static world does not hinge on a 0.2 % longer ``u_x``,
+        and with the model there the val dynamic frames' winners changed chaotically, H23)."""
+        st = self.settings
+        if st.elevation_shrink == 1.0 and st.elevation_spread_sine == 0.0:
+            return u, d, snr
+        ux2 = u[:, 0] ** 2 + (1.0 - st.elevation_shrink ** 2) * u[:, 2] ** 2 - st.elevation_spread_sine ** 2
+        keep = ux2 > 0.0
+        u = u[keep].copy()
+        u[:, 0] = np.sqrt(ux2[keep])
+        return u, d[keep], snr[keep]
+
     def cell_scale(self, u: np.ndarray, v: np.ndarray, model: bool = True) -> np.ndarray:
         """``(N,)`` ratio ``σ_i / σ_d`` of each cell's residual σ to the Doppler-only σ at velocity ``v``.
 
@@ -948,6 +976,7 @@ class SpectralRefiner:
         try:
             for _ in range(st.passes):
                 u, d, snr = self.cells(x, v, cov0, half, cache)
+                u, d, snr = self.cell_directions(u, d, snr)
                 if len(d) < st.min_cells:
                     break
                 v, Ainv, w = self._irls(u, d, snr ** st.weight_power, v)
