@@ -75,13 +75,25 @@ def make_estimators(radar, weights_dir: Path | None, methods=METHODS):
     return out
 
 
-def kept_tag() -> str:
-    """Raw-file tag of the refined read-outs' kept-prior policy (:data:`unrio.velocity.network.KEPT_PRIOR`): ``""`` for
-    ``keep`` (the files made before the policy existed), else ``__kept-<policy>`` (and the inflation σ), so a kept
-    result is never reused under another policy; ``__pitch`` with :data:`unrio.velocity.network.PITCH_CALIB` on."""
+#: ``--pitch-calib`` / ``--no-pitch-calib``: the pitch calibration on / off on every radar preset; None: as the
+#: runner's front end (:func:`unrio.velocity.network.pitch_calib_default` of the trace's preset)
+PITCH_OVERRIDE: bool | None = None
+
+
+def pitch_on(radar_preset: str) -> bool:
+    """Whether the refined read-outs of a ``radar_preset`` trace are corrected by its pitch fit here."""
     from unrio.velocity import network
 
-    pitch = "__pitch" if network.PITCH_CALIB else ""
+    return network.pitch_calib_default(radar_preset) if PITCH_OVERRIDE is None else PITCH_OVERRIDE
+
+
+def kept_tag(radar_preset: str) -> str:
+    """Raw-file tag of the refined read-outs' kept-prior policy (:data:`unrio.velocity.network.KEPT_PRIOR`): ``""`` for
+    ``keep`` (the files made before the policy existed), else ``__kept-<policy>`` (and the inflation σ), so a kept
+    result is never reused under another policy; ``__pitch`` where the pitch calibration is on (:func:`pitch_on`)."""
+    from unrio.velocity import network
+
+    pitch = "__pitch" if pitch_on(radar_preset) else ""
     if network.KEPT_PRIOR == "keep":
         return pitch
     if network.KEPT_PRIOR == "inflate":
@@ -100,7 +112,6 @@ def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int
     from unrio.datasets.registry import open_trace
     from unrio.datasets.sync import imu_between
     from unrio.runner.frontends import default_imu_preset
-    from unrio.velocity import network
     from unrio.velocity.imu_track import ImuTrack
     from unrio.velocity.measurement import Rejection, VelocityMeasurement
     from unrio.velocity.network import IMU_TRACK
@@ -117,7 +128,7 @@ def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int
     res = {"trace": str(path), "radar": tr.radar.name, "n": len(frames), "v_gt": v_gt.tolist(),
            "t_s": [float(tr.radar_t_s[f]) for f, _ in frames], "methods": {}}
     todo = []
-    tag = ("__imu" if imu_track and track else "") + kept_tag()
+    tag = ("__imu" if imu_track and track else "") + kept_tag(tr.radar.name)
 
     def raw_name(name: str) -> str:
         return f"{path.name}__{name.replace(':', '_')}__s{stride}{tag if name.endswith(':refined') else ''}.json"
@@ -151,7 +162,7 @@ def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int
         if imu_all is not None:
             pt = ImuTrack(tr.T_body_radar, default_imu_preset(tr))
             # the runner's front end corrects the answers by the trace's pitch fit when network.PITCH_CALIB is on
-            pc = PitchCalibration(tr.T_body_radar, default_imu_preset(tr)) if network.PITCH_CALIB else None
+            pc = PitchCalibration(tr.T_body_radar, default_imu_preset(tr)) if pitch_on(tr.radar.name) else None
         t_prev = None
         for j, (f, _) in enumerate(frames):
             t0 = time.perf_counter()
@@ -735,9 +746,8 @@ def main() -> None:
 
         network.KEPT_PRIOR = args.kept_prior
     if args.pitch_calib is not None:
-        from unrio.velocity import network
-
-        network.PITCH_CALIB = args.pitch_calib
+        global PITCH_OVERRIDE
+        PITCH_OVERRIDE = args.pitch_calib
     if args.stream_test:
         table = stream_test(args.stream_test, args.weights_dir, args.cache, args.stream or "configs/train/stream.yaml")
         args.out.mkdir(parents=True, exist_ok=True)

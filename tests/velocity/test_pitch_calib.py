@@ -180,8 +180,8 @@ def test_network_front_end_corrects_through_the_calibration_only_when_on(tmp_pat
 
 
 def test_run_config_switches_the_calibration_on_for_the_runner_front_end(tmp_path):
-    """``frontends.network.pitch_calib: true`` in a run config (default None → ``network.PITCH_CALIB``, off) gives the
-    runner's refined front end a calibration; a wrong type is refused naming the field."""
+    """``frontends.network.pitch_calib`` in a run config (default None → ``network.pitch_calib_default``) switches the
+    runner's refined front end's calibration on or off; a wrong type is refused naming the field."""
     from pydantic import ValidationError
 
     from unrio.datasets.registry import open_trace
@@ -200,7 +200,20 @@ def test_run_config_switches_the_calibration_on_for_the_runner_front_end(tmp_pat
             fe = getattr(fe, "inner", None) or getattr(fe, "front", None) or fe.frontend
         return fe
 
-    assert network.PITCH_CALIB is False and front({}).pitch_calib is None
+    # default (None): on for the IQ1M presets (H23), so this iq1m-indoor trace gets one; the run config switches it off
+    assert network.PITCH_CALIB is True and front({}).pitch_calib is not None
+    assert front({"pitch_calib": False}).pitch_calib is None
     assert front({"pitch_calib": True}).pitch_calib is not None
     with pytest.raises((ValidationError, ConfigError), match="pitch_calib"):
         load_run_config(None, {"frontends": {"network": {"pitch_calib": "sometimes"}}})
+
+
+def test_pitch_calibration_default_is_per_radar_preset(monkeypatch):
+    """On by default for the IQ1M presets, whose val trajectories decided it (H23); off on ColoRadar (not measured end
+    to end) and on presets without an entry; ``PITCH_CALIB = False`` switches it off everywhere."""
+    from unrio.velocity import network
+
+    assert network.pitch_calib_default("iq1m-indoor") and network.pitch_calib_default("iq1m-outdoor")
+    assert not network.pitch_calib_default("coloradar") and not network.pitch_calib_default("a-preset-without-entry")
+    monkeypatch.setattr(network, "PITCH_CALIB", False)
+    assert not network.pitch_calib_default("iq1m-indoor")

@@ -50,8 +50,8 @@ class NetworkSettings(_Strict):
     wls_ridge: float = Field(1e-6, ge=0, description="conditioning guard of the Doppler WLS")
     pitch_calib: bool | None = Field(None, description="refined read-outs: correct the answers by the per-trace "
                                      "pitch fitted against the IMU (unrio.velocity.pitch_calib); None: the default, "
-                                     "unrio.velocity.network.PITCH_CALIB (off: it lowered the per-frame z bias but "
-                                     "made val trajectories worse)")
+                                     "unrio.velocity.network.pitch_calib_default (on for the IQ1M presets, off on "
+                                     "ColoRadar)")
 
 
 class GroundTruthSettings(_Strict):

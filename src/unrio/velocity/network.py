@@ -141,14 +141,26 @@ _COV_SCALE_ALIAS = {("doppler", "unc"): ("doppler-unc", "default")}
 #: (benchmarks/RESULTS_refine.md 2026-12-20 H10)
 IMU_TRACK = True
 #: the refined read-outs' answers corrected by the per-trace pitch fitted against the IMU (unrio.velocity.pitch_calib)
-#: on traces with an IMU track. Per frame it does what it is for — held-out val, refined UNRIO-velocity, live
-#: (``eval_velocity.py --split val --stride 2 --pitch-calib`` against ``--no-pitch-calib``), z RMSE / bias: forward
-#: 0.020 / −0.006 → 0.020 / +0.004, dynamic 0.044 → 0.038, outdoor-fast 0.161 / +0.018 → 0.117 / +0.012, ColoRadar
-#: longboard 0.118 / −0.060 → 0.095 / −0.024, handheld 0.050 → 0.052; x and y unchanged — but the trajectories on the
-#: same val traces got worse (``unrio run … --mode 2d``, 23 traces: geometric-mean APE 0.0101 → 0.0109 m, summed
-#: RPE(10 m) 0.670 → 0.680; indoor-dynamic-val-003 APE 0.008 → 0.021, indoor-forward-val-002 RPE 0.010 → 0.027), so it
-#: is OFF by default (RESULTS_refine.md H14, "wired"); ``eval_velocity.py --pitch-calib`` measures it
-PITCH_CALIB = False
+#: on traces with an IMU track, on the radar presets in :data:`PITCH_CALIB_PRESETS` (:func:`pitch_calib_default`).
+#: Per frame it does what it is for — held-out val, refined UNRIO-velocity, live (``eval_velocity.py --split val
+#: --stride 2 --pitch-calib`` against ``--no-pitch-calib``), z RMSE / bias: forward 0.020 / −0.006 → 0.020 / +0.004,
+#: dynamic 0.044 → 0.038, outdoor-fast 0.161 / +0.018 → 0.117 / +0.012; x and y unchanged; test forward z bias
+#: −0.029 → −0.008 (RESULTS_refine.md H14). Off from 2026-12-20 to 2026-12-21: on the 23 heldout val traces the
+#: trajectories got worse (``unrio run … --mode 2d``: geometric-mean APE 0.0101 → 0.0109 m, summed RPE(10 m) 0.670 →
+#: 0.680). On 2026-12-21 (H23) it was run, under a rule declared first, on 38 val traces generated for it (val-split
+#: scenes of global seeds 1 and 2: 32 indoor, 6 outdoor-fast; never run with it before): geometric-mean APE 0.0209 →
+#: 0.0207, summed RPE 3.427 → 3.425 (indoor 0.0139 / 1.921 → 0.0136 / 1.905, outdoor 0.1843 / 1.506 → 0.1891 /
+#: 1.519) — trajectories neutral, so it is ON for the IQ1M presets. ColoRadar was not in that test: off there
+#: (its per-frame val z: longboard 0.118 → 0.095, handheld 0.050 → 0.052). False switches it off everywhere.
+PITCH_CALIB = True
+#: the radar presets on which :data:`PITCH_CALIB` applies by default
+PITCH_CALIB_PRESETS: frozenset[str] = frozenset({"iq1m-indoor", "iq1m-outdoor"})
+
+
+def pitch_calib_default(radar_preset: str) -> bool:
+    """Whether a refined read-out on ``radar_preset`` corrects its answers by the per-trace pitch when the run does
+    not say (:data:`PITCH_CALIB` and the preset in :data:`PITCH_CALIB_PRESETS`)."""
+    return bool(PITCH_CALIB) and radar_preset in PITCH_CALIB_PRESETS
 
 #: what a refined read-out emits on a frame where the refiner KEPT the prior while an anchored IMU track picked the
 #: interval (``info['refine']`` a gate reason such as ``weak_support``, ``RefineResult.picked``): the network prior
@@ -571,9 +583,9 @@ class NetworkFrontEnd:
         self.imu_track = (ImuTrack(imu_preset=imu_preset, settings=use if isinstance(use, ImuTrackSettings) else None)
                           if refined and use else None)
         self._trace_imu: dict[object, bool] = {}
-        on = PITCH_CALIB if pitch_calib is None else pitch_calib
+        on = pitch_calib_default(estimator.radar.name) if pitch_calib is None else pitch_calib
         #: the per-trace pitch calibration of the answers against the IMU (only beside the IMU track; ``pitch_calib``
-        #: None → :data:`PITCH_CALIB`, the run config's ``frontends.network.pitch_calib``)
+        #: None → :func:`pitch_calib_default` of the radar preset, the run config's ``frontends.network.pitch_calib``)
         self.pitch_calib = PitchCalibration(imu_preset=imu_preset) if self.imu_track is not None and on else None
 
     def _track_for(self, frame: Frame, key: object) -> PriorTrack | ImuTrack | None:
