@@ -455,6 +455,22 @@ def test_mixed_elevation_cells_bias_the_speed_low_and_the_spread_model_removes_i
     assert abs(speed_error(elevation_shrink=0.8) - speed_error()) < 0.002
 
 
+def test_shipped_indoor_velocity_read_out_uses_the_cell_direction_model_and_doppler_does_not(tmp_path):
+    """H23: the iq1m-indoor velocity read-out fits with the measured elevation spread (0.07, decided with the pitch
+    calibration on 48 val traces); the Doppler read-outs and the other presets keep the centroid directions."""
+    from unrio.velocity import network
+
+    got = {}
+    for name in ("iq1m-indoor", "iq1m-outdoor", "coloradar"):
+        for branch in ("velocity", "doppler"):
+            est = network.NetworkVelocityEstimator(
+                branch, network.random_checkpoint(branch, preset(name), directory=tmp_path / name / branch), preset(name))
+            got[name, branch] = est.refiner("default").settings.elevation_spread_sine
+    assert got.pop(("iq1m-indoor", "velocity")) == network.INDOOR_ELEVATION_SPREAD_SINE == 0.07
+    assert set(got.values()) == {0.0}
+    assert network.pitch_calib_default("iq1m-indoor")   # the pair: the spread model was decided with the calibration on
+
+
 def test_cell_direction_model_reaches_every_refined_read_out_of_its_preset(tmp_path, monkeypatch):
     """network.CELL_DIRECTION_MODEL is per radar preset, for the velocity and the Doppler read-outs alike (the cells are
     the spectrum's); a read-out's own REFINE_SETTINGS entry overrides it; other presets keep the centroid directions."""

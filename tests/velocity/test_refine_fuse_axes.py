@@ -66,9 +66,11 @@ def test_coloradar_refined_velocity_fuses_the_prior_in_z_only_the_rest_in_all_ax
     from unrio.velocity.network import NetworkVelocityEstimator, random_checkpoint, refine_settings
 
     assert refine_settings("velocity", "default", "coloradar") == {"fuse_prior_axes": (2,)}
-    for branch, name in (("doppler", "coloradar"), ("doppler-unc", "coloradar"), ("velocity", "iq1m-indoor"),
+    for branch, name in (("doppler", "coloradar"), ("doppler-unc", "coloradar"), ("doppler", "iq1m-indoor"),
                          ("velocity", "a-preset-without-entry")):
         assert refine_settings(branch, "default", name) == {}
+    # iq1m-indoor velocity: only the cell direction model (H23), the full product fusion
+    assert set(refine_settings("velocity", "default", "iq1m-indoor")) == {"elevation_spread_sine"}
     assert refine_settings("doppler", "unc", "coloradar") == {}
     for radar, want in ((CFG, (0, 1, 2)), (preset("iq1m-outdoor"), (0, 1, 2)), (preset("coloradar"), (2,))):
         est = NetworkVelocityEstimator("velocity", random_checkpoint("velocity", radar, directory=tmp_path / radar.name),

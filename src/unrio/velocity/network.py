@@ -104,6 +104,14 @@ REFINE_COV_SCALE: dict[str, dict[tuple[str, str], float]] = {
 #: 0.079) but made the 16 indoor val trajectories worse (geometric-mean APE up, forward-val-002 RPE 0.010 → 0.045),
 #: with the old scale as with a refitted one: not listed for iq1m-indoor.
 RESIDUAL_MODEL: dict[str, float] = {"azimuth_sigma_sine": 0.01, "elevation_sigma_sine": 0.06}
+#: the iq1m-indoor velocity read-out's cell direction model (``RefineSettings.elevation_spread_sine``: in the final passes
+#: a cell's ``u_x`` is the conditional mean given its monopulse sine; benchmarks/RESULTS_refine.md H23): the s with zero
+#: mean unfused speed error on the val forward moving frames (−0.24 … −0.58 % per trace → −0.04 % mean). Alone it did
+#: not carry into the trajectories, because the forward z bias had been offsetting the speed bias through the planar
+#: back end; with the pitch calibration on (:data:`PITCH_CALIB`) the pair was decided on 48 indoor val traces under a
+#: rule declared first: geometric-mean APE 0.0111 → 0.0101, summed RPE(10 m) 2.136 → 2.007 (better on each of the three
+#: 16-trace sets). The Doppler read-outs keep the centroid directions (not decided).
+INDOOR_ELEVATION_SPREAD_SINE = 0.07
 #: radar preset → (branch, prior read-out) → the :class:`~unrio.velocity.refine.RefineSettings` fields of that refined
 #: read-out that differ from the defaults (besides ``cov_scale``, :data:`REFINE_COV_SCALE`); what is not listed takes
 #: the defaults (look-up: :func:`refine_settings`). ColoRadar velocity: the network prior enters the fusion in ``v_z``
@@ -116,6 +124,7 @@ RESIDUAL_MODEL: dict[str, float] = {"azimuth_sigma_sine": 0.01, "elevation_sigma
 #: and the iq1m-indoor preset (the full product; val answers bit-identical with this table); iq1m-outdoor: the
 #: residual model (:data:`RESIDUAL_MODEL`).
 REFINE_SETTINGS: dict[str, dict[tuple[str, str], dict[str, object]]] = {
+    "iq1m-indoor": {("velocity", "default"): {"elevation_spread_sine": INDOOR_ELEVATION_SPREAD_SINE}},
     "iq1m-outdoor": {("velocity", "default"): dict(RESIDUAL_MODEL)},
     "coloradar": {("velocity", "default"): {"fuse_prior_axes": (2,)}},
 }
