@@ -138,7 +138,8 @@ REFINE_SETTINGS: dict[str, dict[tuple[str, str], dict[str, object]]] = {
 #: on forward-val-003), but the traces differ in their own bias (val dynamic-000 +0.01 % without it) and the 16 indoor
 #: val trajectories were not better by the declared rule (geometric-mean APE 0.0067 → 0.0068, summed RPE 0.198 →
 #: 0.197; on two more val sets of 16: 0.0125 / 1.060 → 0.0112 / 1.019 and 0.0155 / 0.861 → 0.0156 / 0.871); with H21's
-#: residual model as well, worse (0.0069, 0.209).
+#: residual model as well, worse (0.0069, 0.209). With the pitch calibration on it carries: the iq1m-indoor VELOCITY
+#: read-out has it in :data:`REFINE_SETTINGS` (:data:`INDOOR_ELEVATION_SPREAD_SINE`); this per-preset table stays empty.
 CELL_DIRECTION_MODEL: dict[str, dict[str, float]] = {}
 #: (branch, prior read-out) → the ``REFINE_COV_SCALE`` key it shares
 _COV_SCALE_ALIAS = {("doppler", "unc"): ("doppler-unc", "default")}
