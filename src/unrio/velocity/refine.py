@@ -716,7 +716,7 @@ class SpectralRefiner:
             return u, d, snr
         ux2 = u[:, 0] ** 2 + (1.0 - st.elevation_shrink ** 2) * u[:, 2] ** 2 - st.elevation_spread_sine ** 2
         keep = ux2 > 0.0
-        u = u[keep].copy()
+        u = u[keep]                         # boolean indexing copies: u_x is set on the copy
         u[:, 0] = np.sqrt(ux2[keep])
         return u, d[keep], snr[keep]
 
