@@ -90,10 +90,11 @@ def pitch_on(radar_preset: str) -> bool:
 def kept_tag(radar_preset: str) -> str:
     """Raw-file tag of the refined read-outs' kept-prior policy (:data:`unrio.velocity.network.KEPT_PRIOR`): ``""`` for
     ``keep`` (the files made before the policy existed), else ``__kept-<policy>`` (and the inflation σ), so a kept
-    result is never reused under another policy; ``__pitch`` where the pitch calibration is on (:func:`pitch_on`)."""
+    result is never reused under another policy; ``__pitch`` where the pitch calibration is on (:func:`pitch_on`),
+    ``__pitch-rows`` with :data:`unrio.velocity.network.PITCH_CALIB_ROWS` on too."""
     from unrio.velocity import network
 
-    pitch = "__pitch" if pitch_on(radar_preset) else ""
+    pitch = ("__pitch" + ("-rows" if network.PITCH_CALIB_ROWS else "")) if pitch_on(radar_preset) else ""
     if network.KEPT_PRIOR == "keep":
         return pitch
     if network.KEPT_PRIOR == "inflate":
@@ -112,6 +113,7 @@ def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int
     from unrio.datasets.registry import open_trace
     from unrio.datasets.sync import imu_between
     from unrio.runner.frontends import default_imu_preset
+    from unrio.velocity import network
     from unrio.velocity.imu_track import ImuTrack
     from unrio.velocity.measurement import Rejection, VelocityMeasurement
     from unrio.velocity.network import IMU_TRACK
@@ -178,7 +180,8 @@ def run_trace(path: Path, weights_dir: Path | None, batch: int = 16, stride: int
                 pt.feed(t_f, str(path), imu)
                 if pc is not None:
                     pc.feed(t_f, str(path), imu)
-            m = est.measurement(t_f, out, 0, "refined", pt, str(path))
+            rs = pc.row_offset_scale(str(path)) if pc is not None and network.PITCH_CALIB_ROWS else 1.0
+            m = est.measurement(t_f, out, 0, "refined", pt, str(path), row_offset_scale=rs)
             if pc is not None and isinstance(m, VelocityMeasurement):
                 m = pc.correct(str(path), m)
             t_ref += time.perf_counter() - t1

@@ -217,3 +217,24 @@ def test_pitch_calibration_default_is_per_radar_preset(monkeypatch):
     assert not network.pitch_calib_default("coloradar") and not network.pitch_calib_default("a-preset-without-entry")
     monkeypatch.setattr(network, "PITCH_CALIB", False)
     assert not network.pitch_calib_default("iq1m-indoor")
+
+
+def test_row_offset_scale_is_one_until_the_fit_is_active_then_its_sigma_ratio():
+    """The refiner's row-offset factor (H24): 1 while the fit has too little evidence (the static start, lateral
+    motion), then σ_p / prior_sigma (< 0.25 on a forward ride) — the offset σ_b stood for is what the fit removes."""
+    imu, frames = ride([1.0, 0.0, 0.0], pitch=0.04)
+    cal = PitchCalibration(T_BR, "mti3")
+    scales, t_prev = [], None
+    for tf, _v, ans, why in frames:
+        m = (imu.t_s > (tf - 0.25 if t_prev is None else t_prev)) & (imu.t_s <= tf)
+        cal.feed(tf, "trace", ImuSamples(imu.t_s[m], imu.acc[m], imu.gyro[m]))
+        t_prev = tf
+        scales.append((cal.active, cal.row_offset_scale("trace")))
+        cal.apply(tf, "trace", ans, 0.03 ** 2 * np.eye(3), why)
+    assert all(s == 1.0 for on, s in scales if not on)
+    assert scales[-1][0] and 0.0 < scales[-1][1] < 0.25
+    assert cal.row_offset_scale("trace") == pytest.approx(cal.pitch()[1] / cal.settings.prior_sigma)
+    imu, frames = ride([0.0, 1.0, 0.0], speed=0.8, pitch=0.04)
+    lat = PitchCalibration(T_BR, "mti3")
+    run(imu, frames, lat)
+    assert lat.row_offset_scale("trace") == 1.0

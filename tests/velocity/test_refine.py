@@ -455,17 +455,26 @@ def test_mixed_elevation_cells_bias_the_speed_low_and_the_spread_model_removes_i
     assert abs(speed_error(elevation_shrink=0.8) - speed_error()) < 0.002
 
 
+def shipped_refine_field(tmp_path, field: str, presets=("iq1m-indoor", "iq1m-outdoor", "coloradar")) -> dict:
+    """``{(preset, branch): RefineSettings.<field>}`` of the default refined read-out of a (random-weight) estimator
+    per radar preset and branch (velocity, doppler): what the shipped tables give each read-out."""
+    from unrio.velocity import network
+
+    got = {}
+    for name in presets:
+        for branch in ("velocity", "doppler"):
+            est = network.NetworkVelocityEstimator(
+                branch, network.random_checkpoint(branch, preset(name), directory=tmp_path / name / branch), preset(name))
+            got[name, branch] = getattr(est.refiner("default").settings, field)
+    return got
+
+
 def test_shipped_indoor_velocity_read_out_uses_the_cell_direction_model_and_doppler_does_not(tmp_path):
     """H23: the iq1m-indoor velocity read-out fits with the measured elevation spread (0.07, decided with the pitch
     calibration on 48 val traces); the Doppler read-outs and the other presets keep the centroid directions."""
     from unrio.velocity import network
 
-    got = {}
-    for name in ("iq1m-indoor", "iq1m-outdoor", "coloradar"):
-        for branch in ("velocity", "doppler"):
-            est = network.NetworkVelocityEstimator(
-                branch, network.random_checkpoint(branch, preset(name), directory=tmp_path / name / branch), preset(name))
-            got[name, branch] = est.refiner("default").settings.elevation_spread_sine
+    got = shipped_refine_field(tmp_path, "elevation_spread_sine")
     assert got.pop(("iq1m-indoor", "velocity")) == network.INDOOR_ELEVATION_SPREAD_SINE == 0.07
     assert set(got.values()) == {0.0}
     assert network.pitch_calib_default("iq1m-indoor")   # the pair: the spread model was decided with the calibration on
@@ -479,12 +488,7 @@ def test_cell_direction_model_reaches_every_refined_read_out_of_its_preset(tmp_p
     monkeypatch.setitem(network.CELL_DIRECTION_MODEL, "iq1m-indoor", {"elevation_spread_sine": 0.07})
     monkeypatch.setitem(network.REFINE_SETTINGS, "iq1m-indoor",
                         {("doppler", "default"): {"elevation_spread_sine": 0.05}})
-    got = {}
-    for name in ("iq1m-indoor", "iq1m-outdoor"):
-        for branch in ("velocity", "doppler"):
-            est = network.NetworkVelocityEstimator(
-                branch, network.random_checkpoint(branch, preset(name), directory=tmp_path / name / branch), preset(name))
-            got[name, branch] = est.refiner("default").settings.elevation_spread_sine
+    got = shipped_refine_field(tmp_path, "elevation_spread_sine", ("iq1m-indoor", "iq1m-outdoor"))
     assert got == {("iq1m-indoor", "velocity"): 0.07, ("iq1m-indoor", "doppler"): 0.05,
                    ("iq1m-outdoor", "velocity"): 0.0, ("iq1m-outdoor", "doppler"): 0.0}
     # the Doppler-unc read-out has its own key (doppler-unc): the preset's value
@@ -821,3 +825,73 @@ def test_residual_model_is_on_for_the_outdoor_velocity_read_out_only(tmp_path):
     want = (RESIDUAL_MODEL["azimuth_sigma_sine"], RESIDUAL_MODEL["elevation_sigma_sine"])
     assert want[1] > 0 and got["iq1m-outdoor", "velocity"] == want
     assert got["iq1m-indoor", "velocity"] == got["iq1m-indoor", "doppler"] == got["iq1m-outdoor", "doppler"] == (0, 0)
+
+
+def test_a_calibrated_row_offset_shrinks_sigma_z_and_its_floor_only_while_calibrated():
+    """``refine(row_offset_scale=s)`` (the trace's pitch fit active, H24) on a read-out that opts in
+    (``calibrated_z_floor_mps`` set): the row-offset term σ_b·|∂v/∂b| scales by s, so a forward frame's unfused σ_z
+    shrinks toward the spectrum's own, and the floor is ``calibrated_z_floor_mps`` only then (s = 1 keeps
+    ``z_sigma_floor_mps``); x, y and the answer itself stay; a read-out that does not opt in ignores s; s outside (0, 1]
+    is refused."""
+    v = np.array([1.1, 0.1, 0.0])
+    prior = np.diag([0.15, 0.15, 0.05]) ** 2
+    cube, dc = next(_offset_frames(0.0, v, 1))
+    v0 = v + [0.05, 0.05, 0.0]
+    ref = refiner(fuse_prior=False, z_sigma_floor_mps=0.0, calibrated_z_floor_mps=0.0)
+    full = ref.refine(cube, v0, prior, dc)
+    cal = ref.refine(cube, v0, prior, dc, row_offset_scale=0.1)
+    none = refiner(fuse_prior=False, z_sigma_floor_mps=0.0, monopulse_phase_sigma_deg=0.0).refine(cube, v0, prior, dc)
+    assert full.ok and cal.ok and none.ok
+    sz = [np.sqrt(r.cov[2, 2]) for r in (full, cal, none)]
+    assert sz[0] > 2.0 * sz[1] and sz[1] >= sz[2]               # σ_b·v_x/u_x ≈ 0.04 at 1.1 m/s dominated it
+    np.testing.assert_allclose(cal.v, full.v, atol=1e-9)          # unfused: the answer does not depend on Σ
+    np.testing.assert_allclose(np.sqrt(np.diag(cal.cov))[:2], np.sqrt(np.diag(full.cov))[:2], rtol=0.1)
+    plain = refiner(fuse_prior=False, z_sigma_floor_mps=0.0)     # not opted in: s changes nothing
+    np.testing.assert_array_equal(plain.refine(cube, v0, prior, dc, row_offset_scale=0.1).cov,
+                                  plain.refine(cube, v0, prior, dc).cov)
+    floored = refiner(fuse_prior=False, z_sigma_floor_mps=0.05, calibrated_z_floor_mps=0.01)
+    assert np.sqrt(floored.refine(cube, v0, prior, dc).cov[2, 2]) >= 0.05 - 1e-9
+    low = np.sqrt(floored.refine(cube, v0, prior, dc, row_offset_scale=0.1).cov[2, 2])
+    assert 0.01 - 1e-9 <= low < 0.05
+    for bad in (0.0, 1.5, float("nan")):
+        with pytest.raises(ConfigError, match="row_offset_scale"):
+            ref.refine(cube, v, prior, dc, row_offset_scale=bad)
+    with pytest.raises(ConfigError, match="calibrated_z_floor_mps"):
+        RefineSettings(calibrated_z_floor_mps=-0.01)
+
+
+def test_only_the_indoor_velocity_read_out_takes_the_row_calibration(tmp_path, monkeypatch):
+    """H24 as shipped: the iq1m-indoor velocity read-out opts in (σ_z floor 0 while the pitch fit is active); its
+    Doppler read-outs, iq1m-outdoor (its val trajectories got worse) and ColoRadar (no pitch fit) do not. The front end
+    hands the refiner the fit's factor: 1 until the fit is active, then below 1 (a simulated forward trace)."""
+    from unrio.datasets.registry import open_trace
+    from unrio.datasets.sync import Synchronizer
+    from unrio.sim.suites import simulate_trace
+    from unrio.velocity import network
+    from unrio.velocity.measurement import Frame
+
+    got = shipped_refine_field(tmp_path, "calibrated_z_floor_mps")
+    assert got.pop(("iq1m-indoor", "velocity")) == network.INDOOR_CALIBRATED_Z_FLOOR_MPS == 0.0
+    assert set(got.values()) == {None} and network.PITCH_CALIB_ROWS
+    seen = []
+    real = SpectralRefiner.refine
+
+    def spy(self, *a, row_offset_scale=1.0, **k):
+        seen.append(row_offset_scale)
+        return real(self, *a, row_offset_scale=row_offset_scale, **k)
+
+    monkeypatch.setattr(SpectralRefiner, "refine", spy)
+    trace = open_trace(simulate_trace(tmp_path / "sim", "indoor-forward", split="test", index=0, duration_s=6.0))
+    est = network.NetworkVelocityEstimator("velocity", network.random_checkpoint("velocity", trace.radar,
+                                                                                 directory=tmp_path / "r"), trace.radar)
+    fe = network.NetworkFrontEnd(est, "refined", imu_track=True, imu_preset="gx5")
+    ms = [fe(Frame(trace, b)) for b in Synchronizer(trace)]
+    active = [m.info.get("pitch_active") for m in ms if hasattr(m, "info")]
+    assert seen and seen[0] == 1.0
+    assert any(active) and min(seen) < 1.0   # the refiner's own answers (the random network only seeds them) fit
+    monkeypatch.setattr(network, "PITCH_CALIB_ROWS", False)
+    seen.clear()
+    fe2 = network.NetworkFrontEnd(est, "refined", imu_track=True, imu_preset="gx5")
+    for b in Synchronizer(trace):
+        fe2(Frame(trace, b))
+    assert seen and set(seen) == {1.0}

@@ -69,8 +69,9 @@ def test_coloradar_refined_velocity_fuses_the_prior_in_z_only_the_rest_in_all_ax
     for branch, name in (("doppler", "coloradar"), ("doppler-unc", "coloradar"), ("doppler", "iq1m-indoor"),
                          ("velocity", "a-preset-without-entry")):
         assert refine_settings(branch, "default", name) == {}
-    # iq1m-indoor velocity: only the cell direction model (H23), the full product fusion
-    assert set(refine_settings("velocity", "default", "iq1m-indoor")) == {"elevation_spread_sine"}
+    # iq1m-indoor velocity: the cell direction model (H23) and the row calibration's floor (H24), the full product
+    assert set(refine_settings("velocity", "default", "iq1m-indoor")) == {"elevation_spread_sine",
+                                                                          "calibrated_z_floor_mps"}
     assert refine_settings("doppler", "unc", "coloradar") == {}
     for radar, want in ((CFG, (0, 1, 2)), (preset("iq1m-outdoor"), (0, 1, 2)), (preset("coloradar"), (2,))):
         est = NetworkVelocityEstimator("velocity", random_checkpoint("velocity", radar, directory=tmp_path / radar.name),

@@ -112,6 +112,8 @@ RESIDUAL_MODEL: dict[str, float] = {"azimuth_sigma_sine": 0.01, "elevation_sigma
 #: rule declared first: geometric-mean APE 0.0111 → 0.0101, summed RPE(10 m) 2.136 → 2.007 (better on each of the three
 #: 16-trace sets). The Doppler read-outs keep the centroid directions (not decided).
 INDOOR_ELEVATION_SPREAD_SINE = 0.07
+#: the iq1m-indoor velocity read-out's σ_z floor while the trace's pitch fit is active (:data:`PITCH_CALIB_ROWS`, H24)
+INDOOR_CALIBRATED_Z_FLOOR_MPS = 0.0
 #: radar preset → (branch, prior read-out) → the :class:`~unrio.velocity.refine.RefineSettings` fields of that refined
 #: read-out that differ from the defaults (besides ``cov_scale``, :data:`REFINE_COV_SCALE`); what is not listed takes
 #: the defaults (look-up: :func:`refine_settings`). ColoRadar velocity: the network prior enters the fusion in ``v_z``
@@ -122,9 +124,11 @@ INDOOR_ELEVATION_SPREAD_SINE = 0.07
 #: 0.88 / 1.00 → 0.77 / 0.96; handheld y 0.72 / 0.92 → 0.70 / 0.89 (benchmarks/RESULTS_refine.md H16). Not measured
 #: here, so not listed: the Doppler read-outs (their prior is the Doppler WLS, ColoRadar longboard test y ≤1σ 0.78 in H7)
 #: and the iq1m-indoor preset (the full product; val answers bit-identical with this table); iq1m-outdoor: the
-#: residual model (:data:`RESIDUAL_MODEL`).
+#: residual model (:data:`RESIDUAL_MODEL`). iq1m-indoor velocity: the cell direction model
+#: (:data:`INDOOR_ELEVATION_SPREAD_SINE`, H23) and the row calibration's σ_z floor (:data:`PITCH_CALIB_ROWS`, H24).
 REFINE_SETTINGS: dict[str, dict[tuple[str, str], dict[str, object]]] = {
-    "iq1m-indoor": {("velocity", "default"): {"elevation_spread_sine": INDOOR_ELEVATION_SPREAD_SINE}},
+    "iq1m-indoor": {("velocity", "default"): {"elevation_spread_sine": INDOOR_ELEVATION_SPREAD_SINE,
+                                              "calibrated_z_floor_mps": INDOOR_CALIBRATED_Z_FLOOR_MPS}},
     "iq1m-outdoor": {("velocity", "default"): dict(RESIDUAL_MODEL)},
     "coloradar": {("velocity", "default"): {"fuse_prior_axes": (2,)}},
 }
@@ -165,6 +169,15 @@ IMU_TRACK = True
 PITCH_CALIB = True
 #: the radar presets on which :data:`PITCH_CALIB` applies by default
 PITCH_CALIB_PRESETS: frozenset[str] = frozenset({"iq1m-indoor", "iq1m-outdoor"})
+#: the refined front ends hand the refiner the pitch fit's row-offset factor (σ_p / prior σ once the fit is active,
+#: :meth:`~unrio.velocity.pitch_calib.PitchCalibration.row_offset_scale`); a read-out that opts in
+#: (``RefineSettings.calibrated_z_floor_mps`` set, :data:`REFINE_SETTINGS`: the iq1m-indoor velocity read-out) scales
+#: its rows' offset σ_b by it and floors σ_z there instead: the covariance stops counting the offset the correction
+#: removed. 2026-12-21 (H24, benchmarks/RESULTS_refine.md), moving frames: z 1σ coverage was 0.91 forward / 0.93
+#: dynamic / 1.00 lateral on 32 val traces (the issue's band 0.60–0.76) → 0.75 / 0.79 / 0.96, trajectories 1 % better
+#: (geometric-mean APE 0.0129 → 0.0127, summed RPE 1.840 → 1.822); for iq1m-outdoor it made the 7 outdoor-fast val
+#: trajectories worse (APE 0.0272 → 0.0312): not listed there. False: no front end passes it.
+PITCH_CALIB_ROWS = True
 
 
 def pitch_calib_default(radar_preset: str) -> bool:
@@ -503,7 +516,7 @@ class NetworkVelocityEstimator:
     def measurement(self, t_s: float, out: dict[str, np.ndarray], index: int = 0,
                     kind: Readout = "default", track: PriorTrack | ImuTrack | None = None,
                     trace_key: object = None, imu: ImuSamples | None = None,
-                    fallback: PriorTrack | None = None) -> Measurement:
+                    fallback: PriorTrack | None = None, row_offset_scale: float = 1.0) -> Measurement:
         """Row ``index`` of :meth:`infer` outputs as a measurement (or the reason there is none).
 
         Refined read-outs with a ``track`` (:class:`~unrio.velocity.refine.PriorTrack` or
@@ -512,7 +525,8 @@ class NetworkVelocityEstimator:
         the ambiguity interval (an IMU track anchored at rest picks it), and an accepted answer updates the track;
         ``info['refine_prior']`` says which start won, ``info['refine_picked']`` whether an IMU track picked.
         ``fallback``: the last-answer track fed beside an IMU track and used while it has no state (a dropout, after
-        a reset; counted in the IMU track's ``last_answer_prior``)."""
+        a reset; counted in the IMU track's ``last_answer_prior``). ``row_offset_scale``: the refiner's
+        row-offset σ_b factor (:meth:`~unrio.velocity.pitch_calib.PitchCalibration.row_offset_scale`)."""
         base = {"refined": "default", "unc-refined": "unc"}.get(kind, kind)
         source = self.name if base == "default" else (f"{self.name}:uniform" if base == "uniform"
                                                       else "unrio-doppler-unc")
@@ -529,7 +543,8 @@ class NetworkVelocityEstimator:
             if tp is None and fp is not None:
                 tp, src = fp, fallback.source
                 track.counts["last_answer_prior"] += 1
-            r = self.refiner(base).refine(row["cube"][0], v[0], cov[0], row["dc"][0], track=tp, track_source=src)
+            r = self.refiner(base).refine(row["cube"][0], v[0], cov[0], row["dc"][0], track=tp, track_source=src,
+                                          row_offset_scale=row_offset_scale)
             if r.ok:
                 for tk in (track, fallback):
                     if tk is not None:
@@ -644,8 +659,10 @@ class NetworkFrontEnd:
         track = self._track_for(frame, key) if self.track is not None else None
         # the last-answer track is fed beside the IMU track and used while that has no state (H11 finding 6)
         fallback = self.track if track is self.imu_track and track is not None else None
-        m = est.measurement(frame.t_s, out, 0, self.readout, track, key, fallback=fallback)
-        if self.pitch_calib is not None and track is self.imu_track and isinstance(m, VelocityMeasurement):
+        calib = self.pitch_calib is not None and track is self.imu_track
+        rs = self.pitch_calib.row_offset_scale(key) if calib and PITCH_CALIB_ROWS else 1.0
+        m = est.measurement(frame.t_s, out, 0, self.readout, track, key, fallback=fallback, row_offset_scale=rs)
+        if calib and isinstance(m, VelocityMeasurement):
             # downstream of the refiner and the track: the answer pitched back by the trace's fit so far
             m = self.pitch_calib.correct(key, m)
         return m

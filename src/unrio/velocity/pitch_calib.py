@@ -260,6 +260,15 @@ class PitchCalibration:
         return VelocityMeasurement(m.t_s, v, cov, m.source, {**m.info, "pitch": self.pitch()[0],
                                                              "pitch_active": self.active})
 
+    def row_offset_scale(self, key: object = None) -> float:
+        """The factor on the refiner's row-offset σ_b for the next answer of trace ``key``: ``σ_p / prior_sigma``
+        (≤ 1) once the fit is :attr:`active` (its correction removes the offset σ_b stands for, leaving the fit's
+        σ_p), else 1. The fit of the frames before it, like the correction (``SpectralRefiner.refine``)."""
+        self._key(key)
+        if not self.active:
+            return 1.0
+        return float(min(1.0, max(self.pitch()[1] / self.settings.prior_sigma, 1e-3)))
+
     @property
     def z_ref(self) -> float | None:
         """The IMU reference of the radar's ``v_z`` at the last frame (None outside an anchored segment)."""

@@ -257,6 +257,11 @@ class RefineSettings:
     #: floor of the refined answer's σ_z before the fusion: two elevation rows barely see v_z (monopulse), and
     #: the spectrum's own (DᵀWD)⁻¹ claims far too little there (val: z 1σ coverage 0.43–0.47 without it)
     z_sigma_floor_mps: float = 0.05
+    #: set: this read-out takes the front end's row calibration — while the trace's pitch fit is active
+    #: (``refine(row_offset_scale < 1)``, :meth:`unrio.velocity.pitch_calib.PitchCalibration.row_offset_scale`) the
+    #: rows' offset σ_b is scaled by it and the σ_z floor is this value instead of ``z_sigma_floor_mps``; None: neither
+    #: (σ_b and the floor as always, whatever the front end passes). benchmarks/RESULTS_refine.md H24
+    calibrated_z_floor_mps: float | None = None
     #: 1σ of the phase offset between the two elevation rows' partial beams (4 channels each): the channels'
     #: residual phase error 6.1° (real, benchmarks/RESULTS_realism.md; the simulator draws 7° × [0.7, 1.3] per
     #: channel) over 4 channels per row → ≈ 5° → σ of the monopulse sine 0.027; see ``_offset_covariance``
@@ -323,6 +328,9 @@ class RefineSettings:
         if not self.support_power > 0:
             raise ConfigError(f"RefineSettings: field 'support_power': expected > 0, found {self.support_power}")
         # a negative σ is no σ, a NaN one compares False and silently turns its term off
+        if self.calibrated_z_floor_mps is not None and not self.calibrated_z_floor_mps >= 0:
+            raise ConfigError(f"RefineSettings: field 'calibrated_z_floor_mps': expected ≥ 0 or None, found "
+                              f"{self.calibrated_z_floor_mps}")
         for name in ("azimuth_phase_sigma_deg", "monopulse_phase_sigma_deg"):
             if not getattr(self, name) >= 0:
                 raise ConfigError(f"RefineSettings: field '{name}': expected ≥ 0 (0 = off), found {getattr(self, name)}")
@@ -407,6 +415,7 @@ class SpectralRefiner:
         self.mono: tuple[np.ndarray, np.ndarray] | None = None
         self._mono_phase = np.exp(-1j * np.pi * self.settings.elevation_offset_sine)
         self.row_step = 1
+        self._row_scale = 1.0    # refine()'s row_offset_scale, for the call
         rows = np.unique(self.cell_rows)
         if len(rows) >= 2:
             r_lo, r_hi = int(rows[0]), int(rows[1])
@@ -866,7 +875,8 @@ class SpectralRefiner:
         return out
 
     def refine(self, cube: np.ndarray, v0: np.ndarray, cov0: np.ndarray, dc: np.ndarray | None = None,
-               track: tuple[np.ndarray, np.ndarray] | None = None, track_source: str = "last") -> RefineResult:
+               track: tuple[np.ndarray, np.ndarray] | None = None, track_source: str = "last",
+               row_offset_scale: float = 1.0) -> RefineResult:
         """Refine ``v0 (3,)`` m/s with covariance ``cov0 (3, 3)`` against ``cube (D, E, A, R)``; ``dc
         (n_tx, n_rx, R)`` (optional: the zero-Doppler content DC removal took out) enables the at-rest test.
         ``track``: a tracked prior ``(v (3,), cov (3, 3))`` (:class:`PriorTrack`), a second start whose
@@ -876,7 +886,19 @@ class SpectralRefiner:
         the fusion the network prior moved into its interval — the IMU never enters the answer) or ``imu-anchored``
         (an IMU track anchored at rest: with a boresight σ below ``track_pick_sigma_vmax``·v_max it picks the
         interval, :meth:`picked_priors`; the network's own interval wins only with ``track_challenge_ratio`` × its
-        support)."""
+        support). ``row_offset_scale`` in (0, 1]: below 1 while the trace's pitch fit is active (it removes the
+        rows' offset from the answer); a read-out with ``calibrated_z_floor_mps`` set then scales the offset's σ_b by
+        it and floors σ_z at ``calibrated_z_floor_mps``; other read-outs ignore it."""
+        if not 0.0 < row_offset_scale <= 1.0:
+            raise ConfigError(f"SpectralRefiner.refine: field 'row_offset_scale': expected in (0, 1], found "
+                              f"{row_offset_scale}")
+        self._row_scale = float(row_offset_scale) if self.settings.calibrated_z_floor_mps is not None else 1.0
+        try:
+            return self._refine(cube, v0, cov0, dc, track, track_source)
+        finally:
+            self._row_scale = 1.0
+
+    def _refine(self, cube, v0, cov0, dc, track, track_source) -> RefineResult:
         st = self.settings
         if track_source not in ("last", "imu", "imu-anchored"):
             raise ConfigError(f"SpectralRefiner.refine: field 'track_source': expected 'last', 'imu' or "
@@ -1001,7 +1023,8 @@ class SpectralRefiner:
         cov = st.cov_scale * s2 * Ainv + st.sigma_floor_mps ** 2 * np.eye(3)
         cov = cov + self._offset_covariance(u, w, v)
         cov = 0.5 * (cov + cov.T)
-        cov[2, 2] += max(st.z_sigma_floor_mps ** 2 - cov[2, 2], 0.0)   # adds to the diagonal: stays PD
+        floor = st.calibrated_z_floor_mps if self._row_scale < 1.0 else st.z_sigma_floor_mps
+        cov[2, 2] += max(floor ** 2 - cov[2, 2], 0.0)   # adds to the diagonal: stays PD
         imu = (track if track is not None and track_source != "last" and st.track_gate_chi2 > 0 else None)
         return self._finish(v, cov, pv, pc, "refined", n, frac, spread, keep, won, picked, imu)
 
@@ -1026,7 +1049,7 @@ class SpectralRefiner:
         A = wu.T @ u
         ux = np.maximum(u[:, 0], 1e-3)
         if self.mono is not None and st.monopulse_phase_sigma_deg > 0:
-            sb = st.monopulse_phase_sigma_deg / (180.0 * self.row_step)
+            sb = self._row_scale * st.monopulse_phase_sigma_deg / (180.0 * self.row_step)
             J = -np.linalg.solve(A, wu.T @ (v[0] * u[:, 2] / ux - v[2]))
             out += sb ** 2 * np.outer(J, J)
         if st.azimuth_phase_sigma_deg > 0:
