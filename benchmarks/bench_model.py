@@ -122,12 +122,16 @@ def main() -> None:
 
 def _track_kw(refiner, r: dict) -> dict:
     """The recorded frame's tracked prior as ``refine`` keywords; ``track_source`` (the IMU track's, 2026-12-20 H10)
-    only to a refiner that takes it — an older refine.py (``--against``) gets the track as a last-answer one."""
+    and ``row_offset_scale`` (the pitch fit's factor, 2026-12-21 H24) only to a refiner that takes them — an older
+    refine.py (``--against``) gets the track as a last-answer one and no row calibration."""
     import inspect
 
     kw = {"track": r["track"]}
-    if "track_source" in inspect.signature(refiner.refine).parameters:
+    params = inspect.signature(refiner.refine).parameters
+    if "track_source" in params:
         kw["track_source"] = r.get("track_source", "last")
+    if "row_offset_scale" in params:
+        kw["row_offset_scale"] = r.get("row_offset_scale", 1.0)
     return kw
 
 
@@ -149,12 +153,12 @@ def _record_refine(args) -> tuple[object, list[dict]]:
     ref = est.refiner("default")
     run, rec = ref.refine, []
 
-    def keep(cube, v0, cov0, dc=None, track=None, track_source="last"):
-        r = run(cube, v0, cov0, dc, track=track, track_source=track_source)
+    def keep(cube, v0, cov0, dc=None, track=None, track_source="last", row_offset_scale=1.0):
+        r = run(cube, v0, cov0, dc, track=track, track_source=track_source, row_offset_scale=row_offset_scale)
         if len(rec) < args.frames and k >= args.skip:
             rec.append({"args": (np.array(cube), np.array(v0), np.array(cov0), np.array(dc)), "index": k,
                         "track": None if track is None else tuple(np.array(a) for a in track),
-                        "track_source": track_source})
+                        "track_source": track_source, "row_offset_scale": row_offset_scale})
         return r
 
     ref.refine = keep
