@@ -415,7 +415,6 @@ class SpectralRefiner:
         self.mono: tuple[np.ndarray, np.ndarray] | None = None
         self._mono_phase = np.exp(-1j * np.pi * self.settings.elevation_offset_sine)
         self.row_step = 1
-        self._row_scale = 1.0    # refine()'s row_offset_scale, for the call
         rows = np.unique(self.cell_rows)
         if len(rows) >= 2:
             r_lo, r_hi = int(rows[0]), int(rows[1])
@@ -892,14 +891,8 @@ class SpectralRefiner:
         if not 0.0 < row_offset_scale <= 1.0:
             raise ConfigError(f"SpectralRefiner.refine: field 'row_offset_scale': expected in (0, 1], found "
                               f"{row_offset_scale}")
-        self._row_scale = float(row_offset_scale) if self.settings.calibrated_z_floor_mps is not None else 1.0
-        try:
-            return self._refine(cube, v0, cov0, dc, track, track_source)
-        finally:
-            self._row_scale = 1.0
-
-    def _refine(self, cube, v0, cov0, dc, track, track_source) -> RefineResult:
         st = self.settings
+        row_scale = float(row_offset_scale) if st.calibrated_z_floor_mps is not None else 1.0
         if track_source not in ("last", "imu", "imu-anchored"):
             raise ConfigError(f"SpectralRefiner.refine: field 'track_source': expected 'last', 'imu' or "
                               f"'imu-anchored', found {track_source!r}")
@@ -1021,14 +1014,14 @@ class SpectralRefiner:
             return keep("weak_support", n, float("nan"), frac, spread)
         s2 = float(np.sum(w * r * r) / max(n - 3, 1))
         cov = st.cov_scale * s2 * Ainv + st.sigma_floor_mps ** 2 * np.eye(3)
-        cov = cov + self._offset_covariance(u, w, v)
+        cov = cov + self._offset_covariance(u, w, v, row_scale)
         cov = 0.5 * (cov + cov.T)
-        floor = st.calibrated_z_floor_mps if self._row_scale < 1.0 else st.z_sigma_floor_mps
+        floor = st.calibrated_z_floor_mps if row_scale < 1.0 else st.z_sigma_floor_mps
         cov[2, 2] += max(floor ** 2 - cov[2, 2], 0.0)   # adds to the diagonal: stays PD
         imu = (track if track is not None and track_source != "last" and st.track_gate_chi2 > 0 else None)
         return self._finish(v, cov, pv, pc, "refined", n, frac, spread, keep, won, picked, imu)
 
-    def _offset_covariance(self, u: np.ndarray, w: np.ndarray, v: np.ndarray) -> np.ndarray:
+    def _offset_covariance(self, u: np.ndarray, w: np.ndarray, v: np.ndarray, row_scale: float = 1.0) -> np.ndarray:
         """``(3, 3)`` covariance of the answer from the two direction offsets the channels' residual phase errors make.
 
         **Rows.** The phase offset between the two rows' partial beams shifts every monopulse sine by one ``b`` per
@@ -1040,7 +1033,8 @@ class SpectralRefiner:
         **Columns.** The same errors' linear phase slope across the azimuth columns shifts every azimuth sine by
         one ``b_az``: ``u_y + b_az``, ``u_x → √(1 − u_y² − u_z²)``, so ``g_i = v_y − v_x·u_y/u_x`` and ``J`` ≈
         ``(−v_y, v_x·⟨u_y²/u_x⟩/⟨u_y²⟩, 0)``: in forward motion a yaw (σ_y ∝ v_x), in pure lateral motion σ_x ∝ v_y
-        and no σ_y; ``σ_baz`` = :attr:`azimuth_offset_sigma` (``azimuth_phase_sigma_deg``)."""
+        and no σ_y; ``σ_baz`` = :attr:`azimuth_offset_sigma` (``azimuth_phase_sigma_deg``). ``row_scale``: the factor
+        on σ_b (:meth:`refine`'s row calibration)."""
         st = self.settings
         out = np.zeros((3, 3))
         if len(u) < 3:
@@ -1049,7 +1043,7 @@ class SpectralRefiner:
         A = wu.T @ u
         ux = np.maximum(u[:, 0], 1e-3)
         if self.mono is not None and st.monopulse_phase_sigma_deg > 0:
-            sb = self._row_scale * st.monopulse_phase_sigma_deg / (180.0 * self.row_step)
+            sb = row_scale * st.monopulse_phase_sigma_deg / (180.0 * self.row_step)
             J = -np.linalg.solve(A, wu.T @ (v[0] * u[:, 2] / ux - v[2]))
             out += sb ** 2 * np.outer(J, J)
         if st.azimuth_phase_sigma_deg > 0:
