@@ -2,7 +2,8 @@
 # Continue a shipped UNRIO file (velocity or Doppler branch) on a stream pool, then fit its uncertainty (issue #12).
 # Parameters (env):  BRANCH  velocity (default) | doppler,
 #   SC    the stream YAML (configs/train/*.yaml),   INIT  the file to continue,   R  the run folder,
-#   POOL  train-pool frames (POOL/4 distinct train-split scenes),   M2 / M3  stage-2 / stage-3 minutes,   LR2  peak LR.
+#   POOL  train-pool frames (POOL/4 distinct train-split scenes),   M2 / M3  stage-2 / stage-3 minutes,   LR2  peak LR,
+#   S3    both (default: stage 3 from stage 2's best and from its final weights) | final (only the latter).
 # Steps:
 #   1. the pool: POOL frames and the 256-frame val pool (val split, no OOD), built in ONE process (stream_pool
 #      workers=1) with the model config of the --init file, so that `unrio train` finds both in cache/spectra and
@@ -28,6 +29,9 @@
 #   * 2026-12-21 (H20, the ColoRadar Doppler file on the ColoRadar stream, the H17 pool):
 #       BRANCH=doppler INIT=src/unrio/weights/unrio-doppler-coloradar.safetensors R=runs-train/1221-cr-doppler \
 #       POOL=4000 M2=35 M3=8 setsid nohup bash experiments/train_stream_branch.sh > LOG 2>&1 &
+#   * 2026-12-21 (H25, eighth session, the sixth IQ1M velocity continuation, a new pool of seed 8):
+#       SC=configs/train/stream-s8.yaml INIT=runs-train/1221-s7/s2-velocity/model.safetensors R=runs-train/1221-s8 \
+#       POOL=16000 M2=66 M3=8 LR2=4e-5 S3=final setsid nohup bash experiments/train_stream_branch.sh > LOG 2>&1 &
 cd "$(dirname "$0")/.." || exit 1
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 U=".venv/bin/unrio"; PY=.venv/bin/python; W=src/unrio/weights; R=${R:-runs-train/1220f-cr}
@@ -61,14 +65,15 @@ if [ ! -f "$R/s2-$B/model.safetensors" ]; then
   fi
 fi
 echo "stage 2 done $(date)"
-if [ ! -f "$R/s3-$B/model.safetensors" ]; then
+if [ "${S3:-both}" != final ] && [ ! -f "$R/s3-$B/model.safetensors" ]; then
   $N $U train --out "$R/s3-$B" --stage 3 --branch "$B" --init "$R/s2-$B/best.safetensors" "${S[@]}" \
     --epochs 8 --max-minutes "$M3" > "$R/s3-$B.log" 2>&1
 fi
 # 3b. a second stage 3 from stage 2's FINAL (annealed) weights: the stream val metric stage 2 selects on swings
 #     ±0.3 m/s from epoch to epoch (aliased frames up to 3.5 × v_max dominate it), so its best epoch may be an early,
 #     high-LR one; both stage-3 files go to select_checkpoint.py (skipped when best is the final epoch).
-if [ ! -f "$R/s3-$B-final/model.safetensors" ] && ! cmp -s "$R/s2-$B/best.safetensors" "$R/s2-$B/model.safetensors"; then
+if [ ! -f "$R/s3-$B-final/model.safetensors" ] \
+   && { [ "${S3:-both}" = final ] || ! cmp -s "$R/s2-$B/best.safetensors" "$R/s2-$B/model.safetensors"; }; then
   $N $U train --out "$R/s3-$B-final" --stage 3 --branch "$B" --init "$R/s2-$B/model.safetensors" "${S[@]}" \
     --epochs 8 --max-minutes "$M3" > "$R/s3-$B-final.log" 2>&1
 fi
