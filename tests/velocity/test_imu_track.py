@@ -379,3 +379,46 @@ def test_network_front_end_fuses_answers_into_the_imu_track_on_a_simulated_trace
     assert fe.imu_track.noise == imu_noise("gx5")
     np.testing.assert_array_equal(fe.imu_track.R_br, np.asarray(trace.T_body_radar)[:3, :3])
     assert fe.track.v is not None and fe.track.t_s == fe.imu_track.t_s   # the last answer, fed beside it
+
+
+def test_still_says_what_the_imu_says_over_the_last_quarter_second():
+    """``ImuTrack.still``: False before any sample, True on a still IMU, False on the simulator's riding vibration
+    (1.8 m/s² RMS) and in a 0.2 rad/s turn — with or without a fused answer."""
+    rng = np.random.default_rng(3)
+    t = np.arange(0, 100) / RATE
+    shake = ImuSamples(t, LEVEL_F + rng.normal(0.0, 1.8, (len(t), 3)), np.zeros((len(t), 3)))
+    for imu, still in ((imu_block(0.0, 0.99, LEVEL_F, [0.0, 0.0, 0.0]), True), (shake, False),
+                       (imu_block(0.0, 0.99, LEVEL_F, [0.0, 0.0, 0.2]), False)):
+        tr = ImuTrack(np.eye(4), "mti3")
+        assert tr.still is False
+        assert tr.prior(0.5, "a", imu) is None and tr.still is still      # nothing fused yet: still decided
+        tr.accept(0.5, np.zeros(3), 0.04 ** 2 * np.eye(3), "a", at_rest=True)
+        tr.prior(0.9, "a", imu)
+        assert tr.still is still
+
+
+def test_network_front_end_tells_the_refiner_when_the_imu_is_still(tmp_path, monkeypatch):
+    """Through NetworkFrontEnd on a 1 s simulated trace (all of it the 2 s static start): every frame after the
+    first quarter second is refined with ``imu_still=True``, and the refiner carries the module's threshold."""
+    import unrio.velocity.network as network
+    from unrio.datasets.registry import open_trace
+    from unrio.datasets.sync import Synchronizer
+    from unrio.sim.suites import simulate_trace
+    from unrio.velocity.measurement import Frame
+    from unrio.velocity.network import NetworkFrontEnd, NetworkVelocityEstimator, random_checkpoint
+
+    monkeypatch.setattr(network, "IMU_STILL_REST_CELL_SHARE", 0.35)
+    trace = open_trace(simulate_trace(tmp_path / "sim", "indoor-forward", split="test", index=0, duration_s=1.0))
+    est = NetworkVelocityEstimator("velocity", random_checkpoint("velocity", trace.radar, directory=tmp_path),
+                                   trace.radar)
+    fe = NetworkFrontEnd(est, "refined", imu_track=True)
+    ref = est.refiner("default")
+    assert ref.settings.rest_cell_share_still == 0.35
+    seen, t_seen, orig = [], [], ref.refine
+    monkeypatch.setattr(ref, "refine", lambda *a, **k: (seen.append(k["imu_still"]), orig(*a, **k))[1])
+    for b in Synchronizer(trace):
+        f = Frame(trace, b)
+        fe(f)
+        t_seen.append(f.t_s)
+    late = [s for s, t in zip(seen, t_seen, strict=True) if t - t_seen[0] > 0.3]
+    assert len(seen) == len(t_seen) and late and all(late)

@@ -895,3 +895,43 @@ def test_only_the_indoor_velocity_read_out_takes_the_row_calibration(tmp_path, m
     for b in Synchronizer(trace):
         fe2(Frame(trace, b))
     assert seen and set(seen) == {1.0}
+
+
+def _three_walkers_at_rest():
+    """A radar at rest with three strong walkers 1–5 m in front: they take enough beam cells that the share peaking
+    at zero Doppler (≈ 0.54) is below the default threshold 0.6 — both at-rest tests fail (held-out test3
+    dynamic-004, H25b)."""
+    tg = static_scene_targets(600, 1, np.zeros(3))
+    for k in range(3):
+        tg += _walker(ranges=(1.0 + k, 3.0 + k), seed=7 + k, amplitude=20.0)
+    iq = point_targets_iq(CFG, tg, noise_std=0.05, seed=1)
+    return spectrum_cube(iq, CFG, SPEC), dc_of(iq)
+
+
+def test_imu_stillness_lowers_the_per_cell_at_rest_threshold():
+    cube, dc = _three_walkers_at_rest()
+    wide = np.diag([0.6, 0.6, 0.3]) ** 2
+    v0 = np.array([0.3, 0.1, 0.0])                       # the network drawn towards the walkers
+    ref = refiner(rest_cell_share_still=0.35)
+    assert 0.35 <= ref.rest_cell_share(dc, ref.virtual_array(cube)) < ref.settings.rest_cell_share
+    assert ref.refine(cube, v0, wide, dc).reason != "at_rest"                  # the IMU not consulted
+    r = ref.refine(cube, v0, wide, dc, imu_still=True)
+    assert r.ok and r.reason == "at_rest" and np.abs(r.v).max() < 0.01       # v = 0 (fused with the wide prior)
+    # the setting off (the default): the IMU's word changes nothing
+    assert refiner().refine(cube, v0, wide, dc, imu_still=True).reason != "at_rest"
+
+
+def test_imu_stillness_does_not_make_a_moving_frame_at_rest():
+    """A smooth ride the IMU mistook for rest: the moving frame's cells do not peak at zero Doppler, so the lowered
+    threshold is not met and the answer is the refined velocity."""
+    v = np.array([0.8, 0.1, 0.0])
+    iq = point_targets_iq(CFG, static_scene_targets(600, 1, v) + _walker(), noise_std=0.05, seed=1)
+    cube, dc = spectrum_cube(iq, CFG, SPEC), dc_of(iq)
+    r = refiner(rest_cell_share_still=0.35).refine(cube, v + [0.05, 0.05, 0.0], PRIOR_COV, dc, imu_still=True)
+    assert r.reason != "at_rest" and np.abs(r.v[:2] - v[:2]).max() < 0.05
+
+
+@pytest.mark.parametrize("bad", [0.0, -0.1, 1.5, float("nan")])
+def test_rest_cell_share_still_out_of_range_is_refused(bad):
+    with pytest.raises(ConfigError, match="rest_cell_share_still"):
+        RefineSettings(rest_cell_share_still=bad)

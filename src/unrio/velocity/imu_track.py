@@ -158,6 +158,13 @@ class ImuTrack:
             self.noise = imu_noise(imu_preset)
 
     @property
+    def still(self) -> bool:
+        """Whether the IMU said stationary over the last :data:`GRAVITY_WINDOW_S` before the time of the last
+        :meth:`prior` (:func:`imu_still` with :attr:`ImuTrackSettings.rest_gyro_rps` and
+        :attr:`ImuTrackSettings.rest_accel_spread_mps2`; False before any IMU sample)."""
+        return bool(self._still)
+
+    @property
     def source(self) -> str:
         """``track_source`` of :meth:`unrio.velocity.refine.SpectralRefiner.refine` for this track's last prior."""
         return "imu-anchored" if self.anchored else "imu"

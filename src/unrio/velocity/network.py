@@ -224,6 +224,10 @@ KEPT_PRIOR_SIGMA_MPS: tuple[float, float, float] = (0.45, 0.15, 0.0)
 TRACK_CONFLICT_INFLATE = True
 #: the default of the gate; a front end's IMU track uses its own ``settings.gate_chi2``
 TRACK_CONFLICT_CHI2 = ImuTrackSettings().gate_chi2
+#: the refined read-outs' per-cell at-rest threshold while their IMU track says stationary
+#: (``RefineSettings.rest_cell_share_still``, :attr:`~unrio.velocity.imu_track.ImuTrack.still`; a read-out's own
+#: :data:`REFINE_SETTINGS` entry wins); None → off (2026-12-21, H25b, benchmarks/RESULTS_refine.md)
+IMU_STILL_REST_CELL_SHARE: float | None = None
 
 
 def refine_cov_scale(branch: str, prior: str = "default", radar_preset: str = "default") -> float:
@@ -381,8 +385,9 @@ class NetworkVelocityEstimator:
     def refiner(self, prior: str = "default") -> SpectralRefiner:
         """The :class:`~unrio.velocity.refine.SpectralRefiner` of the refined read-out over ``prior``."""
         if prior not in self._refiners:
-            st = RefineSettings(cov_scale=refine_cov_scale(self.branch, prior, self.radar.name),
-                                **refine_settings(self.branch, prior, self.radar.name))
+            own = {"rest_cell_share_still": IMU_STILL_REST_CELL_SHARE,
+                   **refine_settings(self.branch, prior, self.radar.name)}
+            st = RefineSettings(cov_scale=refine_cov_scale(self.branch, prior, self.radar.name), **own)
             self._refiners[prior] = SpectralRefiner(self.radar, self.frontend.out_shape, st,
                                                     tdm_compensated=self.frontend.spec.tdm_compensation)
         return self._refiners[prior]
@@ -543,8 +548,9 @@ class NetworkVelocityEstimator:
             if tp is None and fp is not None:
                 tp, src = fp, fallback.source
                 track.counts["last_answer_prior"] += 1
+            still = isinstance(track, ImuTrack) and track.still
             r = self.refiner(base).refine(row["cube"][0], v[0], cov[0], row["dc"][0], track=tp, track_source=src,
-                                          row_offset_scale=row_offset_scale)
+                                          row_offset_scale=row_offset_scale, imu_still=still)
             if r.ok:
                 for tk in (track, fallback):
                     if tk is not None:

@@ -280,6 +280,12 @@ class RefineSettings:
     #: without walkers (60); moving ≥ 0.1 m/s at most 0.33 indoors (531), 0.56 outdoors (346); held-out val suites,
     #: stride 2: ≥ 0.81 at rest on indoor-dynamic, ≤ 0.23 moving on all four); > 1 → off
     rest_cell_share: float = 0.6
+    #: the per-cell threshold instead while the IMU says stationary (``refine(imu_still=True)``: the IMU track's
+    #: gravity window, :attr:`unrio.velocity.imu_track.ImuTrack.still`): walkers in view of a radar at rest take more
+    #: cells than the 0.6 leaves them (held-out test3 dynamic-004: 30 of 37 at-rest frames answered moving, the IMU
+    #: track never anchored); None → off. Two cues must agree, so a smooth ride the IMU mistakes for rest still needs
+    #: a share no moving frame reached (at most 0.33 indoors, above)
+    rest_cell_share_still: float | None = None
     rest_floor_db: float = 15.0               #: a beam cell is occupied this far over the median beam power
     rest_sigma_mps: float = 0.04              #: σ per axis of the at-rest answer v = 0 (≈ one Doppler bin)
     fuse_prior: bool = True                   #: return the product of the refined and the prior Gaussians
@@ -328,6 +334,9 @@ class RefineSettings:
         if not self.support_power > 0:
             raise ConfigError(f"RefineSettings: field 'support_power': expected > 0, found {self.support_power}")
         # a negative σ is no σ, a NaN one compares False and silently turns its term off
+        if self.rest_cell_share_still is not None and not 0.0 < self.rest_cell_share_still <= 1.0:
+            raise ConfigError(f"RefineSettings: field 'rest_cell_share_still': expected in (0, 1] or None, found "
+                              f"{self.rest_cell_share_still}")
         if self.calibrated_z_floor_mps is not None and not self.calibrated_z_floor_mps >= 0:
             raise ConfigError(f"RefineSettings: field 'calibrated_z_floor_mps': expected ≥ 0 or None, found "
                               f"{self.calibrated_z_floor_mps}")
@@ -875,7 +884,7 @@ class SpectralRefiner:
 
     def refine(self, cube: np.ndarray, v0: np.ndarray, cov0: np.ndarray, dc: np.ndarray | None = None,
                track: tuple[np.ndarray, np.ndarray] | None = None, track_source: str = "last",
-               row_offset_scale: float = 1.0) -> RefineResult:
+               row_offset_scale: float = 1.0, imu_still: bool = False) -> RefineResult:
         """Refine ``v0 (3,)`` m/s with covariance ``cov0 (3, 3)`` against ``cube (D, E, A, R)``; ``dc
         (n_tx, n_rx, R)`` (optional: the zero-Doppler content DC removal took out) enables the at-rest test.
         ``track``: a tracked prior ``(v (3,), cov (3, 3))`` (:class:`PriorTrack`), a second start whose
@@ -887,7 +896,9 @@ class SpectralRefiner:
         interval, :meth:`picked_priors`; the network's own interval wins only with ``track_challenge_ratio`` × its
         support). ``row_offset_scale`` in (0, 1]: below 1 while the trace's pitch fit is active (it removes the
         rows' offset from the answer); a read-out with ``calibrated_z_floor_mps`` set then scales the offset's σ_b by
-        it and floors σ_z at ``calibrated_z_floor_mps``; other read-outs ignore it."""
+        it and floors σ_z at ``calibrated_z_floor_mps``; other read-outs ignore it. ``imu_still``: the IMU says
+        stationary over this frame's last quarter second; the per-cell at-rest test then uses
+        ``rest_cell_share_still`` where that is set."""
         if not 0.0 < row_offset_scale <= 1.0:
             raise ConfigError(f"SpectralRefiner.refine: field 'row_offset_scale': expected in (0, 1], found "
                               f"{row_offset_scale}")
@@ -931,9 +942,10 @@ class SpectralRefiner:
             > st.track_moving_mps)
         # clearly moving, the per-cell at-rest test cannot change the answer (its firing is overruled): not run (a
         # fifth of a moving frame's refine, H13; ``rest_overruled`` then counts the energy test's firings only)
+        share = (st.rest_cell_share_still if imu_still and st.rest_cell_share_still is not None
+                 else st.rest_cell_share)
         if dc is not None and (self.dc_ratio(dc, x) >= st.rest_ratio or (
-                st.rest_cell_share <= 1 and not moving
-                and self.rest_cell_share(dc, x, cache) >= st.rest_cell_share)):
+                share <= 1 and not moving and self.rest_cell_share(dc, x, cache) >= share)):
             if moving:
                 self.prior_counts["rest_overruled"] += 1
             else:
