@@ -121,9 +121,10 @@ def main() -> None:
 
 
 def _track_kw(refiner, r: dict) -> dict:
-    """The recorded frame's tracked prior as ``refine`` keywords; ``track_source`` (the IMU track's, 2026-12-20 H10)
-    and ``row_offset_scale`` (the pitch fit's factor, 2026-12-21 H24) only to a refiner that takes them — an older
-    refine.py (``--against``) gets the track as a last-answer one and no row calibration."""
+    """The recorded frame's tracked prior as ``refine`` keywords; ``track_source`` (the IMU track's, 2026-12-20 H10),
+    ``row_offset_scale`` (the pitch fit's factor, 2026-12-21 H24) and ``imu_still`` (the IMU track's stillness,
+    H25) only to a refiner that takes them — an older refine.py (``--against``) gets the track as a last-answer one,
+    no row calibration and no stillness cue."""
     import inspect
 
     kw = {"track": r["track"]}
@@ -132,6 +133,8 @@ def _track_kw(refiner, r: dict) -> dict:
         kw["track_source"] = r.get("track_source", "last")
     if "row_offset_scale" in params:
         kw["row_offset_scale"] = r.get("row_offset_scale", 1.0)
+    if "imu_still" in params:
+        kw["imu_still"] = r.get("imu_still", False)
     return kw
 
 
@@ -153,12 +156,14 @@ def _record_refine(args) -> tuple[object, list[dict]]:
     ref = est.refiner("default")
     run, rec = ref.refine, []
 
-    def keep(cube, v0, cov0, dc=None, track=None, track_source="last", row_offset_scale=1.0):
-        r = run(cube, v0, cov0, dc, track=track, track_source=track_source, row_offset_scale=row_offset_scale)
+    def keep(cube, v0, cov0, dc=None, track=None, track_source="last", row_offset_scale=1.0, imu_still=False):
+        r = run(cube, v0, cov0, dc, track=track, track_source=track_source, row_offset_scale=row_offset_scale,
+                imu_still=imu_still)
         if len(rec) < args.frames and k >= args.skip:
             rec.append({"args": (np.array(cube), np.array(v0), np.array(cov0), np.array(dc)), "index": k,
                         "track": None if track is None else tuple(np.array(a) for a in track),
-                        "track_source": track_source, "row_offset_scale": row_offset_scale})
+                        "track_source": track_source, "row_offset_scale": row_offset_scale,
+                        "imu_still": imu_still})
         return r
 
     ref.refine = keep
