@@ -226,7 +226,10 @@ TRACK_CONFLICT_INFLATE = True
 TRACK_CONFLICT_CHI2 = ImuTrackSettings().gate_chi2
 #: the refined read-outs' per-cell at-rest threshold while their IMU track says stationary
 #: (``RefineSettings.rest_cell_share_still``, :attr:`~unrio.velocity.imu_track.ImuTrack.still`; a read-out's own
-#: :data:`REFINE_SETTINGS` entry wins); None → off (2026-12-21, H25b, benchmarks/RESULTS_refine.md)
+#: :data:`REFINE_SETTINGS` entry wins); None → off. Measured 2026-12-21 (H25b, benchmarks/RESULTS_refine.md) at 0.35:
+#: walkers in view of a radar at rest (a val room with 4–5 walkers) 26 → 5 of 968 at-rest frames answered moving,
+#: trajectories 1–2 % better there; but it also fires at motion onset (the IMU's 0.25 s window still at rest: 12 first
+#: frames of motion in 48 val traces, σ 0.45 → 0.02 at errors ≤ 0.05 m/s), which its declared check refused: off
 IMU_STILL_REST_CELL_SHARE: float | None = None
 
 
