@@ -121,21 +121,13 @@ def main() -> None:
 
 
 def _track_kw(refiner, r: dict) -> dict:
-    """The recorded frame's tracked prior as ``refine`` keywords; ``track_source`` (the IMU track's, 2026-12-20 H10),
-    ``row_offset_scale`` (the pitch fit's factor, 2026-12-21 H24) and ``imu_still`` (the IMU track's stillness,
-    H25) only to a refiner that takes them — an older refine.py (``--against``) gets the track as a last-answer one,
-    no row calibration and no stillness cue."""
+    """The recorded frame's ``refine`` keywords (the tracked prior and whatever else the front end passed:
+    ``track_source``, ``row_offset_scale``, ``imu_still``, …), only those the replaying refiner takes — an older
+    refine.py (``--against``) gets the track as a last-answer one and none of the later keywords."""
     import inspect
 
-    kw = {"track": r["track"]}
     params = inspect.signature(refiner.refine).parameters
-    if "track_source" in params:
-        kw["track_source"] = r.get("track_source", "last")
-    if "row_offset_scale" in params:
-        kw["row_offset_scale"] = r.get("row_offset_scale", 1.0)
-    if "imu_still" in params:
-        kw["imu_still"] = r.get("imu_still", False)
-    return kw
+    return {k: v for k, v in r["kw"].items() if k in params}
 
 
 def _record_refine(args) -> tuple[object, list[dict]]:
@@ -156,14 +148,12 @@ def _record_refine(args) -> tuple[object, list[dict]]:
     ref = est.refiner("default")
     run, rec = ref.refine, []
 
-    def keep(cube, v0, cov0, dc=None, track=None, track_source="last", row_offset_scale=1.0, imu_still=False):
-        r = run(cube, v0, cov0, dc, track=track, track_source=track_source, row_offset_scale=row_offset_scale,
-                imu_still=imu_still)
+    def keep(cube, v0, cov0, dc=None, **kw):
+        r = run(cube, v0, cov0, dc, **kw)
         if len(rec) < args.frames and k >= args.skip:
-            rec.append({"args": (np.array(cube), np.array(v0), np.array(cov0), np.array(dc)), "index": k,
-                        "track": None if track is None else tuple(np.array(a) for a in track),
-                        "track_source": track_source, "row_offset_scale": row_offset_scale,
-                        "imu_still": imu_still})
+            track = kw.get("track")
+            kw["track"] = None if track is None else tuple(np.array(a) for a in track)
+            rec.append({"args": (np.array(cube), np.array(v0), np.array(cov0), np.array(dc)), "index": k, "kw": kw})
         return r
 
     ref.refine = keep
