@@ -8,7 +8,7 @@ import os
 import numpy as np
 import pytest
 
-from unrio.constants import GRAVITY_MPS2
+from unrio.constants import GRAVITY_MPS2, IMU_NOISE
 from unrio.errors import ConfigError
 from unrio.types import ImuSamples
 from unrio.velocity.imu_track import ImuTrack, ImuTrackSettings, imu_noise
@@ -395,6 +395,32 @@ def test_still_says_what_the_imu_says_over_the_last_quarter_second():
         tr.accept(0.5, np.zeros(3), 0.04 ** 2 * np.eye(3), "a", at_rest=True)
         tr.prior(0.9, "a", imu)
         assert tr.still is still
+
+
+def test_settled_refuses_a_ramp_into_motion_that_still_lets_through():
+    """``ImuTrack.settled`` (the refiner's stillness cue): at rest with the preset's noise it agrees with ``still``;
+    0.15 s into a forward ramp at 2 m/s³ (0.3 m/s² and 0.02 m/s at the frame) the window's spread still says
+    stationary but the newest samples' mean has left the older ones': settled False."""
+    rng = np.random.default_rng(5)
+    white = IMU_NOISE["mti3"].acc_noise_density * np.sqrt(RATE)
+
+    def run(f):
+        imu = imu_block(0.0, 0.95, f, [0.0, 0.0, 0.0])
+        imu = ImuSamples(imu.t_s, imu.acc + rng.normal(0.0, white, imu.acc.shape), imu.gyro)
+        tr = ImuTrack(np.eye(4), "mti3")
+        tr.prior(0.95, "a", imu)
+        return tr.still, tr.settled
+
+    assert run(LEVEL_F) == (True, True)
+    ramp = run(lambda x: LEVEL_F + [2.0 * max(x - 0.8, 0.0), 0.0, 0.0])
+    assert ramp == (True, False)
+    # the guard's size: the same ramp 10× gentler (0.03 m/s² at the frame) stays under its 0.05 m/s² floor
+    assert run(lambda x: LEVEL_F + [0.2 * max(x - 0.8, 0.0), 0.0, 0.0]) == (True, True)
+
+
+def test_onset_accel_must_be_positive():
+    with pytest.raises(ConfigError, match="onset_accel_mps2"):
+        ImuTrackSettings(onset_accel_mps2=0.0)
 
 
 def test_network_front_end_tells_the_refiner_when_the_imu_is_still(tmp_path, monkeypatch):

@@ -54,6 +54,9 @@ log = logging.getLogger(__name__)
 
 #: the accelerometer samples (of those given to :meth:`ImuTrack.prior`) averaged for the gravity init: the last 0.25 s
 GRAVITY_WINDOW_S = 0.25
+#: the newest share of the gravity window whose accelerometer mean the onset guard compares with the older rest's
+#: (:attr:`ImuTrack.settled`): the last 62.5 ms
+ONSET_FRACTION = 0.25
 
 
 @dataclass(frozen=True)
@@ -76,10 +79,16 @@ class ImuTrackSettings:
     #: … and every accelerometer axis' standard deviation below ``hypot(this, 3·σ_white)`` (m/s²; σ_white the preset's
     #: density times √rate): the simulator's rig vibration once moving is ≈ 1.8 m/s² RMS (0.04 m/s at 3–12 Hz)
     rest_accel_spread_mps2: float = 0.3
+    #: onset guard of :attr:`ImuTrack.settled`: the newest :data:`ONSET_FRACTION` of the gravity window's accelerometer
+    #: mean differs from the older samples' by less than ``max(this, 4·σ_diff)`` (m/s², norm; σ_diff the preset's
+    #: white noise of that difference). A ramp into motion keeps the axes' spread under ``rest_accel_spread_mps2`` for
+    #: its first frames (H25b: 12 first frames of motion in 48 val traces passed :attr:`ImuTrack.still`), while the
+    #: newest samples' mean already leaves the older ones'
+    onset_accel_mps2: float = 0.05
 
     def __post_init__(self) -> None:
         for name in ("accel_sigma", "gravity_walk", "gravity_sigma_rest", "gravity_sigma_moving", "gate_chi2",
-                     "max_gap_s", "rest_gyro_rps", "rest_accel_spread_mps2"):
+                     "max_gap_s", "rest_gyro_rps", "rest_accel_spread_mps2", "onset_accel_mps2"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"ImuTrackSettings: field '{name}': expected > 0, found {getattr(self, name)}")
         if self.reset_after < 1:
@@ -114,6 +123,20 @@ def imu_still(acc: np.ndarray, gyro: np.ndarray, rate_hz: float, noise: ImuNoise
     white = 3.0 * noise.acc_noise_density * np.sqrt(rate_hz)
     return bool(len(acc) > 2 and np.linalg.norm(gyro.mean(axis=0)) < gyro_rps
                 and acc.std(axis=0).max() < np.hypot(accel_spread_mps2, white))
+
+
+def imu_onset(t: np.ndarray, acc: np.ndarray, rate_hz: float, noise: ImuNoiseDensities, accel_mps2: float) -> bool:
+    """Whether the accelerometer's mean over the newest :data:`ONSET_FRACTION` of the span of ``t`` differs from the
+    older samples' mean by at least ``max(accel_mps2, 4·σ_diff)`` (norm; ``σ_diff = σ_white·√(1/n_new + 1/n_old)``,
+    σ_white the preset's white noise at ``rate_hz``): a ramp into motion; False with fewer than 2 samples each side."""
+    cut = t[-1] - ONSET_FRACTION * (t[-1] - t[0])
+    new = t > cut
+    n_new, n_old = int(new.sum()), int((~new).sum())
+    if n_new < 2 or n_old < 2:
+        return False
+    white = noise.acc_noise_density * np.sqrt(rate_hz)
+    tau = max(accel_mps2, 4.0 * white * np.sqrt(1.0 / n_new + 1.0 / n_old))
+    return bool(np.linalg.norm(acc[new].mean(axis=0) - acc[~new].mean(axis=0)) >= tau)
 
 
 def imu_noise(preset: str | ImuNoiseDensities) -> ImuNoiseDensities:
@@ -165,6 +188,13 @@ class ImuTrack:
         return bool(self._still)
 
     @property
+    def settled(self) -> bool:
+        """:attr:`still`, and no motion onset at the window's end: the accelerometer mean over its newest
+        :data:`ONSET_FRACTION` within ``max(onset_accel_mps2, 4·σ_diff)`` of the older samples' (the refiner's
+        stillness cue, ``refine(imu_still=…)``; False before any IMU sample)."""
+        return bool(self._settled)
+
+    @property
     def source(self) -> str:
         """``track_source`` of :meth:`unrio.velocity.refine.SpectralRefiner.refine` for this track's last prior."""
         return "imu-anchored" if self.anchored else "imu"
@@ -179,6 +209,7 @@ class ImuTrack:
         self._w = np.zeros(3)                  # gyro at t_s (the lever-arm term)
         self._f_sum, self._f_n = np.zeros(3), 0  # accelerometer mean of the last interval (gravity init)
         self._still = False                    # the IMU over the gravity window says stationary
+        self._settled = False                  # … and its newest samples do not say motion onset
         self._bad: str | None = None           # why the fed IMU cannot be used (bad_imu), reset at the next prior
         self._hole = False                     # the fed IMU does not reach back to the track's time (imu_gap)
         if not keep_buffer:
@@ -286,6 +317,7 @@ class ImuTrack:
         st = self.settings
         rate = (len(a) - 1) / max(float(t[win][-1] - t[win][0]), 1e-9) if len(a) > 1 else 0.0
         self._still = imu_still(a, w, rate, self.noise, st.rest_gyro_rps, st.rest_accel_spread_mps2)
+        self._settled = self._still and not imu_onset(t[win], a, rate, self.noise, st.onset_accel_mps2)
 
     def _propagate(self, t0: float, t1: float, t: np.ndarray, acc: np.ndarray, gyro: np.ndarray) -> None:
         """``x, P`` from ``t0`` to ``t1`` over the samples ``t`` (the first at or before ``t0``)."""

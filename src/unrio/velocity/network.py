@@ -551,7 +551,7 @@ class NetworkVelocityEstimator:
             if tp is None and fp is not None:
                 tp, src = fp, fallback.source
                 track.counts["last_answer_prior"] += 1
-            still = isinstance(track, ImuTrack) and track.still
+            still = isinstance(track, ImuTrack) and track.settled
             r = self.refiner(base).refine(row["cube"][0], v[0], cov[0], row["dc"][0], track=tp, track_source=src,
                                           row_offset_scale=row_offset_scale, imu_still=still)
             if r.ok:

@@ -281,10 +281,10 @@ class RefineSettings:
     #: stride 2: ≥ 0.81 at rest on indoor-dynamic, ≤ 0.23 moving on all four); > 1 → off
     rest_cell_share: float = 0.6
     #: the per-cell threshold instead while the IMU says stationary (``refine(imu_still=True)``: the IMU track's
-    #: gravity window, :attr:`unrio.velocity.imu_track.ImuTrack.still`): walkers in view of a radar at rest take more
-    #: cells than the 0.6 leaves them (held-out test3 dynamic-004: 30 of 37 at-rest frames answered moving, the IMU
-    #: track never anchored); None → off. Two cues must agree, so a smooth ride the IMU mistakes for rest still needs
-    #: a share no moving frame reached (at most 0.33 indoors, above)
+    #: gravity window with no motion onset at its end, :attr:`unrio.velocity.imu_track.ImuTrack.settled`): walkers
+    #: in view of a radar at rest take more cells than the 0.6 leaves them (held-out test3 dynamic-004: 30 of 37
+    #: at-rest frames answered moving, the IMU track never anchored); None → off. Two cues must agree, so a smooth
+    #: ride the IMU mistakes for rest still needs a share no moving frame reached (at most 0.33 indoors, above)
     rest_cell_share_still: float | None = None
     rest_floor_db: float = 15.0               #: a beam cell is occupied this far over the median beam power
     rest_sigma_mps: float = 0.04              #: σ per axis of the at-rest answer v = 0 (≈ one Doppler bin)
@@ -897,7 +897,7 @@ class SpectralRefiner:
         support). ``row_offset_scale`` in (0, 1]: below 1 while the trace's pitch fit is active (it removes the
         rows' offset from the answer); a read-out with ``calibrated_z_floor_mps`` set then scales the offset's σ_b by
         it and floors σ_z at ``calibrated_z_floor_mps``; other read-outs ignore it. ``imu_still``: the IMU says
-        stationary over this frame's last quarter second; the per-cell at-rest test then uses
+        stationary over this frame's last quarter second (and no motion onset); the per-cell at-rest test then uses
         ``rest_cell_share_still`` where that is set."""
         if not 0.0 < row_offset_scale <= 1.0:
             raise ConfigError(f"SpectralRefiner.refine: field 'row_offset_scale': expected in (0, 1], found "
