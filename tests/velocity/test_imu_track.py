@@ -418,9 +418,30 @@ def test_settled_refuses_a_ramp_into_motion_that_still_lets_through():
     assert run(lambda x: LEVEL_F + [0.2 * max(x - 0.8, 0.0), 0.0, 0.0]) == (True, True)
 
 
-def test_onset_accel_must_be_positive():
-    with pytest.raises(ConfigError, match="onset_accel_mps2"):
-        ImuTrackSettings(onset_accel_mps2=0.0)
+def test_settled_refuses_a_constant_acceleration_once_the_track_knows_gravity():
+    """A track fed at-rest answers every 0.1 s for 5 s (its g_b then known to a few cm/s²), then 0.5 m/s² forward from
+    t = 5.0 s: at 5.3 s the gravity window holds the constant acceleration only (spread and mean steady: ``still``
+    True, no onset), but ``|f̄ + g_b|`` is 0.5: settled False; at rest it was True. Without a state (no answer fused)
+    the test cannot apply: settled as the window says."""
+    f = lambda x: LEVEL_F + [0.5 if x > 5.0 else 0.0, 0.0, 0.0]   # noqa: E731
+    imu = imu_block(0.0, 5.3, f, [0.0, 0.0, 0.0])
+    tr = ImuTrack(np.eye(4), "mti3")
+    for t in np.arange(0.5, 4.95, 0.1):
+        tr.prior(t, "a", imu)
+        tr.accept(t, np.zeros(3), 0.04 ** 2 * np.eye(3), "a", at_rest=True)
+    tr.prior(5.0, "a", imu)
+    assert tr.anchored and tr.still and tr.settled
+    tr.prior(5.3, "a", imu)
+    assert tr.still and not tr.settled
+    fresh = ImuTrack(np.eye(4), "mti3")
+    fresh.prior(5.3, "a", imu)
+    assert fresh.still and fresh.settled
+
+
+@pytest.mark.parametrize("field", ["onset_accel_mps2", "rest_linear_accel_mps2"])
+def test_stillness_guards_must_be_positive(field):
+    with pytest.raises(ConfigError, match=field):
+        ImuTrackSettings(**{field: 0.0})
 
 
 def test_network_front_end_tells_the_refiner_when_the_imu_is_still(tmp_path, monkeypatch):

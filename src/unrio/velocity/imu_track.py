@@ -85,10 +85,15 @@ class ImuTrackSettings:
     #: its first frames (H25b: 12 first frames of motion in 48 val traces passed :attr:`ImuTrack.still`), while the
     #: newest samples' mean already leaves the older ones'
     onset_accel_mps2: float = 0.05
+    #: … and, once the track has a state, the body's linear acceleration over the gravity window ``|f̄ + g_b|`` below
+    #: ``max(this, 3·σ_g)`` (m/s²; σ_g the largest std of the track's g_b): a constant-acceleration onset keeps the
+    #: window's spread and mean steady, only gravity tells it from rest (H26c, wait2-val-001 at 0.4–0.5 m/s²)
+    rest_linear_accel_mps2: float = 0.1
 
     def __post_init__(self) -> None:
         for name in ("accel_sigma", "gravity_walk", "gravity_sigma_rest", "gravity_sigma_moving", "gate_chi2",
-                     "max_gap_s", "rest_gyro_rps", "rest_accel_spread_mps2", "onset_accel_mps2"):
+                     "max_gap_s", "rest_gyro_rps", "rest_accel_spread_mps2", "onset_accel_mps2",
+                     "rest_linear_accel_mps2"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"ImuTrackSettings: field '{name}': expected > 0, found {getattr(self, name)}")
         if self.reset_after < 1:
@@ -190,8 +195,9 @@ class ImuTrack:
     @property
     def settled(self) -> bool:
         """:attr:`still`, and no motion onset at the window's end: the accelerometer mean over its newest
-        :data:`ONSET_FRACTION` within ``max(onset_accel_mps2, 4·σ_diff)`` of the older samples' (the refiner's
-        stillness cue, ``refine(imu_still=…)``; False before any IMU sample)."""
+        :data:`ONSET_FRACTION` within ``max(onset_accel_mps2, 4·σ_diff)`` of the older samples', and, once the track
+        has a state, the linear acceleration ``|f̄ + g_b|`` over the window within ``max(rest_linear_accel_mps2,
+        3·σ_g)`` (the refiner's stillness cue, ``refine(imu_still=…)``; False before any IMU sample)."""
         return bool(self._settled)
 
     @property
@@ -319,6 +325,10 @@ class ImuTrack:
         self._still = imu_still(a, w, rate, self.noise, st.rest_gyro_rps, st.rest_accel_spread_mps2)
         self._settled = self._still and not imu_onset(t[win], a, rate, self.noise, st.onset_accel_mps2)
 
+    def _linear_accel(self) -> float:
+        """``|f̄ + g_b|`` (m/s²): the body's linear acceleration over the gravity window (f̄ its accelerometer mean)."""
+        return float(np.linalg.norm(self._f_sum / self._f_n + self.x[3:]))
+
     def _propagate(self, t0: float, t1: float, t: np.ndarray, acc: np.ndarray, gyro: np.ndarray) -> None:
         """``x, P`` from ``t0`` to ``t1`` over the samples ``t`` (the first at or before ``t0``)."""
         n = self.noise
@@ -389,6 +399,9 @@ class ImuTrack:
             self._propagate(self.t_s, t_s, t, acc, gyro)
         else:
             self._w = gyro[-1]
+        if self._settled and self.x is not None and self._f_n:
+            self._settled = self._linear_accel() < max(self.settings.rest_linear_accel_mps2,
+                                                       3.0 * float(np.sqrt(np.linalg.eigvalsh(self.P[3:, 3:]).max())))
         self._consume(t_s)
         self.t_s = t_s
         if self.x is None:
