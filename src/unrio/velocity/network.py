@@ -91,6 +91,9 @@ Readout = Literal["default", "uniform", "unc", "refined", "unc-refined"]
 #: 2026-12-21 (H21): the iq1m-outdoor velocity read-out with the refiner's cell residual model (:data:`RESIDUAL_MODEL`)
 #: has its own entry, fitted on the outdoor-fast val rides with the model on: 9.46 × 1.036 → 9.80
 #: (benchmarks/RESULTS_refine.md H21).
+#: 2026-12-21 (H26a): with the H23/H24 read-out the protocol reads iq1m-indoor 0.834 at 7.87 and iq1m-outdoor 1.058 at
+#: 9.80; the refit (5.75 / 10.37, factors 0.993 / 0.975) made the 48 indoor val trajectories no better (RPE 1.005×,
+#: RPE ≤ PC 33 → 32) and outdoor APE 1.013×: not kept (benchmarks/RESULTS_refine.md H26a).
 REFINE_COV_SCALE: dict[str, dict[tuple[str, str], float]] = {
     "default": {("velocity", "default"): 7.87, ("doppler", "default"): 7.25, ("doppler-unc", "default"): 8.01},
     "iq1m-outdoor": {("velocity", "default"): 9.80},
