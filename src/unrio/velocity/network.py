@@ -227,13 +227,14 @@ KEPT_PRIOR_SIGMA_MPS: tuple[float, float, float] = (0.45, 0.15, 0.0)
 TRACK_CONFLICT_INFLATE = True
 #: the default of the gate; a front end's IMU track uses its own ``settings.gate_chi2``
 TRACK_CONFLICT_CHI2 = ImuTrackSettings().gate_chi2
-#: the refined read-outs' per-cell at-rest threshold while their IMU track says stationary
-#: (``RefineSettings.rest_cell_share_still``, :attr:`~unrio.velocity.imu_track.ImuTrack.still`; a read-out's own
-#: :data:`REFINE_SETTINGS` entry wins); None → off. Measured 2026-12-21 (H25b, benchmarks/RESULTS_refine.md) at 0.35:
-#: walkers in view of a radar at rest (a val room with 4–5 walkers) 26 → 5 of 968 at-rest frames answered moving,
-#: trajectories 1–2 % better there; but it also fires at motion onset (the IMU's 0.25 s window still at rest: 12 first
-#: frames of motion in 48 val traces, σ 0.45 → 0.02 at errors ≤ 0.05 m/s), which its declared check refused: off
-IMU_STILL_REST_CELL_SHARE: float | None = None
+#: the refined read-outs' per-cell at-rest threshold while their IMU track says settled
+#: (``RefineSettings.rest_cell_share_still``, :attr:`~unrio.velocity.imu_track.ImuTrack.settled`; a read-out's own
+#: :data:`REFINE_SETTINGS` entry wins); None → off. 0.35: just above the largest share of a moving indoor frame on the
+#: training stream's val split (0.33). H25b (benchmarks/RESULTS_refine.md) fired it at motion onset; with the onset
+#: guard and the linear-acceleration test of ``settled`` (H26c) it fired on no moving frame of 55 val traces and a
+#: set made for it (walkers in view of a radar at rest: at-rest frames answered moving 86 → 16 of 967, APE 0.75×),
+#: and left the 48 indoor + 7 outdoor-fast val trajectories bit-identical
+IMU_STILL_REST_CELL_SHARE: float | None = 0.35
 
 
 def refine_cov_scale(branch: str, prior: str = "default", radar_preset: str = "default") -> float:
