@@ -1,6 +1,7 @@
 """Suites: every shipped suite loads and builds a collision-free world; coloradar layout; rate divider; CLI."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -72,6 +73,17 @@ def test_dynamic_suite_has_people():
     cfg = load_suite("indoor-dynamic")
     _, scene, _, info = build_trace_world(cfg, split="val", index=2, duration_s=10.0)
     assert info["dynamic"] and len(scene.pedestrians) >= 1
+
+
+def test_benchmark_wait_suite_is_a_radar_at_rest_among_walkers():
+    """benchmarks/suites/indoor-dynamic-wait.yaml (the stillness cue's case, RESULTS_refine H26c): the rig stands
+    still for its first 6 s in a room with walkers (4–5 drawn; a walker the room has no free place for is dropped, and
+    ``sim.json`` says how many stayed), then moves."""
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "suites" / "indoor-dynamic-wait.yaml"
+    cfg, scene, traj, info = build_trace_world(str(path), split="val", index=0, seed=6)
+    assert cfg.scene_layouts == ("room",) and info["dynamic"] and 4 <= info["n_pedestrians"] <= 5
+    p = traj.position(np.array([0.0, 5.9, 12.0]))
+    assert np.linalg.norm(p[1] - p[0]) < 1e-6 < np.linalg.norm(p[2] - p[1])
 
 
 def test_coloradar_preset_layout_and_rate_divider(tmp_path):

@@ -446,7 +446,8 @@ def test_stillness_guards_must_be_positive(field):
 
 def test_network_front_end_tells_the_refiner_when_the_imu_is_still(tmp_path, monkeypatch):
     """Through NetworkFrontEnd on a 1 s simulated trace (all of it the 2 s static start): every frame after the
-    first quarter second is refined with ``imu_still=True``, and the refiner carries the module's threshold."""
+    first quarter second is refined with ``imu_still=True``, and the refiner carries the shipped threshold (on since
+    H26c, benchmarks/RESULTS_refine.md)."""
     import unrio.velocity.network as network
     from unrio.datasets.registry import open_trace
     from unrio.datasets.sync import Synchronizer
@@ -454,13 +455,13 @@ def test_network_front_end_tells_the_refiner_when_the_imu_is_still(tmp_path, mon
     from unrio.velocity.measurement import Frame
     from unrio.velocity.network import NetworkFrontEnd, NetworkVelocityEstimator, random_checkpoint
 
-    monkeypatch.setattr(network, "IMU_STILL_REST_CELL_SHARE", 0.35)
     trace = open_trace(simulate_trace(tmp_path / "sim", "indoor-forward", split="test", index=0, duration_s=1.0))
     est = NetworkVelocityEstimator("velocity", random_checkpoint("velocity", trace.radar, directory=tmp_path),
                                    trace.radar)
     fe = NetworkFrontEnd(est, "refined", imu_track=True)
     ref = est.refiner("default")
-    assert ref.settings.rest_cell_share_still == 0.35
+    assert network.IMU_STILL_REST_CELL_SHARE is not None
+    assert ref.settings.rest_cell_share_still == network.IMU_STILL_REST_CELL_SHARE == 0.35
     seen, t_seen, orig = [], [], ref.refine
     monkeypatch.setattr(ref, "refine", lambda *a, **k: (seen.append(k["imu_still"]), orig(*a, **k))[1])
     for b in Synchronizer(trace):
