@@ -1,6 +1,7 @@
 """Suites: every shipped suite loads and builds a collision-free world; coloradar layout; rate divider; CLI."""
 
 import json
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -84,6 +85,21 @@ def test_benchmark_wait_suite_is_a_radar_at_rest_among_walkers():
     assert cfg.scene_layouts == ("room",) and info["dynamic"] and 4 <= info["n_pedestrians"] <= 5
     p = traj.position(np.array([0.0, 5.9, 12.0]))
     assert np.linalg.norm(p[1] - p[0]) < 1e-6 < np.linalg.norm(p[2] - p[1])
+
+
+def test_walkers_without_a_free_place_are_said_not_silently_dropped(caplog):
+    """A dynamic trace whose room has no free place for its walkers (wait suite, val seed 6, trace 7: 4–5 drawn,
+    none placed) is said in the log and in ``info`` — it would otherwise count as a walker trace with no walker."""
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "suites" / "indoor-dynamic-wait.yaml"
+    with caplog.at_level(logging.WARNING, logger="unrio.sim.suites"):
+        _, scene, _, info = build_trace_world(str(path), split="val", index=7, seed=6)
+    assert info["n_pedestrians_drawn"] >= 4 and info["n_pedestrians"] == len(scene.pedestrians) == 0
+    assert not info["dynamic"]
+    assert f"placed 0 of {info['n_pedestrians_drawn']} walkers" in caplog.text and "indoor-dynamic-wait val 7" in caplog.text
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="unrio.sim.suites"):
+        _, scene, _, info = build_trace_world(str(path), split="val", index=0, seed=6)
+    assert info["n_pedestrians"] == info["n_pedestrians_drawn"] and "walkers drawn" not in caplog.text
 
 
 def test_coloradar_preset_layout_and_rate_divider(tmp_path):

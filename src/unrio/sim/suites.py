@@ -20,6 +20,7 @@ velocities and the ground truth at ``ts`` refer to the same instant.
 from __future__ import annotations
 
 import json
+import logging
 import zlib
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -50,6 +51,8 @@ from unrio.sim.radar import (
 )
 from unrio.sim.trajectory import KINDS, Trajectory, make_trajectory
 from unrio.sim.world import Scene, make_scene
+
+log = logging.getLogger(__name__)
 
 GENERATOR_VERSION = "unrio-sim 2.0"
 SPLITS = ("train", "val", "test")
@@ -156,6 +159,7 @@ def _setup(cfg: SuiteConfig, split: str, index: int, seed: int, duration_s: floa
                            height_m=scene.sensor_height_m - T_br[2, 3], clearance_m=cfg.clearance_m,
                            speed_scale=cfg.speed_scale, vibration_mps=cfg.vibration_mps)
     dynamic = bool(rng.random() < cfg.dynamic_fraction)
+    n_ped = 0
     if dynamic:
         tt = np.linspace(cfg.stationary_s, duration_s, 40)
         pose = radar_pose(traj, T_br, tt)
@@ -163,12 +167,17 @@ def _setup(cfg: SuiteConfig, split: str, index: int, seed: int, duration_s: floa
         look = look / np.linalg.norm(look, axis=1, keepdims=True)
         n_ped = int(rng.integers(cfg.pedestrians[0], cfg.pedestrians[1] + 1))
         scene.add_pedestrians(rng, n_ped, pose.p[:, :2], look)
+        if len(scene.pedestrians) < n_ped:  # no free place for the rest: said, so a "dynamic" trace is not taken on trust
+            log.warning("%s %s %d (seed %d): placed %d of %d walkers drawn (no free place for the rest in the %s); "
+                        "sim.json's n_pedestrians says how many stayed", cfg.name, split, index, seed,
+                        len(scene.pedestrians), n_ped, scene.layout)
         if cfg.scene_kind == "outdoor" and rng.random() < cfg.moving_car_fraction / max(cfg.dynamic_fraction, 1e-9):
             k = int(rng.integers(len(tt)))
             lanes = scene.info.get("lane_y", (-2.0, 2.0))
             scene.add_car(rng, float(rng.choice(lanes)), float(pose.p[k, 0]), float(tt[k]))
     info = {"scene_seed": s_seed, "trajectory_kind": kind, "scene_layout": scene.layout, "dynamic": scene.dynamic,
-            "n_pedestrians": len(scene.pedestrians), "n_cars": len(scene.cars)}
+            "n_pedestrians": len(scene.pedestrians), "n_pedestrians_drawn": n_ped,
+            "n_cars": len(scene.cars)}
     return scene, traj, info
 
 
