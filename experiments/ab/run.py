@@ -1,0 +1,32 @@
+"""experiments/ab/run.py: the unrio CLI with network.IMU_STILL_REST_CELL_SHARE from env STILL (unset or empty: the shipped
+value; "off": None; else a float); with env CUELOG, every refined frame's (t, imu_still, refiner reason) is written there
+as JSON at exit."""
+import atexit
+import json
+import os
+import sys
+
+from unrio.velocity import network, refine
+
+if os.environ.get("STILL"):
+    network.IMU_STILL_REST_CELL_SHARE = None if os.environ["STILL"] == "off" else float(os.environ["STILL"])
+if os.environ.get("CUELOG"):
+    LOG: list = []
+    _t = [None]
+    _meas, _ref = network.NetworkVelocityEstimator.measurement, refine.SpectralRefiner.refine
+
+    def measurement(self, t_s, *a, **k):
+        _t[0] = float(t_s)
+        return _meas(self, t_s, *a, **k)
+
+    def ref(self, *a, **k):
+        r = _ref(self, *a, **k)
+        LOG.append([_t[0], bool(k.get("imu_still", False)), r.reason])
+        return r
+
+    network.NetworkVelocityEstimator.measurement = measurement
+    refine.SpectralRefiner.refine = ref
+    atexit.register(lambda: open(os.environ["CUELOG"], "w").write(json.dumps(LOG)))
+from unrio.cli.app import main  # noqa: E402
+
+sys.exit(main())
