@@ -51,8 +51,9 @@ def main():
             continue
         mb, zb = b
         mc, zc = c
-        ab, ac = mb["2d"]["ape_rmse_m"], mc["2d"]["ape_rmse_m"]
-        pb, pcand = [float("nan") if x is None else x for x in (mb["2d"]["rpe_rmse_m"], mc["2d"]["rpe_rmse_m"])]
+        md = mb.get("eval_mode", "2d")  # the run's own evaluation mode (auto → 3d on rides that are not planar)
+        ab, ac = mb[md]["ape_rmse_m"], mc[md]["ape_rmse_m"]
+        pb, pcand = [float("nan") if x is None else x for x in (mb[md]["rpe_rmse_m"], mc[md]["rpe_rmse_m"])]
         la.append(math.log(ab))
         lb.append(math.log(ac))
         if pb == pb and pcand == pcand:
@@ -63,7 +64,7 @@ def main():
             worst.append((pcand / pb, t, "RPE"))
         p = load(pc, t, "pc")
         if p is not None and pb == pb:
-            pr = p[0]["2d"]["rpe_rmse_m"]
+            pr = p[0][md]["rpe_rmse_m"]
             pr = float("nan") if pr is None else pr
             if pr == pr:
                 npc += 1
