@@ -26,9 +26,13 @@ def nis(z):
     return np.einsum("ni,nij,nj->n", e, np.linalg.inv(c), e)
 
 
-def at_rest(root, trace, z):
-    """frames the refiner answered at rest (from the run's cue log), aligned to measurements.npz by time"""
-    log = json.loads((Path(root) / f"{trace}.cue.json").read_text())
+def refine_log(root, trace):
+    """the run's per-frame refiner log: [t, imu_still, reason] rows (experiments/ab/run.py)"""
+    return json.loads((Path(root) / f"{trace}.cue.json").read_text())
+
+
+def at_rest(log, z):
+    """frames the refiner answered at rest (from its log), aligned to measurements.npz by time"""
     rest = {round(t, 4) for t, _s, r in log if r == "at_rest"}
     return np.array([round(float(t), 4) in rest for t in z["t_s"]])
 
@@ -42,7 +46,7 @@ def main():
     rest_b = rest_c = rest_n = 0
     fire = {0.01: 0, 0.05: 0}
     nfire = 0
-    ncue = [0]
+    ncue = 0
     pcw_b = pcw_c = npc = 0
     for t in traces:
         b, c = load(base, t), load(cand, t)
@@ -75,12 +79,13 @@ def main():
         nc += int((kc > 25).sum())
         nn += len(kc)
         sp = np.linalg.norm(zc["v_gt"], axis=1)
-        atb, atc = at_rest(base, t, zb), at_rest(cand, t, zc)
+        log_c = refine_log(cand, t)
+        atb, atc = at_rest(refine_log(base, t), zb), at_rest(log_c, zc)
         still = sp < 0.01
         rest_n += int(still.sum())
         rest_b += int((still & ~atb).sum())
         rest_c += int((still & ~atc).sum())
-        ncue[0] += sum(1 for _t, st, _r in json.loads((Path(cand) / f"{t}.cue.json").read_text()) if st)
+        ncue += sum(1 for _t, st, _r in log_c if st)
         f = atc & ~atb
         nfire += int(f.sum())
         for th in fire:
@@ -95,7 +100,7 @@ def main():
           f"({rb/ra if ra else float('nan'):.4f}x); RPE<=PC {pcw_b} -> {pcw_c} of {npc}")
     print(f"NIS>25: {nb} -> {nc} of {nn} ({100*nb/nn:.2f} -> {100*nc/nn:.2f} %); at-rest (|v|<0.01) answered "
           f"moving {rest_b} -> {rest_c} of {rest_n}; newly at rest {nfire}, on |v_gt|>0.01: {fire[0.01]}, >0.05: "
-          f"{fire[0.05]}; frames with imu_still {ncue[0]}")
+          f"{fire[0.05]}; frames with imu_still {ncue}")
     worst.sort(reverse=True)
     print("worst ratios:", ", ".join(f"{t} {k} {r:.4f}" for r, t, k in worst[:5]))
     print("best ratios:", ", ".join(f"{t} {k} {r:.4f}" for r, t, k in worst[-5:]))

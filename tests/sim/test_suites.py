@@ -76,12 +76,15 @@ def test_dynamic_suite_has_people():
     assert info["dynamic"] and len(scene.pedestrians) >= 1
 
 
+#: the stillness cue's scenario (a radar at rest among walkers), kept out of configs/suites
+WAIT_SUITE = str(Path(__file__).resolve().parents[2] / "benchmarks" / "suites" / "indoor-dynamic-wait.yaml")
+
+
 def test_benchmark_wait_suite_is_a_radar_at_rest_among_walkers():
     """benchmarks/suites/indoor-dynamic-wait.yaml (the stillness cue's case, RESULTS_refine H26c): the rig stands
     still for its first 6 s in a room with walkers (4–5 drawn; a walker the room has no free place for is dropped, and
     ``sim.json`` says how many stayed), then moves."""
-    path = Path(__file__).resolve().parents[2] / "benchmarks" / "suites" / "indoor-dynamic-wait.yaml"
-    cfg, scene, traj, info = build_trace_world(str(path), split="val", index=0, seed=6)
+    cfg, scene, traj, info = build_trace_world(WAIT_SUITE, split="val", index=0, seed=6)
     assert cfg.scene_layouts == ("room",) and info["dynamic"] and 4 <= info["n_pedestrians"] <= 5
     p = traj.position(np.array([0.0, 5.9, 12.0]))
     assert np.linalg.norm(p[1] - p[0]) < 1e-6 < np.linalg.norm(p[2] - p[1])
@@ -90,15 +93,14 @@ def test_benchmark_wait_suite_is_a_radar_at_rest_among_walkers():
 def test_walkers_without_a_free_place_are_said_not_silently_dropped(caplog):
     """A dynamic trace whose room has no free place for its walkers (wait suite, val seed 6, trace 7: 4–5 drawn,
     none placed) is said in the log and in ``info`` — it would otherwise count as a walker trace with no walker."""
-    path = Path(__file__).resolve().parents[2] / "benchmarks" / "suites" / "indoor-dynamic-wait.yaml"
     with caplog.at_level(logging.WARNING, logger="unrio.sim.suites"):
-        _, scene, _, info = build_trace_world(str(path), split="val", index=7, seed=6)
+        _, scene, _, info = build_trace_world(WAIT_SUITE, split="val", index=7, seed=6)
     assert info["n_pedestrians_drawn"] >= 4 and info["n_pedestrians"] == len(scene.pedestrians) == 0
     assert not info["dynamic"]
     assert f"placed 0 of {info['n_pedestrians_drawn']} walkers" in caplog.text and "indoor-dynamic-wait val 7" in caplog.text
     caplog.clear()
     with caplog.at_level(logging.WARNING, logger="unrio.sim.suites"):
-        _, scene, _, info = build_trace_world(str(path), split="val", index=0, seed=6)
+        _, scene, _, info = build_trace_world(WAIT_SUITE, split="val", index=0, seed=6)
     assert info["n_pedestrians"] == info["n_pedestrians_drawn"] and "walkers drawn" not in caplog.text
 
 

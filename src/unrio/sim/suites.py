@@ -166,11 +166,11 @@ def _setup(cfg: SuiteConfig, split: str, index: int, seed: int, duration_s: floa
         look = pose.R[:, :2, 0]
         look = look / np.linalg.norm(look, axis=1, keepdims=True)
         n_ped = int(rng.integers(cfg.pedestrians[0], cfg.pedestrians[1] + 1))
-        scene.add_pedestrians(rng, n_ped, pose.p[:, :2], look)
-        if len(scene.pedestrians) < n_ped:  # no free place for the rest: said, so a "dynamic" trace is not taken on trust
+        placed = scene.add_pedestrians(rng, n_ped, pose.p[:, :2], look)
+        if placed < n_ped:  # no free place for the rest: said, so a "dynamic" trace is not taken on trust
             log.warning("%s %s %d (seed %d): placed %d of %d walkers drawn (no free place for the rest in the %s); "
-                        "sim.json's n_pedestrians says how many stayed", cfg.name, split, index, seed,
-                        len(scene.pedestrians), n_ped, scene.layout)
+                        "sim.json's n_pedestrians says how many stayed", cfg.name, split, index, seed, placed, n_ped,
+                        scene.layout)
         if cfg.scene_kind == "outdoor" and rng.random() < cfg.moving_car_fraction / max(cfg.dynamic_fraction, 1e-9):
             k = int(rng.integers(len(tt)))
             lanes = scene.info.get("lane_y", (-2.0, 2.0))

@@ -325,9 +325,12 @@ class ImuTrack:
         self._still = imu_still(a, w, rate, self.noise, st.rest_gyro_rps, st.rest_accel_spread_mps2)
         self._settled = self._still and not imu_onset(t[win], a, rate, self.noise, st.onset_accel_mps2)
 
-    def _linear_accel(self) -> float:
-        """``|f̄ + g_b|`` (m/s²): the body's linear acceleration over the gravity window (f̄ its accelerometer mean)."""
-        return float(np.linalg.norm(self._f_sum / self._f_n + self.x[3:]))
+    def _accelerating(self) -> bool:
+        """The body's linear acceleration over the gravity window, ``|f̄ + g_b|`` (f̄ its accelerometer mean), at or
+        above ``max(rest_linear_accel_mps2, 3·σ_g)`` (σ_g the largest std of the track's g_b)."""
+        sigma_g = float(np.sqrt(np.linalg.eigvalsh(self.P[3:, 3:]).max()))
+        lin = float(np.linalg.norm(self._f_sum / self._f_n + self.x[3:]))
+        return not lin < max(self.settings.rest_linear_accel_mps2, 3.0 * sigma_g)   # NaN: accelerating
 
     def _propagate(self, t0: float, t1: float, t: np.ndarray, acc: np.ndarray, gyro: np.ndarray) -> None:
         """``x, P`` from ``t0`` to ``t1`` over the samples ``t`` (the first at or before ``t0``)."""
@@ -400,8 +403,7 @@ class ImuTrack:
         else:
             self._w = gyro[-1]
         if self._settled and self.x is not None and self._f_n:
-            self._settled = self._linear_accel() < max(self.settings.rest_linear_accel_mps2,
-                                                       3.0 * float(np.sqrt(np.linalg.eigvalsh(self.P[3:, 3:]).max())))
+            self._settled = not self._accelerating()
         self._consume(t_s)
         self.t_s = t_s
         if self.x is None:

@@ -118,8 +118,10 @@ class Scene:
         return (np.concatenate(pos, axis=1), np.concatenate(nrm), np.concatenate(rcs), np.concatenate(cor))
 
     # dynamic placement
-    def add_pedestrians(self, rng: np.random.Generator, n: int, anchors: np.ndarray, look: np.ndarray) -> None:
-        """Place ``n`` walkers near ``anchors (K,2)`` (rig positions) ahead along ``look (K,2)`` (unit)."""
+    def add_pedestrians(self, rng: np.random.Generator, n: int, anchors: np.ndarray, look: np.ndarray) -> int:
+        """Place ``n`` walkers near ``anchors (K,2)`` (rig positions) ahead along ``look (K,2)`` (unit); a walker with
+        no free path after 60 tries is dropped. Returns how many were placed."""
+        before = len(self.pedestrians)
         for _ in range(n):
             for _try in range(60):
                 k = int(rng.integers(0, len(anchors)))
@@ -131,6 +133,7 @@ class Scene:
                 if np.all(self.is_free(seg, 0.3)):
                     self.pedestrians.append(Pedestrian.make(rng, (c[0], c[1], 0.0), d, half, rng.uniform(1.0, 1.6)))
                     break
+        return len(self.pedestrians) - before
 
     def add_car(self, rng: np.random.Generator, lane_y: float, x_meet: float, t_meet: float) -> None:
         speed = rng.uniform(5.0, 12.0)
