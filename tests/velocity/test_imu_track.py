@@ -228,6 +228,77 @@ def test_an_answer_that_agrees_clears_the_disagreement_count():
     assert tr.counts["gated"] == 4 and tr.counts["reset_disagreement"] == 0 and tr.anchored
 
 
+def _anchored_track(**kw) -> tuple[ImuTrack, ImuSamples]:
+    tr = ImuTrack(np.eye(4), "mti3", ImuTrackSettings(reset_after=3, **kw))
+    imu = imu_block(0.0, 3.0, LEVEL_F, [0.0, 0.0, 0.0])
+    tr.prior(0.5, "a", imu)
+    tr.accept(0.5, np.zeros(3), 0.01 ** 2 * np.eye(3), "a", at_rest=True)
+    return tr, imu
+
+
+def _answers(tr, imu, vs, t0=0.55, dt=0.05, sigma=0.01):
+    for k, v in enumerate(vs):
+        tr.prior(t0 + dt * k, "a", imu)
+        tr.accept(t0 + dt * k, np.asarray(v, dtype=float), sigma ** 2 * np.eye(3), "a")
+
+
+def test_answers_whose_offsets_jump_from_frame_to_frame_do_not_reset_a_right_track():
+    """A walker pulling the fit (held-out test indoor-dynamic-001): three refused answers in a row, 0.3–0.5 m/s off
+    and apart from each other at σ 0.01 m/s. They say the answers are wrong, not the track: no reset; the old rule
+    (any three refused answers, the default) resets onto the third."""
+    walker = [[0.4, -0.3, 0.0], [-0.2, 0.3, 0.0], [0.3, 0.5, 0.0]]
+    tr, imu = _anchored_track(reset_needs_agreement=True)
+    _answers(tr, imu, walker)
+    assert tr.counts["gated"] == 3 and tr.counts["reset_disagreement"] == 0 and tr.counts["gated_run_restarted"] == 2
+    assert np.abs(tr.prior(0.75, "a", imu)[0]).max() < 0.05 and tr.anchored
+    old, imu = _anchored_track(reset_needs_agreement=False, undo_reset=False)
+    _answers(old, imu, walker)
+    assert old.counts["reset_disagreement"] == 1 and np.abs(old.prior(0.75, "a", imu)[0] - walker[2]).max() < 0.05
+
+
+def test_a_reset_onto_a_steady_wrong_answer_is_undone_by_the_next_answer_where_the_track_was():
+    """Three answers with one steady offset (a walker moving steadily) reset the track onto them; the next answer
+    back at the truth undoes the reset (fused there, anchoring restored). Without undo it is refused."""
+    steady = [[0.3, -0.45, 0.0]] * 3
+    tr, imu = _anchored_track()
+    _answers(tr, imu, steady)
+    assert tr.counts["reset_disagreement"] == 1 and not tr.anchored
+    _answers(tr, imu, [np.zeros(3)], t0=0.70)
+    assert tr.counts["reset_undone"] == 1 and tr.counts["fused"] == 1 and tr.anchored
+    assert np.abs(tr.prior(0.75, "a", imu)[0]).max() < 0.03
+    final, imu = _anchored_track(undo_reset=False)
+    _answers(final, imu, steady + [np.zeros(3)])
+    assert final.counts["reset_undone"] == 0 and final.counts["gated"] == 4 and final.counts["fused"] == 0
+
+
+def test_the_hypothesis_kept_for_an_undo_turns_with_the_body():
+    """Turning on the spot at 2 rad/s (velocity 0): a reset onto a steady wrong answer, then no answer for 0.25 s
+    (0.5 rad of turn), then the truth. The kept hypothesis, turned with the body as the track is, is still the truth:
+    the reset is undone (kept unturned it would be ≈ 0.53 m/s off, far outside the gate at these σ)."""
+    tr = ImuTrack(np.eye(4), "mti3", ImuTrackSettings(reset_after=3))
+    imu = imu_block(0.0, 3.0, LEVEL_F, [0.0, 0.0, 2.0])
+    tr.prior(0.5, "a", imu)
+    tr.accept(0.5, np.zeros(3), 0.01 ** 2 * np.eye(3), "a", at_rest=True)
+    _answers(tr, imu, [[0.6, -0.9, 0.0]] * 3)
+    assert tr.counts["reset_disagreement"] == 1
+    for t in (0.75, 0.80, 0.85, 0.90):
+        tr.prior(t, "a", imu)
+    tr.accept(0.90, np.zeros(3), 0.01 ** 2 * np.eye(3), "a")
+    assert tr.counts["reset_undone"] == 1 and tr.counts["fused"] == 1
+    assert np.abs(tr.prior(0.95, "a", imu)[0]).max() < 0.03
+
+
+def test_a_reset_confirmed_by_answers_is_not_undone_later():
+    """After the reset, reset_after answers fuse on the new track: the old hypothesis is forgotten, and an answer at
+    the old velocity is refused, not an undo (a track in the wrong interval stays out of it)."""
+    tr, imu = _anchored_track()
+    v = [0.3, -0.45, 0.0]
+    _answers(tr, imu, [v] * 6)                  # 3 refused → reset; 3 fused on the new track
+    assert tr.counts["reset_disagreement"] == 1 and tr.counts["fused"] == 3
+    _answers(tr, imu, [np.zeros(3)], t0=0.85)
+    assert tr.counts["reset_undone"] == 0 and tr.counts["gated"] == 4
+
+
 # ---- the refiner with an IMU track (closed-form point-target frames, as tests/velocity/test_refine.py) -------------
 def _frames():
     from unrio.radar.config import preset

@@ -25,7 +25,13 @@ interval. :class:`ImuTrack` is a self-contained linear Kalman filter in the body
   ``track_source="imu-anchored"``); an unanchored one competes as the last-answer track does;
 * **a wrong lock must not stay wrong**: answers whose innovation fails the gate are not fused and counted; after
   :attr:`ImuTrackSettings.reset_after` such answers in a row the velocity is reset onto the answer (gravity kept)
-  and the track is unanchored until the next rest (a reset never anchors). The refiner lets the network prior's own
+  and the track is unanchored until the next rest (a reset never anchors). **A wrong reset must not stay either**
+  (:attr:`ImuTrackSettings.undo_reset`): the velocity before the reset is kept as a second hypothesis (an offset from
+  the track's, turned with the body) until ``reset_after`` answers have fused on the new one; an answer the new track
+  refuses and the old one would fuse undoes the reset. A walker that pulls a few frames' fit in a row gets the track
+  reset onto it, and the static world's next answer is right where the track was. Optionally
+  (:attr:`ImuTrackSettings.reset_needs_agreement`, off) only refused answers that agree with each other make the run.
+  The refiner lets the network prior's own
   interval win against an anchored track only when it is the faster one and has clearly more spectral support
   (``RefineSettings.track_challenge_ratio``): an at-rest anchor can only make too-slow locks, and such an answer is
   exactly what fails this gate;
@@ -72,6 +78,17 @@ class ImuTrackSettings:
     gravity_sigma_moving: float = 2.0    #: … from a moving one (f̄ carries the linear acceleration)
     gate_chi2: float = 16.0              #: innovation Mahalanobis² (3 dof) above → the answer is not fused, counted
     reset_after: int = 3                 #: gated answers in a row → velocity reset onto the answer (unanchored)
+    #: count only gated answers that agree with the one before in the run: their innovations ``y = v − v_track`` differ
+    #: by a Mahalanobis² within ``gate_chi2`` under the two answers' Σ plus the track's growth between them. A track in
+    #: the wrong interval sees one steady offset; a walker pulling some frames' fit, offsets that jump from frame to
+    #: frame (held-out test indoor-dynamic-001: 29 resets in 600 frames, wrong answers then fused at σ 0.01 m/s and
+    #: right ones refused). Off by default: a wrong track among scattered answers then waits for three that agree
+    #: (val2 indoor-dynamic-007: 2.3 s, APE 1.28×; H28, benchmarks/RESULTS_refine.md)
+    reset_needs_agreement: bool = False
+    #: after a reset, an answer the new track refuses but the velocity before the reset would have fused undoes the
+    #: reset (counted ``reset_undone``), until ``reset_after`` answers have fused on the new track. A walker's run of
+    #: frames ends with the static world back, right where the track was (H28). False: a reset is final
+    undo_reset: bool = True
     max_gap_s: float = 0.1               #: IMU samples further apart (or missing at either end) → reset (imu_gap)
     #: a re-initialisation after a reset anchors only when the IMU also says stationary over the gravity window:
     #: |mean gyro| below this (rad/s; 3°/s, a turn or a swaying rig is more) …
@@ -212,6 +229,11 @@ class ImuTrack:
         self.P: np.ndarray | None = None
         self.anchored = False
         self.misses = 0
+        self._gated: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None   # last gated (y, Σ, P_track) of the run
+        #: after a reset, the velocity before it (as the offset from the track's, body frame; it turns with the body
+        #: like the track's: same gravity, linear propagation) and its anchoring, until ``reset_after`` answers fuse
+        self._alt: tuple[np.ndarray, bool] | None = None
+        self._alt_fused = 0
         self._w = np.zeros(3)                  # gyro at t_s (the lever-arm term)
         self._f_sum, self._f_n = np.zeros(3), 0  # accelerometer mean of the last interval (gravity init)
         self._still = False                    # the IMU over the gravity window says stationary
@@ -364,6 +386,8 @@ class ImuTrack:
             Phi = np.eye(6) + Ad + 0.5 * Ad @ Ad
             u = np.concatenate([f * dt - 0.5 * dt * dt * (W @ f), np.zeros(3)])
             x = Phi @ x + u
+            if self._alt is not None:                  # the difference of two velocities with one gravity: Φ_vv δ
+                self._alt = (Phi[:3, :3] @ self._alt[0], self._alt[1])
             sv = float(np.linalg.norm(x[:3]))
             q_v = n.acc_noise_density ** 2 + st.accel_sigma ** 2 + (n.gyro_noise_density * sv) ** 2
             q_g = st.gravity_walk ** 2 + (n.gyro_noise_density * GRAVITY_MPS2) ** 2
@@ -433,7 +457,7 @@ class ImuTrack:
             s = st.gravity_sigma_rest if at_rest else st.gravity_sigma_moving
             P[3:, 3:] = s ** 2 * np.eye(3)
         self.x, self.P = np.concatenate([v_b, g]), 0.5 * (P + P.T)
-        self.anchored, self.misses = bool(at_rest), 0
+        self.anchored, self.misses, self._gated, self._alt = bool(at_rest), 0, None, None
 
     def accept(self, t_s: float, v: np.ndarray, cov: np.ndarray, key: object = None, at_rest: bool = False) -> None:
         """Fuse an accepted answer ``v (3,)`` (radar frame) with ``cov (3, 3)`` at ``t_s`` (the time :meth:`prior`
@@ -467,19 +491,57 @@ class ImuTrack:
         except np.linalg.LinAlgError:
             self.counts["ill_conditioned"] += 1
             return
+        if not m2 <= self.settings.gate_chi2 and self._alt is not None:
+            d_r = self.R_br.T @ self._alt[0]                       # the hypothesis before the last reset
+            m2_alt = float((y - d_r) @ np.linalg.solve(S, y - d_r))
+            if m2_alt <= self.settings.gate_chi2:                  # it agrees: undo the reset, fuse the answer there
+                self.x = self.x.copy()
+                self.x[:3] += self._alt[0]
+                self.anchored, self._alt, self.misses, self._gated = self._alt[1], None, 0, None
+                self.counts["reset_undone"] += 1
+                y, m2 = y - d_r, m2_alt
         if not m2 <= self.settings.gate_chi2:
             self.counts["gated"] += 1
-            self.misses += 1
+            if not self.settings.reset_needs_agreement or self._agrees(y, cov, pc):
+                self.misses += 1
+            else:
+                if self.misses:
+                    self.counts["gated_run_restarted"] += 1
+                self.misses = 1
+            self._gated = (y, cov, pc)
             if self.misses >= self.settings.reset_after:
                 self.counts["reset_disagreement"] += 1
                 # never anchored by the reset: at-rest answers that disagree with a moving track are what a whole
                 # number of intervals looks like (held-out test outdoor-fast-001 at 7.05 m/s)
+                v_old, anchored = self.x[:3].copy(), self.anchored
                 self._init(v, cov, False, keep_gravity=True)
+                if self.settings.undo_reset:
+                    self._alt, self._alt_fused = (v_old - self.x[:3], anchored), 0
             return
         self.x = self.x + K @ y
         IKH = np.eye(6) - K @ H
         P = IKH @ self.P @ IKH.T + K @ cov @ K.T                   # Joseph form: stays PSD
         self.P = 0.5 * (P + P.T)
-        self.misses = 0
+        self.misses, self._gated = 0, None
         self.anchored = self.anchored or bool(at_rest)
         self.counts["fused"] += 1
+        if self._alt is not None:
+            self._alt_fused += 1
+            if self._alt_fused >= self.settings.reset_after:      # the reset is confirmed: forget the old hypothesis
+                self._alt = None
+
+    def _agrees(self, y: np.ndarray, cov: np.ndarray, pc: np.ndarray) -> bool:
+        """Whether a gated answer's innovation ``y`` (answer Σ ``cov``, track Σ ``pc``, radar frame) agrees with the
+        run's last gated one: ``d = y − y₀``, Mahalanobis² ≤ ``gate_chi2`` under ``Σ + Σ₀ + Q``, ``Q`` the track's growth
+        between them (``pc − pc₀``, no answer fused in between; negative eigenvalues clipped). False with no run."""
+        if self._gated is None:
+            return False
+        y0, c0, p0 = self._gated
+        q = 0.5 * ((pc - p0) + (pc - p0).T)
+        w, U = np.linalg.eigh(q)
+        d = y - y0
+        try:
+            m2 = float(d @ np.linalg.solve(cov + c0 + (U * np.clip(w, 0.0, None)) @ U.T, d))
+        except np.linalg.LinAlgError:
+            return False
+        return m2 <= self.settings.gate_chi2
