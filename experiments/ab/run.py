@@ -1,12 +1,23 @@
 """experiments/ab/run.py: the unrio CLI with network.IMU_STILL_REST_CELL_SHARE from env STILL (unset or empty: the shipped
 value; "off": None; else a float); with env CUELOG, every refined frame's (t, imu_still, refiner reason) is written there
-as JSON at exit."""
+as JSON at exit. With env UNDO=off the IMU track's reset is final again (ImuTrackSettings.undo_reset=False, the code
+before H28)."""
 import atexit
+import dataclasses
 import json
 import os
 import sys
 
-from unrio.velocity import network, refine
+from unrio.velocity import imu_track, network, refine
+
+if os.environ.get("UNDO") == "off":
+    _init = imu_track.ImuTrack.__init__
+
+    def init(self, T_body_radar=None, imu_preset="mti3", settings=None):
+        _init(self, T_body_radar, imu_preset,
+              dataclasses.replace(settings or imu_track.ImuTrackSettings(), undo_reset=False))
+
+    imu_track.ImuTrack.__init__ = init
 
 if os.environ.get("STILL"):
     network.IMU_STILL_REST_CELL_SHARE = None if os.environ["STILL"] == "off" else float(os.environ["STILL"])
