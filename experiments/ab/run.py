@@ -1,7 +1,7 @@
 """experiments/ab/run.py: the unrio CLI with network.IMU_STILL_REST_CELL_SHARE from env STILL (unset or empty: the shipped
 value; "off": None; else a float); with env CUELOG, every refined frame's (t, imu_still, refiner reason) is written there
 as JSON at exit. With env UNDO=off the IMU track's reset is final again (ImuTrackSettings.undo_reset=False, the code
-before H28)."""
+before H28); UNDO=nofuse: an undo does not fuse the answer that triggered it (undo_fuses_answer=False)."""
 import atexit
 import dataclasses
 import json
@@ -10,12 +10,12 @@ import sys
 
 from unrio.velocity import imu_track, network, refine
 
-if os.environ.get("UNDO") == "off":
+if os.environ.get("UNDO") in ("off", "nofuse"):
     _init = imu_track.ImuTrack.__init__
+    _set = {"undo_reset": False} if os.environ["UNDO"] == "off" else {"undo_fuses_answer": False}
 
     def init(self, T_body_radar=None, imu_preset="mti3", settings=None):
-        _init(self, T_body_radar, imu_preset,
-              dataclasses.replace(settings or imu_track.ImuTrackSettings(), undo_reset=False))
+        _init(self, T_body_radar, imu_preset, dataclasses.replace(settings or imu_track.ImuTrackSettings(), **_set))
 
     imu_track.ImuTrack.__init__ = init
 

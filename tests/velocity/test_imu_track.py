@@ -271,6 +271,18 @@ def test_a_reset_onto_a_steady_wrong_answer_is_undone_by_the_next_answer_where_t
     assert final.counts["reset_undone"] == 0 and final.counts["gated"] == 4 and final.counts["fused"] == 0
 
 
+def test_an_undo_without_fusing_brings_the_old_velocity_back_as_it_was():
+    """undo_fuses_answer=False: the answer that undoes the reset (0.06 m/s off the old velocity, inside its gate) is
+    not fused, so the restored track predicts the old velocity; fused (the default) it moves towards the answer."""
+    got = {}
+    for fuse in (True, False):
+        tr, imu = _anchored_track(undo_fuses_answer=fuse)
+        _answers(tr, imu, [[0.3, -0.45, 0.0]] * 3 + [[0.06, 0.0, 0.0]])
+        assert tr.counts["reset_undone"] == 1 and tr.counts["fused"] == (1 if fuse else 0) and tr.anchored
+        got[fuse] = tr.prior(0.75, "a", imu)[0][0]
+    assert abs(got[False]) < 0.01 and got[True] > 0.02
+
+
 def test_the_hypothesis_kept_for_an_undo_turns_with_the_body():
     """Turning on the spot at 2 rad/s (velocity 0): a reset onto a steady wrong answer, then no answer for 0.25 s
     (0.5 rad of turn), then the truth. The kept hypothesis, turned with the body as the track is, is still the truth:

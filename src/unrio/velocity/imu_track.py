@@ -89,6 +89,9 @@ class ImuTrackSettings:
     #: reset (counted ``reset_undone``), until ``reset_after`` answers have fused on the new track. A walker's run of
     #: frames ends with the static world back, right where the track was (H28). False: a reset is final
     undo_reset: bool = True
+    #: an undo also fuses the answer that triggered it (False: the old velocity comes back as it was; that answer
+    #: passed the old hypothesis' gate but can still be well off it, e.g. 0.2 m/s on test2 indoor-dynamic-003)
+    undo_fuses_answer: bool = True
     max_gap_s: float = 0.1               #: IMU samples further apart (or missing at either end) → reset (imu_gap)
     #: a re-initialisation after a reset anchors only when the IMU also says stationary over the gravity window:
     #: |mean gyro| below this (rad/s; 3°/s, a turn or a swaying rig is more) …
@@ -499,6 +502,8 @@ class ImuTrack:
                 self.x[:3] += self._alt[0]
                 self.anchored, self._alt, self.misses, self._gated = self._alt[1], None, 0, None
                 self.counts["reset_undone"] += 1
+                if not self.settings.undo_fuses_answer:
+                    return
                 y, m2 = y - d_r, m2_alt
         if not m2 <= self.settings.gate_chi2:
             self.counts["gated"] += 1
