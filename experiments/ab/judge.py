@@ -106,4 +106,5 @@ def main():
     print("best ratios:", ", ".join(f"{t} {k} {r:.4f}" for r, t, k in worst[-5:]))
 
 
-main()
+if __name__ == "__main__":
+    main()

@@ -2,27 +2,24 @@
 PREFIX + SET (e.g. runs/ab/off-h, runs/ab/off-v2 → prefix runs/ab/off-, sets h v2): pooled geometric-mean APE, summed
 RPE(10 m), RPE ≤ PC (PC runs under PC + SET) and frames at NIS > 25 of UNRIO velocity. Indoor traces by default,
 ``--outdoor`` the outdoor ones (the decision rules judge them apart). judge.py gives the per-trace lines of one set."""
-import json
 import math
 import sys
 from pathlib import Path
 
-import numpy as np
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import judge  # noqa: E402  (the per-set judge: its run loader and NIS)
 
 
 def load(root, trace, method="unrio-velocity"):
     """(APE, RPE or nan, frames at NIS > 25, frames) of one run, None when it is missing"""
-    d = Path(root) / trace / method / "latest"
-    if not (d / "metrics.json").is_file():
+    got = judge.load(root, trace, method)
+    if got is None:
         return None
-    met = json.loads((d / "metrics.json").read_text())
+    met, z = got
     md = met.get("eval_mode", "2d")
-    z = np.load(d / "measurements.npz")
-    ok = z["valid"].astype(bool)
-    e = (z["v_radar"] - z["v_gt"])[ok]
-    nis = np.einsum("ni,nij,nj->n", e, np.linalg.inv(z["cov"][ok].reshape(-1, 3, 3)), e)
     r = met[md]["rpe_rmse_m"]
-    return met[md]["ape_rmse_m"], float("nan") if r is None else r, int((nis > 25).sum()), len(nis)
+    k = judge.nis(z)
+    return met[md]["ape_rmse_m"], float("nan") if r is None else r, int((k > 25).sum()), len(k)
 
 
 def main():

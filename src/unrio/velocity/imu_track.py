@@ -233,10 +233,12 @@ class ImuTrack:
         self.anchored = False
         self.misses = 0
         self._gated: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None   # last gated (y, Σ, P_track) of the run
-        #: after a reset, the velocity before it (as the offset from the track's, body frame; it turns with the body
-        #: like the track's: same gravity, linear propagation) and its anchoring, until ``reset_after`` answers fuse
-        self._alt: tuple[np.ndarray, bool] | None = None
-        self._alt_fused = 0
+        #: after a reset, the velocity before it as the offset from the track's (body frame; it turns with the body
+        #: like the track's: same gravity, linear propagation), its anchoring, and the answers still to fuse on the new
+        #: velocity before the reset is final
+        self._undo_dv: np.ndarray | None = None
+        self._undo_anchored = False
+        self._undo_left = 0
         self._w = np.zeros(3)                  # gyro at t_s (the lever-arm term)
         self._f_sum, self._f_n = np.zeros(3), 0  # accelerometer mean of the last interval (gravity init)
         self._still = False                    # the IMU over the gravity window says stationary
@@ -389,8 +391,8 @@ class ImuTrack:
             Phi = np.eye(6) + Ad + 0.5 * Ad @ Ad
             u = np.concatenate([f * dt - 0.5 * dt * dt * (W @ f), np.zeros(3)])
             x = Phi @ x + u
-            if self._alt is not None:                  # the difference of two velocities with one gravity: Φ_vv δ
-                self._alt = (Phi[:3, :3] @ self._alt[0], self._alt[1])
+            if self._undo_dv is not None:              # the difference of two velocities with one gravity: Φ_vv δ
+                self._undo_dv = Phi[:3, :3] @ self._undo_dv
             sv = float(np.linalg.norm(x[:3]))
             q_v = n.acc_noise_density ** 2 + st.accel_sigma ** 2 + (n.gyro_noise_density * sv) ** 2
             q_g = st.gravity_walk ** 2 + (n.gyro_noise_density * GRAVITY_MPS2) ** 2
@@ -460,7 +462,7 @@ class ImuTrack:
             s = st.gravity_sigma_rest if at_rest else st.gravity_sigma_moving
             P[3:, 3:] = s ** 2 * np.eye(3)
         self.x, self.P = np.concatenate([v_b, g]), 0.5 * (P + P.T)
-        self.anchored, self.misses, self._gated, self._alt = bool(at_rest), 0, None, None
+        self.anchored, self.misses, self._gated, self._undo_dv = bool(at_rest), 0, None, None
 
     def accept(self, t_s: float, v: np.ndarray, cov: np.ndarray, key: object = None, at_rest: bool = False) -> None:
         """Fuse an accepted answer ``v (3,)`` (radar frame) with ``cov (3, 3)`` at ``t_s`` (the time :meth:`prior`
@@ -494,13 +496,12 @@ class ImuTrack:
         except np.linalg.LinAlgError:
             self.counts["ill_conditioned"] += 1
             return
-        if not m2 <= self.settings.gate_chi2 and self._alt is not None:
-            d_r = self.R_br.T @ self._alt[0]                       # the hypothesis before the last reset
+        if not m2 <= self.settings.gate_chi2 and self._undo_dv is not None:
+            d_r = self.R_br.T @ self._undo_dv                      # the hypothesis before the last reset
             m2_alt = float((y - d_r) @ np.linalg.solve(S, y - d_r))
             if m2_alt <= self.settings.gate_chi2:                  # it agrees: undo the reset, fuse the answer there
-                self.x = self.x.copy()
-                self.x[:3] += self._alt[0]
-                self.anchored, self._alt, self.misses, self._gated = self._alt[1], None, 0, None
+                self.x = np.concatenate([self.x[:3] + self._undo_dv, self.x[3:]])
+                self.anchored, self._undo_dv, self.misses, self._gated = self._undo_anchored, None, 0, None
                 self.counts["reset_undone"] += 1
                 if not self.settings.undo_fuses_answer:
                     return
@@ -521,7 +522,8 @@ class ImuTrack:
                 v_old, anchored = self.x[:3].copy(), self.anchored
                 self._init(v, cov, False, keep_gravity=True)
                 if self.settings.undo_reset:
-                    self._alt, self._alt_fused = (v_old - self.x[:3], anchored), 0
+                    self._undo_dv, self._undo_anchored = v_old - self.x[:3], anchored
+                    self._undo_left = self.settings.reset_after
             return
         self.x = self.x + K @ y
         IKH = np.eye(6) - K @ H
@@ -530,10 +532,10 @@ class ImuTrack:
         self.misses, self._gated = 0, None
         self.anchored = self.anchored or bool(at_rest)
         self.counts["fused"] += 1
-        if self._alt is not None:
-            self._alt_fused += 1
-            if self._alt_fused >= self.settings.reset_after:      # the reset is confirmed: forget the old hypothesis
-                self._alt = None
+        if self._undo_dv is not None:
+            self._undo_left -= 1
+            if self._undo_left <= 0:                               # the reset is confirmed: forget the old velocity
+                self._undo_dv = None
 
     def _agrees(self, y: np.ndarray, cov: np.ndarray, pc: np.ndarray) -> bool:
         """Whether a gated answer's innovation ``y`` (answer Σ ``cov``, track Σ ``pc``, radar frame) agrees with the
