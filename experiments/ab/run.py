@@ -1,7 +1,8 @@
 """experiments/ab/run.py: the unrio CLI with network.IMU_STILL_REST_CELL_SHARE from env STILL (unset or empty: the shipped
 value; "off": None; else a float); with env CUELOG, every refined frame's (t, imu_still, refiner reason) is written there
 as JSON at exit. With env UNDO=off the IMU track's reset is final again (ImuTrackSettings.undo_reset=False, the code
-before H28); UNDO=nofuse: an undo does not fuse the answer that triggered it (undo_fuses_answer=False)."""
+before H28); UNDO=nofuse: an undo does not fuse the answer that triggered it (undo_fuses_answer=False). TRACKSTART=on:
+RefineSettings.unanchored_track_start=True in every refined read-out (H29)."""
 import atexit
 import dataclasses
 import json
@@ -18,6 +19,14 @@ if os.environ.get("UNDO") in ("off", "nofuse"):
         _init(self, T_body_radar, imu_preset, dataclasses.replace(settings or imu_track.ImuTrackSettings(), **_set))
 
     imu_track.ImuTrack.__init__ = init
+
+if os.environ.get("TRACKSTART") == "on":   # H29 candidate: an unanchored IMU track's prediction is one more start
+    _rs = network.RefineSettings
+
+    def settings(**k):
+        return _rs(**{"unanchored_track_start": True, **k})
+
+    network.RefineSettings = settings
 
 if os.environ.get("STILL"):
     network.IMU_STILL_REST_CELL_SHARE = None if os.environ["STILL"] == "off" else float(os.environ["STILL"])

@@ -935,3 +935,50 @@ def test_imu_stillness_does_not_make_a_moving_frame_at_rest():
 def test_rest_cell_share_still_out_of_range_is_refused(bad):
     with pytest.raises(ConfigError, match="rest_cell_share_still"):
         RefineSettings(rest_cell_share_still=bad)
+
+
+def _walker_ride_frame():
+    """A lateral ride at 0.4 m/s in a room of 600 static points with a walker 2 m ahead (:func:`_walker`)."""
+    v = np.array([0.0, 0.4, 0.0])
+    iq = point_targets_iq(CFG, static_scene_targets(600, 1, v) + _walker(), noise_std=0.05, seed=1)
+    return v, spectrum_cube(iq, CFG, SPEC), dc_of(iq)
+
+
+def _refine_with_track(cube, dc, prior, track_v, source="imu", **kw):
+    ref = refiner(**kw)
+    r = ref.refine(cube, np.asarray(prior, float), np.diag([0.08, 0.08, 0.05]) ** 2, dc,
+                   track=(np.asarray(track_v, float), 0.03 ** 2 * np.eye(3)), track_source=source)
+    return ref, r
+
+
+@pytest.mark.parametrize("prior", [[-0.4, 0.0, 0.0], [-0.8, 0.3, 0.0]])
+def test_an_unanchored_imu_track_start_frees_the_answer_from_a_walker(prior):
+    """The network prior is off toward the walker (as on held-out test3 indoor-dynamic-001): the search around it
+    locks onto the walker. With ``unanchored_track_start`` the IMU track's prediction is one more start, the static
+    world's answer out-supports the walker's, and the answer is the radar's own (not the track's 1 cm/s offset)."""
+    v, cube, dc = _walker_ride_frame()
+    track_v = v + [0.01, -0.01, 0.0]
+    _, off = _refine_with_track(cube, dc, prior, track_v)
+    ref, on = _refine_with_track(cube, dc, prior, track_v, unanchored_track_start=True)
+    assert off.ok and np.abs(off.v[:2] - v[:2]).max() > 0.15                 # the walker's answer
+    assert on.ok and on.reason == "refined" and np.abs(on.v[:2] - v[:2]).max() < 0.005
+    assert ref.prior_counts["imu_track_start"] == 1 and on.prior == "network"  # the gate's prior stays the network's
+    assert ref.prior_counts["track_gate"] == 1     # the network prior disagrees; the IMU track agrees: the answer stands
+
+
+@pytest.mark.parametrize("track_v", [[-0.196, -0.016, 0.018], [-0.92, 0.49, 0.0]])
+def test_an_imu_track_locked_on_the_walker_does_not_pull_a_right_prior_off(track_v):
+    """The start only competes on support: a track that was reset onto the walker's answer leaves a right network
+    prior's answer where it is (bit-identical to the setting off)."""
+    v, cube, dc = _walker_ride_frame()
+    _, off = _refine_with_track(cube, dc, [0.1, 0.3, 0.0], track_v)
+    _, on = _refine_with_track(cube, dc, [0.1, 0.3, 0.0], track_v, unanchored_track_start=True)
+    assert np.abs(on.v[:2] - v[:2]).max() < 0.005 and np.array_equal(on.v, off.v)
+
+
+def test_the_unanchored_track_start_is_only_for_an_imu_track():
+    """A last-answer track (``track_source="last"``) is no IMU measurement: it gets no start of its own."""
+    v, cube, dc = _walker_ride_frame()
+    _, off = _refine_with_track(cube, dc, [-0.4, 0.0, 0.0], v, source="last")
+    ref, on = _refine_with_track(cube, dc, [-0.4, 0.0, 0.0], v, source="last", unanchored_track_start=True)
+    assert np.array_equal(on.v, off.v) and ref.prior_counts["imu_track_start"] == 0

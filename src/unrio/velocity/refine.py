@@ -323,6 +323,15 @@ class RefineSettings:
     #: 9 / 11 lateral; 72 / 12 / 34 / 6 of them bit-identical (no search candidate out-supported the starts), 7
     #: moved by more than 1 cm/s (at most 0.031 m/s), RMSE unchanged (benchmarks/RESULTS_refine.md 2026-12-20 H13)
     start_agree_mps: float = 0.03
+    #: an unanchored IMU track (``track_source="imu"``) whose prediction lies in the network prior's ambiguity interval
+    #: is one more start (``imu-track``, as a picked interval's): among walkers the network prior and the search around
+    #: it miss the static world's answer the IMU-propagated velocity sits on (held-out test3 indoor-dynamic-001: 130
+    #: refined frames > 0.1 m/s off, 77 with more inlier support at the truth than at the answer, 56 of them at the
+    #: track's start). Never the prior of the gate or the fusion: the answer stays a radar measurement. Measured, off:
+    #: per frame better (48 indoor val: 55 frames > 0.05 m/s better, 24 worse), but the trajectories' rule failed
+    #: (summed RPE(10 m) 0.995×, frames at NIS > 25 150 → 159; val2 indoor-dynamic-007, a stretch where every answer
+    #: is lost, let the track follow wrong answers: APE 1.31×), benchmarks/RESULTS_refine.md H29. False → off
+    unanchored_track_start: bool = False
 
     def __post_init__(self) -> None:
         if self.fine_azimuth < 4:
@@ -802,13 +811,15 @@ class SpectralRefiner:
                          max(st.inlier_mps, st.max_inlier_bins * self.dv))
         return np.abs(d + u @ v) < tol
 
-    def priors(self, v0: np.ndarray, cov0: np.ndarray, track: tuple[np.ndarray, np.ndarray] | None
-               ) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    def priors(self, v0: np.ndarray, cov0: np.ndarray, track: tuple[np.ndarray, np.ndarray] | None,
+               imu_start: bool = False) -> list[tuple[str, np.ndarray, np.ndarray]]:
         """The start hypotheses ``(name, v, cov)``: the network prior; with a tracked prior ``(v_t, Σ_t)`` whose
         ambiguity interval differs from the network prior's (along the boresight, ``m = round((v_t,x −
         v0,x) / 2·v_max) ≠ 0``) also the track (``track``) and the intervals between (``between``: the track
         shifted by whole intervals ``2·v_max`` toward the network prior). Within one interval the network prior
-        and the search decide alone (a track that inherited a wrong lock must not override them)."""
+        and the search decide alone (a track that inherited a wrong lock must not override them), unless ``imu_start``
+        (an unanchored IMU track with :attr:`RefineSettings.unanchored_track_start`): then the track's prediction is
+        one more start (``imu-track``), competing on support like the others."""
         out = [("network", v0, cov0)]
         if track is None:
             return out
@@ -816,6 +827,8 @@ class SpectralRefiner:
         step = self.dv * self.n_doppler                                  # one ambiguity interval (2·v_max)
         m = int(np.round((v0[0] - vt[0]) / step))
         if m == 0:
+            if imu_start:
+                out.append(("imu-track", vt, ct))
             return out
         out.append(("track", vt, ct))
         for i in range(1, abs(m)):
@@ -956,7 +969,8 @@ class SpectralRefiner:
         if st.search:  # starts: the priors (their windows), then the search maxima; keep the best supported
             picked = track_source == "imu-anchored" and self.track_picks(track)
             pri = (self.picked_priors(v0, cov0, track) if picked
-                   else self.priors(v0, cov0, track) + self.intervals(v0, cov0))
+                   else self.priors(v0, cov0, track, st.unanchored_track_start and track_source == "imu")
+                   + self.intervals(v0, cov0))
             starts = np.stack([p[1] for p in pri])
             sup = self._support(self.cells_many(x, starts, st.min_half_window + 1, cache,
                                                 windowed=st.support_range_window), starts)
@@ -989,7 +1003,8 @@ class SpectralRefiner:
                             best = (s_[0], s_[2], i_best)
             v, half = best[1], st.min_half_window
             won, pv, pc = pri[best[2]]
-            if picked and won == "imu-track":   # the IMU's own start: the gate's and fusion's prior stays the network's
+            if won == "imu-track":   # the IMU's own start: the gate's and fusion's prior stays the network's
+                self.prior_counts["imu_track_start"] += 1
                 won, pv, pc = pri[0]
             elif won in ("track", "between") and track_source != "last":  # an IMU track's interval, the network prior
                 pv, pc = self._into_interval(v0, pv)[1], cov0
