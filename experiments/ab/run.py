@@ -2,7 +2,8 @@
 value; "off": None; else a float); with env CUELOG, every refined frame's (t, imu_still, refiner reason) is written there
 as JSON at exit. With env UNDO=off the IMU track's reset is final again (ImuTrackSettings.undo_reset=False, the code
 before H28); UNDO=nofuse: an undo does not fuse the answer that triggered it (undo_fuses_answer=False). TRACKSTART=on:
-RefineSettings.unanchored_track_start=True in every refined read-out (H29)."""
+RefineSettings.unanchored_track_start=True in every refined read-out (H29). AMBIG=p: the iq1m-indoor velocity read-out's
+RefineSettings.ambiguity_power = p (H30)."""
 import atexit
 import dataclasses
 import json
@@ -27,6 +28,9 @@ if os.environ.get("TRACKSTART") == "on":   # H29 candidate: an unanchored IMU tr
         return _rs(**{"unanchored_track_start": True, **k})
 
     network.RefineSettings = settings
+
+if os.environ.get("AMBIG"):   # H30 candidate: the runner-up basin in the iq1m-indoor velocity read-out's σ (r^AMBIG)
+    network.REFINE_SETTINGS["iq1m-indoor"][("velocity", "default")]["ambiguity_power"] = float(os.environ["AMBIG"])
 
 if os.environ.get("STILL"):
     network.IMU_STILL_REST_CELL_SHARE = None if os.environ["STILL"] == "off" else float(os.environ["STILL"])

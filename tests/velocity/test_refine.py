@@ -982,3 +982,31 @@ def test_the_unanchored_track_start_is_only_for_an_imu_track():
     _, off = _refine_with_track(cube, dc, [-0.4, 0.0, 0.0], v, source="last")
     ref, on = _refine_with_track(cube, dc, [-0.4, 0.0, 0.0], v, source="last", unanchored_track_start=True)
     assert np.array_equal(on.v, off.v) and ref.prior_counts["imu_track_start"] == 0
+
+
+def test_the_runner_up_basin_term_is_r_cubed_d_d_transposed_and_only_for_a_distinct_well_supported_alternative():
+    ref = refiner(ambiguity_power=3.0)
+    v = np.array([0.0, 0.4, 0.0])
+    alt = np.array([-0.2, 0.0, 0.3])                     # 0.2 / 0.4 m/s off in x / y; its v_z does not count
+    term = ref.ambiguity_covariance(v, [(100.0, v + 0.01), (60.0, alt), (30.0, alt + 0.05)])
+    d = np.array([-0.2, -0.4, 0.0])
+    np.testing.assert_allclose(term, 0.6 ** 3 * np.outer(d, d))
+    assert ref.prior_counts["ambiguous"] == 1
+    assert not ref.ambiguity_covariance(v, [(100.0, v + 0.01), (60.0, v + [0.08, -0.09, 0.5])]).any()  # same basin
+    assert not ref.ambiguity_covariance(v, [(100.0, v), (29.0, alt)]).any()                 # ratio below 0.3
+    assert not ref.ambiguity_covariance(v, [(-1.0, v), (-1.0, alt)]).any()                  # no start had cells
+
+
+def test_the_runner_up_basin_widens_a_refined_answer_along_the_alternative_only():
+    """On the walker frame with the prior toward the walker the search weighs a second basin: with the term on the
+    answer is the same and its covariance grows by exactly the term; a clean frame's answer and covariance with
+    ``ambiguity_power`` 0 are the defaults'."""
+    v, cube, dc = _walker_ride_frame()
+    prior, pcov = np.array([-0.8, 0.3, 0.0]), np.diag([0.08, 0.08, 0.05]) ** 2
+    off = refiner().refine(cube, prior, pcov, dc)
+    ref = refiner(ambiguity_power=3.0)
+    on = ref.refine(cube, prior, pcov, dc)
+    assert ref.prior_counts["ambiguous"] == 1 and np.array_equal(on.v, off.v)
+    grown = on.cov - off.cov
+    assert np.sqrt(grown[0, 0] + grown[1, 1]) > 0.1 and np.allclose(grown[2], 0.0) and np.linalg.eigvalsh(grown)[1] < 1e-12
+    assert np.array_equal(refiner(ambiguity_power=0.0).refine(cube, prior, pcov, dc).cov, off.cov)

@@ -332,6 +332,18 @@ class RefineSettings:
     #: (summed RPE(10 m) 0.995×, frames at NIS > 25 150 → 159; val2 indoor-dynamic-007, a stretch where every answer
     #: is lost, let the track follow wrong answers: APE 1.31×), benchmarks/RESULTS_refine.md H29. False → off
     unanchored_track_start: bool = False
+    #: the answer's σ carries the runner-up basin: of the starts and search candidates (their answers after 2 IRLS
+    #: iterations) more than ``ambiguity_min_mps`` from the answer in ``v_x`` or ``v_y``, the best supported, at support
+    #: ratio ``r`` to the best start's (≥ ``ambiguity_min_ratio``), adds ``r^ambiguity_power · d dᵀ`` (``d`` its
+    #: horizontal offset from the answer) to a refined answer's covariance: the error's variance along ``d`` when the
+    #: truth is at the alternative with that probability. Held-out val (32 indoor traces, 10,625 refined frames): the
+    #: error's projected variance along ``d`` in units of ``|d|²`` is 0.00 / 0.07 / 0.27 / 0.59 / 0.67 / 2.28 for
+    #: ``r`` in [0, 0.3) / [0.3, 0.5) / [0.5, 0.7) / [0.7, 0.85) / [0.85, 1) / ≥ 1 (``r³``: 0.01 / 0.06 / 0.22 / 0.47 /
+    #: 0.78 / 1.7), and frames with ``r`` ≥ 0.5 are 16–85 % gross (> 0.1 m/s off) against 0.3 % without an
+    #: alternative. 0 → off
+    ambiguity_power: float = 0.0
+    ambiguity_min_ratio: float = 0.3
+    ambiguity_min_mps: float = 0.1
 
     def __post_init__(self) -> None:
         if self.fine_azimuth < 4:
@@ -355,7 +367,8 @@ class RefineSettings:
         if not (0.0 < self.elevation_shrink <= 1.0 and 0.0 <= self.elevation_spread_sine < 0.5):
             raise ConfigError(f"RefineSettings: fields 'elevation_shrink' in (0, 1] and 'elevation_spread_sine' in "
                               f"[0, 0.5): found {self.elevation_shrink}, {self.elevation_spread_sine}")
-        for name in ("track_pick_sigma_vmax", "track_challenge_ratio", "track_moving_mps", "start_agree_mps"):
+        for name in ("track_pick_sigma_vmax", "track_challenge_ratio", "track_moving_mps", "start_agree_mps",
+                     "ambiguity_power", "ambiguity_min_ratio", "ambiguity_min_mps"):
             if not getattr(self, name) >= 0:
                 raise ConfigError(f"RefineSettings: field '{name}': expected ≥ 0, found {getattr(self, name)}")
         ax = tuple(self.fuse_prior_axes) if isinstance(self.fuse_prior_axes, (tuple, list)) else ()
@@ -966,6 +979,7 @@ class SpectralRefiner:
                                     float("nan"), float("nan"), keep, won, picked)
         v, half = v0, None
         u = d = w = None
+        alts: list[tuple[float, np.ndarray]] = []   # (support, answer after 2 IRLS iterations) of starts and candidates
         if st.search:  # starts: the priors (their windows), then the search maxima; keep the best supported
             picked = track_source == "imu-anchored" and self.track_picks(track)
             pri = (self.picked_priors(v0, cov0, track) if picked
@@ -974,6 +988,7 @@ class SpectralRefiner:
             starts = np.stack([p[1] for p in pri])
             sup = self._support(self.cells_many(x, starts, st.min_half_window + 1, cache,
                                                 windowed=st.support_range_window), starts)
+            alts = [(s_[0], s_[2]) for s_ in sup]
             # with a picked interval only its starts (0, 1) compete, unless the challenger (2: the same network prior in
             # its own, faster interval) clearly out-supports it in the picked one (0; not the track's own start, which
             # sits on the track and would out-support any network prior by its accuracy alone)
@@ -999,6 +1014,7 @@ class SpectralRefiner:
                     cs = np.stack(cands)
                     for s_ in self._support(self.cells_many(x, cs, st.min_half_window + 1, cache,
                                                             windowed=st.support_range_window), cs):
+                        alts.append((s_[0], s_[2]))
                         if s_[0] > best[0]:
                             best = (s_[0], s_[2], i_best)
             v, half = best[1], st.min_half_window
@@ -1046,7 +1062,31 @@ class SpectralRefiner:
         floor = st.calibrated_z_floor_mps if row_scale < 1.0 else st.z_sigma_floor_mps
         cov[2, 2] += max(floor ** 2 - cov[2, 2], 0.0)   # adds to the diagonal: stays PD
         imu = (track if track is not None and track_source != "last" and st.track_gate_chi2 > 0 else None)
-        return self._finish(v, cov, pv, pc, "refined", n, frac, spread, keep, won, picked, imu)
+        res = self._finish(v, cov, pv, pc, "refined", n, frac, spread, keep, won, picked, imu)
+        if res.ok and st.ambiguity_power > 0 and alts:
+            res.cov = res.cov + self.ambiguity_covariance(res.v, alts)
+        return res
+
+    def ambiguity_covariance(self, v: np.ndarray, alts: list[tuple[float, np.ndarray]]) -> np.ndarray:
+        """``(3, 3)``: the runner-up basin's term ``r^p · d dᵀ`` for the answer ``v`` among ``alts`` (support, answer
+        after 2 IRLS iterations) of the starts and search candidates (:attr:`RefineSettings.ambiguity_power`); zeros
+        without an alternative (counted ``ambiguous`` in ``prior_counts`` otherwise)."""
+        st = self.settings
+        out = np.zeros((3, 3))
+        top = max(a for a, _ in alts)
+        if not top > 0:
+            return out
+        far = [(a, c) for a, c in alts if np.abs(np.asarray(c)[:2] - v[:2]).max() > st.ambiguity_min_mps]
+        if not far:
+            return out
+        a, c = max(far, key=lambda ac: ac[0])
+        r = a / top
+        if r < st.ambiguity_min_ratio:
+            return out
+        dd = np.zeros(3)
+        dd[:2] = np.asarray(c)[:2] - v[:2]
+        self.prior_counts["ambiguous"] += 1
+        return r ** st.ambiguity_power * np.outer(dd, dd)
 
     def _offset_covariance(self, u: np.ndarray, w: np.ndarray, v: np.ndarray, row_scale: float = 1.0) -> np.ndarray:
         """``(3, 3)`` covariance of the answer from the two direction offsets the channels' residual phase errors make.
