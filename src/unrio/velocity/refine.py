@@ -337,10 +337,12 @@ class RefineSettings:
     #: ratio ``r`` to the best start's (≥ ``ambiguity_min_ratio``), adds ``r^ambiguity_power · d dᵀ`` (``d`` its
     #: horizontal offset from the answer) to a refined answer's covariance: the error's variance along ``d`` when the
     #: truth is at the alternative with that probability. Held-out val (32 indoor traces, 10,625 refined frames): the
-    #: error's projected variance along ``d`` in units of ``|d|²`` is 0.00 / 0.07 / 0.27 / 0.59 / 0.67 / 2.28 for
-    #: ``r`` in [0, 0.3) / [0.3, 0.5) / [0.5, 0.7) / [0.7, 0.85) / [0.85, 1) / ≥ 1 (``r³``: 0.01 / 0.06 / 0.22 / 0.47 /
-    #: 0.78 / 1.7), and frames with ``r`` ≥ 0.5 are 16–85 % gross (> 0.1 m/s off) against 0.3 % without an
-    #: alternative. 0 → off
+    #: error's projected variance along ``d`` in units of ``|d|²`` is 0.00 / 0.07 / 0.26 / 0.59 / 0.67 / 2.28 for
+    #: ``r`` in [0, 0.3) / [0.3, 0.5) / [0.5, 0.7) / [0.7, 0.85) / [0.85, 1) / 1 (``r³``: 0.01 / 0.06 / 0.21 / 0.46 /
+    #: 0.78 / 1), and frames with ``r`` ≥ 0.5 are 16–85 % gross (> 0.1 m/s off) against 0.3 % without an
+    #: alternative (``experiments/ab/ambiguity.py``). Measured, off: a third fewer frames at NIS > 25 on 80 indoor val
+    #: traces (355 → 240) but trajectories neutral (summed RPE 0.995×, APE 1.000×; the rule asked ≤ 0.98× on fresh
+    #: sets), benchmarks/RESULTS_refine.md H30. 0 → off
     ambiguity_power: float = 0.0
     ambiguity_min_ratio: float = 0.3
     ambiguity_min_mps: float = 0.1
