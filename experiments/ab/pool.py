@@ -51,4 +51,5 @@ def main():
           f"({rb / ra if ra else float('nan'):.4f}x); RPE<=PC {wa} -> {wb} of {npc}; NIS>25 {na} -> {nb} of {n}")
 
 
-main()
+if __name__ == "__main__":
+    main()

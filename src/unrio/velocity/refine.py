@@ -981,7 +981,7 @@ class SpectralRefiner:
                                     float("nan"), float("nan"), keep, won, picked)
         v, half = v0, None
         u = d = w = None
-        alts: list[tuple[float, np.ndarray]] = []   # (support, answer after 2 IRLS iterations) of starts and candidates
+        found: list[list] = []   # the starts' and search candidates' _support entries (for the ambiguity term)
         if st.search:  # starts: the priors (their windows), then the search maxima; keep the best supported
             picked = track_source == "imu-anchored" and self.track_picks(track)
             pri = (self.picked_priors(v0, cov0, track) if picked
@@ -990,7 +990,7 @@ class SpectralRefiner:
             starts = np.stack([p[1] for p in pri])
             sup = self._support(self.cells_many(x, starts, st.min_half_window + 1, cache,
                                                 windowed=st.support_range_window), starts)
-            alts = [(s_[0], s_[2]) for s_ in sup]
+            found.append(sup)
             # with a picked interval only its starts (0, 1) compete, unless the challenger (2: the same network prior in
             # its own, faster interval) clearly out-supports it in the picked one (0; not the track's own start, which
             # sits on the track and would out-support any network prior by its accuracy alone)
@@ -1014,9 +1014,9 @@ class SpectralRefiner:
                 cands = self.search(x, pri[i_best][1], reach, cache)
                 if cands:
                     cs = np.stack(cands)
-                    for s_ in self._support(self.cells_many(x, cs, st.min_half_window + 1, cache,
-                                                            windowed=st.support_range_window), cs):
-                        alts.append((s_[0], s_[2]))
+                    found.append(self._support(self.cells_many(x, cs, st.min_half_window + 1, cache,
+                                                               windowed=st.support_range_window), cs))
+                    for s_ in found[-1]:
                         if s_[0] > best[0]:
                             best = (s_[0], s_[2], i_best)
             v, half = best[1], st.min_half_window
@@ -1065,8 +1065,8 @@ class SpectralRefiner:
         cov[2, 2] += max(floor ** 2 - cov[2, 2], 0.0)   # adds to the diagonal: stays PD
         imu = (track if track is not None and track_source != "last" and st.track_gate_chi2 > 0 else None)
         res = self._finish(v, cov, pv, pc, "refined", n, frac, spread, keep, won, picked, imu)
-        if res.ok and st.ambiguity_power > 0 and alts:
-            res.cov = res.cov + self.ambiguity_covariance(res.v, alts)
+        if res.ok and st.ambiguity_power > 0 and found:
+            res.cov = res.cov + self.ambiguity_covariance(res.v, [(s_[0], s_[2]) for f in found for s_ in f])
         return res
 
     def ambiguity_covariance(self, v: np.ndarray, alts: list[tuple[float, np.ndarray]]) -> np.ndarray:
