@@ -37,6 +37,12 @@
 #   * 2026-12-21 (H32, thirteenth session, the shipped IQ1M velocity file continued with 2 DDP ranks, pool seed 9):
 #       SC=configs/train/stream-s9.yaml INIT=src/unrio/weights/unrio-velocity-iq1m.safetensors R=runs-train/1221-s9 \
 #       POOL=16000 POOLW=2 NPROC=2 NICE=0 M2=92 M3=10 LR2=8e-5 S3=final setsid nohup bash experiments/train_stream_branch.sh > LOG 2>&1 &
+#     stopped at step 2,500 (DDP was slower than one process here) and continued in one process:
+#       SC=configs/train/stream-s9.yaml INIT=runs-train/1221-s9/s2-velocity/last.safetensors R=runs-train/1221-s9b \
+#       POOL=16000 NICE=0 M2=78 M3=10 LR2=4e-5 S3=final setsid nohup bash experiments/train_stream_branch.sh > LOG 2>&1 &
+#   * 2026-12-21 (H33, the IQ1M Doppler file on the same pool, on the other core):
+#       BRANCH=doppler SC=configs/train/stream-s9.yaml INIT=src/unrio/weights/unrio-doppler-iq1m.safetensors \
+#       R=runs-train/1221-s9-doppler POOL=16000 NICE=0 M2=70 M3=8 LR2=4e-5 S3=final setsid nohup bash experiments/train_stream_branch.sh > LOG 2>&1 &
 cd "$(dirname "$0")/.." || exit 1
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 U=".venv/bin/unrio"; PY=.venv/bin/python; W=src/unrio/weights; R=${R:-runs-train/1220f-cr}
