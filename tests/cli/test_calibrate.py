@@ -66,3 +66,37 @@ def test_board_option_on_a_non_capture_is_an_error(capture):
     sim, _ = capture
     res = CliRunner().invoke(app, ["doctor", str(sim.path), "--board", "awr1843boost", "--no-progress"])
     assert res.exit_code != 0 and "DCA1000 capture folders only" in str(res.exception or res.output)
+
+
+def test_calib_yaml_on_a_simulated_trace(capture, tmp_path):
+    """``unrio calibrate`` prints ``unrio run TRACE --calib YAML`` for a roverd / simulated trace too: the YAML's
+    extrinsic becomes the trace's ``T_body_radar`` (it used to fail: the roverd reader takes no ``calib_yaml``)."""
+    import json
+
+    from scipy.spatial.transform import Rotation
+
+    from unrio.cli.calibrate import open_user_trace
+    from unrio.errors import ConfigError
+
+    sim, _ = capture
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("xyz", [0.0, 0.0, 0.8], degrees=True).as_matrix()
+    T[:3, 3] = [0.05, 0.01, -0.1]
+    q = Rotation.from_matrix(T[:3, :3]).as_quat()
+    cal = tmp_path / "calib.yaml"
+    cal.write_text(yaml.safe_dump({"l_b_r_x": 0.05, "l_b_r_y": 0.01, "l_b_r_z": -0.1, "q_b_r_x": float(q[0]),
+                                   "q_b_r_y": float(q[1]), "q_b_r_z": float(q[2]), "q_b_r_w": float(q[3]),
+                                   "time_offset_s": 0.004}))
+    tr = open_user_trace(sim.path, calib=cal)
+    np.testing.assert_allclose(tr.T_body_radar, T, atol=1e-12)
+    assert not np.allclose(np.asarray(sim.T_body_radar), T)
+    np.testing.assert_allclose(tr.radar_t_s, sim.radar_t_s + 0.004, atol=1e-9)  # the YAML's time offset applied
+    res = CliRunner().invoke(app, ["run", str(sim.path), "--calib", str(cal), "-m", "pc", "--out",
+                                   str(tmp_path / "runs"), "--no-progress"])
+    assert res.exit_code == 0, res.output
+    got = json.loads((tmp_path / "runs" / sim.path.name / "pc" / "latest" / "config.json").read_text())
+    np.testing.assert_allclose(got["trace"]["T_body_radar"], T, atol=1e-12)
+    bare = tmp_path / "no_extrinsic.yaml"
+    bare.write_text(yaml.safe_dump({"time_offset_s": 0.004}))
+    with pytest.raises(ConfigError, match="no_extrinsic.yaml: no radar→IMU extrinsic"):
+        open_user_trace(sim.path, calib=bare)

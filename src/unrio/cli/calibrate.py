@@ -17,10 +17,13 @@ from unrio.cli import options
 def open_user_trace(path: Path, *, kind: str | None = None, calib: Path | None = None, imu: Path | None = None,
                     board: str | None = None, radar_cfg: Path | None = None):
     """Open a trace for the CLI with :func:`unrio.datasets.registry.open_trace`. DCA1000 capture folders take
-    ``imu``/``board``/``radar_cfg``/``calib`` (the reader applies the YAML's ``time_offset_s``); for the other
-    kinds ``calib`` is the reader's calibration, and a ``time_offset_s`` in a calibration YAML is applied with
+    ``imu``/``board``/``radar_cfg``/``calib`` (the reader applies the YAML's ``time_offset_s``); a roverd / IQ1M /
+    simulated trace takes the YAML's extrinsic (``l_b_r_*``, ``q_b_r_*``, as ``unrio calibrate`` writes it) as its
+    ``T_body_radar``; for the other kinds ``calib`` is the reader's calibration. A ``time_offset_s`` in a calibration
+    YAML is applied with
     :class:`~unrio.odometry.calibration.TimeShiftedTrace`."""
-    from unrio.datasets.registry import guess_kind, open_trace
+    from unrio.datasets.registry import _ALIASES, guess_kind, open_trace
+    from unrio.datasets.rosbag import read_calib_yaml
     from unrio.errors import ConfigError
     from unrio.odometry.calibration import TimeShiftedTrace, read_time_offset
 
@@ -32,7 +35,14 @@ def open_user_trace(path: Path, *, kind: str | None = None, calib: Path | None =
                           f"{k or 'unknown'} trace)")
     kw = {}
     if calib is not None:
-        kw = {"calib_dir": calib} if k == "coloradar" else {"calib_yaml": calib}
+        if _ALIASES.get(k) == "roverd":   # roverd/IQ1M/simulated: the YAML's extrinsic replaces the trace's own
+            cal = read_calib_yaml(calib)
+            if "T_body_radar" not in cal:
+                raise ConfigError(f"{calib}: no radar→IMU extrinsic (l_b_r_x…, q_b_r_x…) to apply to the roverd trace "
+                                  f"{path}")
+            kw = {"T_body_radar": cal["T_body_radar"]}
+        else:
+            kw = {"calib_dir": calib} if k == "coloradar" else {"calib_yaml": calib}
     tr = open_trace(path, kind=kind, **kw)
     if calib is not None and calib.is_file() and calib.suffix in (".yaml", ".yml"):
         off = read_time_offset(calib)

@@ -80,8 +80,9 @@ def register(app: typer.Typer) -> None:
         progress: bool = typer.Option(True, "--progress/--no-progress"),
         kind: str = options.KIND,
         calib: Path = typer.Option(None, "--calib",
-                                   help="Calibration: a RIO-style YAML for ROS bags (topics, body→radar "
-                                        "extrinsic), or the ColoRadar calib/ folder."),
+                                   help="Calibration: the YAML `unrio calibrate` writes (its extrinsic and "
+                                        "time offset; any trace kind), a RIO-style YAML for ROS bags (topics, "
+                                        "body→radar extrinsic), or the ColoRadar calib/ folder."),
         imu: Path = options.IMU,
         board: str = options.BOARD,
         radar_cfg: Path = options.RADAR_CFG,
