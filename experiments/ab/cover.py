@@ -3,6 +3,7 @@ by suite over the run folders PREFIX + SET (e.g. runs/h32/b-h, runs/h32/b-v2 →
 bias (mean error), ≤1σ / ≤2σ coverage per axis, from each run's measurements.npz, through the project's own
 ``unrio.eval.metrics.evaluate_velocity`` (frames the front end marked invalid are left out)."""
 import glob
+import re
 import sys
 from collections import defaultdict
 
@@ -18,7 +19,7 @@ def main():
     groups = defaultdict(list)
     for s in sets:
         for f in sorted(glob.glob(f"{pre}{s}/*/unrio-velocity/latest/measurements.npz")):
-            suite = f.split("/")[-4].rsplit("-val-", 1)[0]
+            suite = re.sub(r"-(val|test)-\d+$", "", f.split("/")[-4])  # val and test traces alike
             z = np.load(f)
             v = np.where(z["valid"].astype(bool)[:, None], z["v_radar"], np.nan)
             for g in (suite, "all-outdoor" if suite.startswith("outdoor") else "all-indoor"):

@@ -3,7 +3,8 @@ value; "off": None; else a float); with env CUELOG, every refined frame's (t, im
 as JSON at exit. With env UNDO=off the IMU track's reset is final again (ImuTrackSettings.undo_reset=False, the code
 before H28); UNDO=nofuse: an undo does not fuse the answer that triggered it (undo_fuses_answer=False). TRACKSTART=on:
 RefineSettings.unanchored_track_start=True in every refined read-out (H29). AMBIG=p: the iq1m-indoor velocity read-out's
-RefineSettings.ambiguity_power = p (H30)."""
+RefineSettings.ambiguity_power = p (H30). ROTZ_DEG=a: every UNRIO velocity and PC answer turned by R_z(a) in the radar
+frame, v → R v, Σ → R Σ Rᵀ (H34: an array yaw correction from `unrio calibrate`)."""
 import atexit
 import dataclasses
 import json
@@ -51,6 +52,26 @@ if os.environ.get("CUELOG"):
     network.NetworkVelocityEstimator.measurement = measurement
     refine.SpectralRefiner.refine = ref
     atexit.register(lambda: open(os.environ["CUELOG"], "w").write(json.dumps(LOG)))
+if os.environ.get("ROTZ_DEG"):   # H34 diagnostic: every UNRIO / PC answer turned by R_z(ROTZ_DEG) in the radar frame
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    from unrio.velocity import pointcloud
+    from unrio.velocity.measurement import VelocityMeasurement
+
+    _Rz = Rotation.from_euler("z", float(os.environ["ROTZ_DEG"]), degrees=True).as_matrix()
+
+    def _turn(m):
+        if isinstance(m, VelocityMeasurement):
+            return dataclasses.replace(m, v_radar=_Rz @ np.asarray(m.v_radar, float),
+                                       cov=_Rz @ np.asarray(m.cov, float) @ _Rz.T)
+        return m
+
+    for cls, name in ((network.NetworkVelocityEstimator, "measurement"), (pointcloud.PointCloudVelocityEstimator,
+                                                                          "estimate")):
+        def wrap(f):
+            return lambda self, *a, **k: _turn(f(self, *a, **k))
+        setattr(cls, name, wrap(getattr(cls, name)))
 from unrio.cli.app import main  # noqa: E402
 
 sys.exit(main())

@@ -13,6 +13,7 @@ from unrio.odometry.factors import (
     radar_velocity_factor,
     velocity_residual,
     world_velocity_prior,
+    yaw_rotation,
 )
 
 
@@ -89,6 +90,43 @@ def test_custom_factor_jacobians_match_numerical(setup, with_bias):
         np.testing.assert_allclose(num, H, atol=1e-7)
     if with_bias:
         np.testing.assert_allclose(A[:, 9:15], Hb, atol=1e-12)
+
+
+@pytest.mark.parametrize("with_bias", [True, False])
+def test_yawed_factor_turns_the_measurement_and_its_jacobians_match_numerical(setup, with_bias):
+    """The array-yaw variant (``yaw_key``): at δ = 0 it is the plain factor; at δ it compares ``R_z(δ) z`` — so a
+    measurement turned by −δ has zero residual at the true state; every Jacobian (δ included) is the derivative."""
+    s = setup
+    D = gtsam.symbol("d", 0)
+    R_br, p_br = s["T_br"][:3, :3], s["T_br"][:3, 3]
+    true_z = R_br.T @ (s["R"].T @ s["v"] + np.cross(s["om"] - s["bg"], p_br))
+    delta = 0.013
+    z = yaw_rotation(-delta) @ true_z   # what a radar whose array is turned by −δ reads
+    bk = B(0) if with_bias else None
+    f = radar_velocity_factor(X(0), V(0), bk, z, np.eye(3), s["om"], s["T_br"], gyro_bias_fixed=s["bg"], yaw_key=D)
+    plain = radar_velocity_factor(X(0), V(0), bk, z, np.eye(3), s["om"], s["T_br"], gyro_bias_fixed=s["bg"])
+    vals = gtsam.Values(s["values"])
+    vals.insert(D, np.array([0.0]))
+    np.testing.assert_allclose(f.unwhitenedError(vals), plain.unwhitenedError(s["values"]), atol=1e-14)
+    assert np.linalg.norm(f.unwhitenedError(vals)) > 1e-3
+    vals.update(D, np.array([delta]))
+    np.testing.assert_allclose(f.unwhitenedError(vals), 0, atol=1e-12)
+    vals.update(D, np.array([0.004]))
+
+    def retract(values, key, d):
+        if key == D:
+            out = gtsam.Values(values)
+            out.update(key, values.atVector(key) + d)
+            return out
+        return _retract(values, key, d)
+
+    A, _ = f.linearize(vals).jacobian()
+    keys = [X(0), V(0)] + ([B(0)] if with_bias else []) + [D]
+    col = 0
+    for k, dim in zip(keys, [6, 3] + ([6] if with_bias else []) + [1], strict=True):
+        num = _num_jac(lambda vv: f.unwhitenedError(vv), vals, k, dim, retract)
+        np.testing.assert_allclose(A[:, col:col + dim], num, atol=1e-7)
+        col += dim
 
 
 def test_whitening_uses_measurement_covariance(setup):

@@ -382,3 +382,81 @@ def test_no_imu_at_all_coasts_at_constant_velocity():
     assert odo.n_imu_missing == 20 and odo.n_recovered == 0
     np.testing.assert_allclose(st.p_world_body, [1.0, 0.0, 0.0], atol=1e-6)
     np.testing.assert_allclose(st.v_world, v, atol=1e-6)
+
+
+# ---- the array yaw as a variable ---------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def sim60():
+    return simulate("mixed", duration_s=60.0, seed=3)
+
+
+def test_array_yaw_is_estimated_and_removes_the_drift_it_causes(sim60):
+    """A radar whose array reads every velocity turned by −0.009 rad (the channels' phase slope) drifts sideways by
+    ~9 cm per 10 m; with ``estimate_radar_yaw`` the graph finds δ from the IMU (to a few 1e-3 rad) and halves RPE."""
+    from unrio.odometry.factors import yaw_rotation
+    from unrio.odometry.smoother import YAW_KEY
+
+    delta = 0.009
+    turned = Sim(sim60.t, sim60.p, sim60.R, sim60.v, sim60.v_radar @ yaw_rotation(-delta).T, sim60.imu,
+                 sim60.bias_a, sim60.bias_g)
+    sig = np.full(len(sim60.t), 0.01)
+    rpe = {}
+    for est in (False, True):
+        odo, states = run(turned, PoseGraphConfig(mode="2d", estimate_radar_yaw=est), sigmas=sig)
+        p, R = _arrays(states)
+        rpe[est] = rpe_translation(sim60.p, sim60.R, p, R)[0]
+        assert odo.n_recovered == 0
+        if est:
+            assert abs(odo.radar_yaw_rad - delta) < 0.003, odo.radar_yaw_rad
+            assert YAW_KEY in odo._smoother.timestamps()  # re-stamped: never marginalised
+        else:
+            assert odo.radar_yaw_rad == 0.0
+    assert rpe[False] > 0.06 and rpe[True] < 0.6 * rpe[False], rpe
+
+
+def test_array_yaw_needs_the_exact_velocity_factor():
+    with pytest.raises(ValueError, match="estimate_radar_yaw needs velocity_factor='exact'"):
+        PoseGraphConfig(estimate_radar_yaw=True, velocity_factor="world")
+
+
+def test_array_yaw_survives_a_window_rebuild(sim60):
+    """A rebuild (GTSAM threw) re-adds δ at its estimate with the σ it had, not the prior's: the estimate goes on."""
+    from unrio.odometry.factors import yaw_rotation
+
+    delta = 0.009
+    turned = Sim(sim60.t, sim60.p, sim60.R, sim60.v, sim60.v_radar @ yaw_rotation(-delta).T, sim60.imu,
+                 sim60.bias_a, sim60.bias_g)
+    box, seen = [], {}
+
+    class Boom:
+        def __init__(self, inner):
+            self.inner = inner
+
+        def update(self, *a, **kw):
+            raise RuntimeError("Indeterminant linear system detected while working near variable x600")
+
+        def __getattr__(self, name):
+            return getattr(self.inner, name)
+
+    def edit(k, imu, m, t):
+        if k == 600:
+            seen["before"] = box[0].radar_yaw_rad
+            box[0]._smoother = Boom(box[0]._smoother)
+        return imu, m, t
+
+    orig_init = Odometry.__init__
+
+    def capture(self, *a, **kw):
+        orig_init(self, *a, **kw)
+        box.append(self)
+
+    Odometry.__init__ = capture
+    try:
+        odo, _ = run(turned, PoseGraphConfig(mode="2d", estimate_radar_yaw=True), sigmas=np.full(len(sim60.t), 0.01),
+                     edit=edit)
+    finally:
+        Odometry.__init__ = orig_init
+    assert odo.n_recovered == 1
+    assert abs(seen["before"] - delta) < 0.004
+    assert odo._yaw_sigma < 0.5 * odo.config.radar_yaw_sigma_rad  # the evidence so far, kept
+    assert abs(odo.radar_yaw_rad - delta) < 0.003

@@ -82,11 +82,16 @@ def noise_model(cov: np.ndarray, huber_k: float | None, checked: bool = False):
 def radar_velocity_factor(pose_key: int, vel_key: int, bias_key: int | None, v_radar: np.ndarray,
                           cov_radar: np.ndarray, omega_body: np.ndarray, T_body_radar: np.ndarray,
                           huber_k: float | None = None, gyro_bias_fixed: np.ndarray | None = None,
-                          checked: bool = False) -> gtsam.CustomFactor:
+                          checked: bool = False, yaw_key: int | None = None) -> gtsam.CustomFactor:
     """Exact radar velocity factor as a ``gtsam.CustomFactor`` on (Pose3, Vector3[, ConstantBias]).
 
     With ``bias_key=None`` the lever-arm term uses ``gyro_bias_fixed`` (default 0) and the factor has two keys.
+    With ``yaw_key`` (a ``Vector1`` δ, rad) the measurement is turned about the radar's z axis before it is
+    compared, ``e = R_brᵀ(v_b + lever) − R_z(δ) z`` (:func:`yawed_velocity_factor`), one more key last.
     """
+    if yaw_key is not None:
+        return yawed_velocity_factor(pose_key, vel_key, bias_key, yaw_key, v_radar, cov_radar, omega_body,
+                                     T_body_radar, huber_k, gyro_bias_fixed, checked)
     R_br = np.ascontiguousarray(T_body_radar[:3, :3], dtype=float)
     R_rb = R_br.T.copy()
     p_br = np.asarray(T_body_radar[:3, 3], dtype=float).copy()
@@ -131,6 +136,65 @@ def radar_velocity_factor(pose_key: int, vel_key: int, bias_key: int | None, v_r
         return R_rb @ (vb + lever) - z
 
     return gtsam.CustomFactor(model, [pose_key, vel_key, bias_key], err3)
+
+
+def yaw_rotation(delta_rad: float) -> np.ndarray:
+    """``R_z(δ)``: a turn by ``δ`` about the radar's z axis."""
+    c, s = np.cos(delta_rad), np.sin(delta_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def yawed_velocity_factor(pose_key: int, vel_key: int, bias_key: int | None, yaw_key: int, v_radar: np.ndarray,
+                          cov_radar: np.ndarray, omega_body: np.ndarray, T_body_radar: np.ndarray,
+                          huber_k: float | None = None, gyro_bias_fixed: np.ndarray | None = None,
+                          checked: bool = False) -> gtsam.CustomFactor:
+    """The radar velocity factor with the array's yaw ``δ`` (key ``yaw_key``, ``Vector1``) as a variable.
+
+    The array's residual channel phase errors have a linear slope across the azimuth columns that turns every
+    answer about the radar's z axis by a fixed small angle (``refine._offset_covariance``, ``b_az``); a front end
+    cannot see it in one frame, and in radar coordinates it is indistinguishable from a turned mount. As a variable
+    of the pose graph it is observed through the IMU whenever the velocity changes (the accelerometer's direction
+    against the turned Doppler velocity), like ``unrio calibrate``'s rotation fit, but online.
+
+    ``e = R_brᵀ(R_wbᵀ v_w + (ω − b_g) × p_br) − R_z(δ) z``, ``∂e/∂δ = R_z(δ) (z_y, −z_x, 0)ᵀ``; the covariance is
+    the measurement's (the turn of Σ by δ ≈ 1e-2 rad is left out). Keys ``[pose, vel(, bias), yaw]``.
+    """
+    R_br = np.ascontiguousarray(T_body_radar[:3, :3], dtype=float)
+    R_rb = R_br.T.copy()
+    p_br = np.asarray(T_body_radar[:3, 3], dtype=float).copy()
+    S_p = R_rb @ skew(p_br)
+    z = np.asarray(v_radar, dtype=float).copy()
+    om = np.asarray(omega_body, dtype=float).copy()
+    bg0 = np.zeros(3) if gyro_bias_fixed is None else np.asarray(gyro_bias_fixed, float)
+    model = noise_model(cov_radar, huber_k, checked)
+    with_bias = bias_key is not None
+
+    def err(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> np.ndarray:
+        R = values.atPose3(pose_key).rotation().matrix()
+        v = values.atVector(vel_key)
+        bg = values.atConstantBias(bias_key).gyroscope() if with_bias else bg0
+        d = float(values.atVector(yaw_key)[0])
+        Rz = yaw_rotation(d)
+        vb = R.T @ v
+        w = om - bg
+        lever = np.array([w[1] * p_br[2] - w[2] * p_br[1], w[2] * p_br[0] - w[0] * p_br[2],
+                          w[0] * p_br[1] - w[1] * p_br[0]])
+        if H is not None:
+            Hp = np.zeros((3, 6), order="F")
+            Hp[:, :3] = R_rb @ np.array([[0.0, -vb[2], vb[1]], [vb[2], 0.0, -vb[0]], [-vb[1], vb[0], 0.0]])
+            H[0] = Hp
+            H[1] = np.asfortranarray(R_rb @ R.T)
+            k = 2
+            if with_bias:
+                Hb = np.zeros((3, 6), order="F")
+                Hb[:, 3:] = S_p
+                H[2] = Hb
+                k = 3
+            H[k] = np.asfortranarray((Rz @ np.array([z[1], -z[0], 0.0]))[:, None])
+        return R_rb @ (vb + lever) - Rz @ z
+
+    keys = [pose_key, vel_key] + ([bias_key] if with_bias else []) + [yaw_key]
+    return gtsam.CustomFactor(model, keys, err)
 
 
 def world_velocity_prior(vel_key: int, v_radar: np.ndarray, cov_radar: np.ndarray, omega_body: np.ndarray,

@@ -46,11 +46,11 @@ from typing import Literal
 import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import B, V, X
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from unrio.constants import GRAVITY_MPS2
 from unrio.errors import EstimationError
-from unrio.odometry.factors import radar_velocity_factor, velocity_residual, world_velocity_prior
+from unrio.odometry.factors import radar_velocity_factor, velocity_residual, world_velocity_prior, yaw_rotation
 from unrio.odometry.imu import ImuParams, preintegration_params, static_bias_sigmas, static_init
 from unrio.odometry.imu import imu_params as _imu_preset
 from unrio.odometry.state import BackendCounters, NisStats, State
@@ -62,6 +62,8 @@ log = logging.getLogger(__name__)
 
 #: rejections and recoveries kept for inspection (:attr:`Odometry.rejections`); the counters cover all
 REJECTIONS_KEPT = 256
+#: the key of the array yaw δ (``PoseGraphConfig.estimate_radar_yaw``), one variable for the whole run
+YAW_KEY = gtsam.symbol("d", 0)
 
 
 class PoseGraphConfig(BaseModel):
@@ -103,6 +105,17 @@ class PoseGraphConfig(BaseModel):
     max_acc_bias: float = Field(3.0, gt=0)
     max_gyro_bias: float = Field(0.5, gt=0)
     compute_covariance: bool = Field(False, description="15×15 block-diagonal marginal cov in State.cov")
+    estimate_radar_yaw: bool = Field(False, description="the array's yaw δ about the radar z axis as a variable of "
+                                     "the graph (factors.yawed_velocity_factor); exact velocity factor only")
+    radar_yaw_sigma_rad: float = Field(0.008, gt=0, description="prior σ of δ: the rms of the simulated traces' "
+                                       "(96 indoor val, UNRIO and PC answers against the truth), 0.47°")
+
+    @model_validator(mode="after")
+    def _yaw_needs_exact(self) -> "PoseGraphConfig":
+        if self.estimate_radar_yaw and self.velocity_factor != "exact":
+            raise ValueError("estimate_radar_yaw needs velocity_factor='exact' (the world-frame prior has no "
+                             "radar-frame measurement to turn)")
+        return self
 
 
 class _Nav:
@@ -171,6 +184,9 @@ class Odometry:
         self._last: _Nav | None = None
         self._last_state: State | None = None
         self._i = 0
+        #: the array yaw estimate δ (rad) and the σ its prior gets when a window is (re)built
+        self.radar_yaw_rad = 0.0
+        self._yaw_sigma = self.config.radar_yaw_sigma_rad
 
     # ---- public ------------------------------------------------------------------------------------
     @property
@@ -179,6 +195,7 @@ class Odometry:
         return BackendCounters(n_steps=self.n_steps, n_measurements=self.n_measurements,
                                n_rejected=self.n_rejected, n_recovered=self.n_recovered,
                                n_init_frames=self.n_init_frames, rejections=dict(self._rejection_counts),
+                               radar_yaw_rad=self.radar_yaw_rad if self.config.estimate_radar_yaw else None,
                                **BackendCounters.nis_fields(self.nis_stats))
 
     @property
@@ -264,6 +281,8 @@ class Odometry:
         if self._anchor_noise is not None:
             graph.add(gtsam.PriorFactorPose3(X(j), values.atPose3(X(j)), self._anchor_noise))
         stamps = {X(j): t_s, V(j): t_s, B(j): t_s}
+        if c.estimate_radar_yaw:
+            stamps[YAW_KEY] = t_s  # never leaves the window: re-stamped every step
         try:
             assert self._smoother is not None
             self._smoother.update(graph, values, stamps)
@@ -380,13 +399,17 @@ class Odometry:
                                         self.T_body_radar, c.huber_k, checked=True)
         bias_key = B(j) if c.bias_in_velocity_factor else None
         return radar_velocity_factor(X(j), V(j), bias_key, v, cov, omega, self.T_body_radar, c.huber_k,
-                                     gyro_bias_fixed=pred.bias.gyroscope(), checked=True)
+                                     gyro_bias_fixed=pred.bias.gyroscope(), checked=True,
+                                     yaw_key=YAW_KEY if c.estimate_radar_yaw else None)
 
     def _nis(self, values: gtsam.Values, j: int, meas: VelocityMeasurement, omega: np.ndarray, pred: _Nav) -> float:
         """``νᵀ R_z⁻¹ ν`` of the velocity factor at the values it is inserted with (module docstring)."""
         R_wb = values.atPose3(X(j)).rotation().matrix()
+        z = np.asarray(meas.v_radar, float)
+        if self.config.estimate_radar_yaw:
+            z = yaw_rotation(self.radar_yaw_rad) @ z
         e = velocity_residual(R_wb, np.asarray(values.atVector(V(j)), float), np.asarray(pred.bias.gyroscope()),
-                              np.asarray(omega, float), self.T_body_radar, np.asarray(meas.v_radar, float))
+                              np.asarray(omega, float), self.T_body_radar, z)
         try:
             return float(e @ np.linalg.solve(np.asarray(meas.cov, float), e))
         except np.linalg.LinAlgError:
@@ -431,10 +454,16 @@ class Odometry:
         graph.add(gtsam.PriorFactorVector(V(i), nav.vel, gtsam.noiseModel.Isotropic.Sigma(3, vel_sigma)))
         graph.add(gtsam.PriorFactorConstantBias(B(i), nav.bias, self._bias_prior_noise))
         self._add_state(graph, values, i, nav)
+        stamps = {X(i): nav.t_s, V(i): nav.t_s, B(i): nav.t_s}
+        if self.config.estimate_radar_yaw:  # δ carries over a rebuild: its estimate, with the σ it had
+            d = np.array([self.radar_yaw_rad])
+            values.insert(YAW_KEY, d)
+            graph.add(gtsam.PriorFactorVector(YAW_KEY, d, gtsam.noiseModel.Isotropic.Sigma(1, self._yaw_sigma)))
+            stamps[YAW_KEY] = nav.t_s
         for f in extra or []:
             graph.add(f)
         self._smoother = self._new_smoother()
-        self._smoother.update(graph, values, {X(i): nav.t_s, V(i): nav.t_s, B(i): nav.t_s})
+        self._smoother.update(graph, values, stamps)
         self._last = nav
 
     def _recover(self, pred: _Nav, j: int, meas: VelocityMeasurement | None, omega: np.ndarray,
@@ -445,6 +474,14 @@ class Odometry:
         log.warning("t=%.3f: smoother failed (%s); re-initialising the window from the last good state",
                     pred.t_s, reason)
         self._i = j
+        if self.config.estimate_radar_yaw:
+            try:  # the σ δ had in the failed window (its evidence so far), else the prior's
+                assert self._smoother is not None
+                self._yaw_sigma = float(np.sqrt(self._smoother.marginalCovariance(YAW_KEY)[0, 0]))
+            except Exception:  # noqa: BLE001 — a broken window may not give marginals
+                self._yaw_sigma = self.config.radar_yaw_sigma_rad
+            if not (np.isfinite(self._yaw_sigma) and 0 < self._yaw_sigma <= self.config.radar_yaw_sigma_rad):
+                self._yaw_sigma = self.config.radar_yaw_sigma_rad
         extra = [] if meas is None else [self._velocity_factor(j, meas, omega, pred)]
         try:
             self._start_window(pred, self.config.prior_vel_sigma_mps, extra)
@@ -461,6 +498,11 @@ class Odometry:
         pose = self._smoother.calculateEstimatePose3(X(j))
         vel = self._smoother.calculateEstimateVector(V(j))
         bias = self._smoother.calculateEstimateConstantBias(B(j))
+        if self.config.estimate_radar_yaw:
+            d = float(self._smoother.calculateEstimateVector(YAW_KEY)[0])
+            if not np.isfinite(d) or abs(d) > 10 * self.config.radar_yaw_sigma_rad:
+                raise EstimationError(f"array yaw estimate {d} rad beyond 10 σ of its prior")
+            self.radar_yaw_rad = d
         return _Nav(t_s, pose, vel, bias)
 
     def _check_sane(self, est: _Nav) -> None:

@@ -64,7 +64,8 @@ class BackendCounters:
     ``n_gated`` of those by a χ² gate, ``n_recovered`` recoveries from a numerical failure, ``n_init_frames``
     steps spent initialising; ``rejections`` counts refusals by reason. Innovation consistency of the
     accepted updates (:class:`NisStats`; None before the first): ``n_nis``, ``nis_mean``,
-    ``nis_share_above_99`` (share above the χ²₃ 99 % bound 11.34), ``nis_max``."""
+    ``nis_share_above_99`` (share above the χ²₃ 99 % bound 11.34), ``nis_max``. ``radar_yaw_rad``: the pose
+    graph's array yaw estimate at the end (``PoseGraphConfig.estimate_radar_yaw``; None when not estimated)."""
 
     n_steps: int = 0
     n_measurements: int = 0
@@ -77,6 +78,7 @@ class BackendCounters:
     nis_mean: float | None = None
     nis_share_above_99: float | None = None
     nis_max: float | None = None
+    radar_yaw_rad: float | None = None
 
     @staticmethod
     def nis_fields(stats: NisStats) -> dict:
