@@ -242,34 +242,42 @@ def test_huber_down_weights_a_wild_measurement(sim20):
     assert d_huber < 0.1 * d_l2, (d_huber, d_l2)
 
 
-def test_recovers_from_a_smoother_exception(sim20):
-    class Boom:  # the next update throws like GTSAM would; everything else goes to the real smoother
+def run_with_a_failure(sim: Sim, config: PoseGraphConfig, at: int, before=None, **kw):
+    """``run`` with the smoother's update at frame ``at`` throwing like GTSAM would (everything else goes to the real
+    smoother); ``before(odo)`` is called just before."""
+    class Boom:
         def __init__(self, inner):
             self.inner = inner
 
-        def update(self, *a, **kw):
-            raise RuntimeError("Indeterminant linear system detected while working near variable x80")
+        def update(self, *a, **k):
+            raise RuntimeError(f"Indeterminant linear system detected while working near variable x{at}")
 
         def __getattr__(self, name):
             return getattr(self.inner, name)
 
     def edit(k, imu, m, t):
-        if k == 80:
-            odo_box[0]._smoother = Boom(odo_box[0]._smoother)
+        if k == at:
+            if before is not None:
+                before(box[0])
+            box[0]._smoother = Boom(box[0]._smoother)
         return imu, m, t
 
-    odo_box = []
+    box = []
     orig_init = Odometry.__init__
 
-    def capture(self, *a, **kw):
-        orig_init(self, *a, **kw)
-        odo_box.append(self)
+    def capture(self, *a, **k):
+        orig_init(self, *a, **k)
+        box.append(self)
 
     Odometry.__init__ = capture
     try:
-        odo, states = run(sim20, PoseGraphConfig(mode="2d"), edit=edit)
+        return run(sim, config, edit=edit, **kw)
     finally:
         Odometry.__init__ = orig_init
+
+
+def test_recovers_from_a_smoother_exception(sim20):
+    odo, states = run_with_a_failure(sim20, PoseGraphConfig(mode="2d"), 80)
     assert odo.n_recovered == 1 and "Indeterminant" in odo.recoveries[0][1]
     assert _final_err(sim20, states) < 0.25
 
@@ -426,36 +434,10 @@ def test_array_yaw_survives_a_window_rebuild(sim60):
     delta = 0.009
     turned = Sim(sim60.t, sim60.p, sim60.R, sim60.v, sim60.v_radar @ yaw_rotation(-delta).T, sim60.imu,
                  sim60.bias_a, sim60.bias_g)
-    box, seen = [], {}
-
-    class Boom:
-        def __init__(self, inner):
-            self.inner = inner
-
-        def update(self, *a, **kw):
-            raise RuntimeError("Indeterminant linear system detected while working near variable x600")
-
-        def __getattr__(self, name):
-            return getattr(self.inner, name)
-
-    def edit(k, imu, m, t):
-        if k == 600:
-            seen["before"] = box[0].radar_yaw_rad
-            box[0]._smoother = Boom(box[0]._smoother)
-        return imu, m, t
-
-    orig_init = Odometry.__init__
-
-    def capture(self, *a, **kw):
-        orig_init(self, *a, **kw)
-        box.append(self)
-
-    Odometry.__init__ = capture
-    try:
-        odo, _ = run(turned, PoseGraphConfig(mode="2d", estimate_radar_yaw=True), sigmas=np.full(len(sim60.t), 0.01),
-                     edit=edit)
-    finally:
-        Odometry.__init__ = orig_init
+    seen = {}
+    odo, _ = run_with_a_failure(turned, PoseGraphConfig(mode="2d", estimate_radar_yaw=True), 600,
+                                before=lambda o: seen.update(before=o.radar_yaw_rad),
+                                sigmas=np.full(len(sim60.t), 0.01))
     assert odo.n_recovered == 1
     assert abs(seen["before"] - delta) < 0.004
     assert odo._yaw_sigma < 0.5 * odo.config.radar_yaw_sigma_rad  # the evidence so far, kept
