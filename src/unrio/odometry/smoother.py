@@ -50,7 +50,12 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from unrio.constants import GRAVITY_MPS2
 from unrio.errors import EstimationError
-from unrio.odometry.factors import radar_velocity_factor, velocity_residual, world_velocity_prior, yaw_rotation
+from unrio.odometry.factors import (
+    radar_velocity_factor,
+    velocity_residual,
+    world_velocity_prior,
+    yaw_rotation,
+)
 from unrio.odometry.imu import ImuParams, preintegration_params, static_bias_sigmas, static_init
 from unrio.odometry.imu import imu_params as _imu_preset
 from unrio.odometry.state import BackendCounters, NisStats, State
@@ -111,7 +116,7 @@ class PoseGraphConfig(BaseModel):
                                        "(96 indoor val, UNRIO and PC answers against the truth), 0.47°")
 
     @model_validator(mode="after")
-    def _yaw_needs_exact(self) -> "PoseGraphConfig":
+    def _yaw_needs_exact(self) -> PoseGraphConfig:
         if self.estimate_radar_yaw and self.velocity_factor != "exact":
             raise ValueError("estimate_radar_yaw needs velocity_factor='exact' (the world-frame prior has no "
                              "radar-frame measurement to turn)")
