@@ -9,11 +9,11 @@ import pool  # noqa: E402
 
 arm = sys.argv[1]
 f = lambda x: "   -   " if x is None else f"{x[0]:.4f}/{x[1]:.3f}"  # noqa: E731
-for suite in ("indoor-lateral", "indoor-forward"):
+for suite in ("indoor-lateral", "indoor-forward", "indoor-dynamic"):
     acc = {k: [0.0, 0.0] for k in ("u", "au", "p", "ap")}
     wins = {"real": [0, 0, 0], arm: [0, 0, 0]}
     for s in ("v2", "v3"):
-        for i in range(4):
+        for i in range(8 if suite == "indoor-dynamic" else 4):
             n = f"{suite}-val-{i:03d}"
             r = {"u": pool.load(f"runs/h32/b-{s}", n), "p": pool.load(f"runs/h32/pc-{s}", n, "pc"),
                  "au": pool.load(f"runs/h34/{arm}-{s}", n), "ap": pool.load(f"runs/h34/{arm}-{s}", n, "pc")}
