@@ -54,12 +54,12 @@ if os.environ.get("CUELOG"):
     atexit.register(lambda: open(os.environ["CUELOG"], "w").write(json.dumps(LOG)))
 if os.environ.get("ROTZ_DEG"):   # H34 diagnostic: every UNRIO / PC answer turned by R_z(ROTZ_DEG) in the radar frame
     import numpy as np
-    from scipy.spatial.transform import Rotation
 
+    from unrio.odometry.factors import yaw_rotation
     from unrio.velocity import pointcloud
     from unrio.velocity.measurement import VelocityMeasurement
 
-    _Rz = Rotation.from_euler("z", float(os.environ["ROTZ_DEG"]), degrees=True).as_matrix()
+    _Rz = yaw_rotation(np.radians(float(os.environ["ROTZ_DEG"])))
 
     def _turn(m):
         if isinstance(m, VelocityMeasurement):

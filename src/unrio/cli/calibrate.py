@@ -22,20 +22,20 @@ def open_user_trace(path: Path, *, kind: str | None = None, calib: Path | None =
     ``T_body_radar``; for the other kinds ``calib`` is the reader's calibration. A ``time_offset_s`` in a calibration
     YAML is applied with
     :class:`~unrio.odometry.calibration.TimeShiftedTrace`."""
-    from unrio.datasets.registry import _ALIASES, guess_kind, open_trace
+    from unrio.datasets.registry import canonical_kind, guess_kind, open_trace
     from unrio.datasets.rosbag import read_calib_yaml
     from unrio.errors import ConfigError
     from unrio.odometry.calibration import TimeShiftedTrace, read_time_offset
 
-    k = (kind or guess_kind(path) or "").lower()
-    if k in ("dca1000", "ti"):
+    k = canonical_kind(kind or guess_kind(path)) or (kind or "")
+    if k == "dca1000":
         return open_trace(path, kind="dca1000", config=radar_cfg, board=board, imu=imu, calib=calib)
     if imu is not None or board is not None or radar_cfg is not None:
         raise ConfigError(f"{path}: --imu/--board/--radar-cfg apply to DCA1000 capture folders only (this is a "
                           f"{k or 'unknown'} trace)")
     kw = {}
     if calib is not None:
-        if _ALIASES.get(k) == "roverd":   # roverd/IQ1M/simulated: the YAML's extrinsic replaces the trace's own
+        if k == "roverd":   # roverd/IQ1M/simulated: the YAML's extrinsic replaces the trace's own
             cal = read_calib_yaml(calib)
             if "T_body_radar" not in cal:
                 raise ConfigError(f"{calib}: no radar→IMU extrinsic (l_b_r_x…, q_b_r_x…) to apply to the roverd trace "

@@ -28,6 +28,12 @@ _LOOKED_FOR = ("roverd/IQ1M/simulated: <path>/radar/meta.json; "
                "DCA1000: <path>/*.bin + a TI .cfg or *_LogFile.txt")
 
 
+def canonical_kind(kind: str | None) -> str | None:
+    """The reader name (``roverd``, ``coloradar``, ``rosbag``, ``dca1000``) of a kind or its alias (``iq1m``, ``sim``,
+    ``bag``, ``ti`` …), any case; None for an unknown or missing kind."""
+    return _ALIASES.get(kind.lower()) if kind else None
+
+
 def guess_kind(path: str | Path) -> str | None:
     """The dataset kind a path looks like, or None."""
     p = Path(path)
@@ -67,7 +73,7 @@ def open_trace(path: str | Path, kind: str | None = None, **kwargs: Any) -> Trac
         if kind is None:
             raise DatasetError(f"{p}: cannot tell the dataset kind; looked for {_LOOKED_FOR}. Pass kind= "
                                f"({', '.join(KINDS)}) to override")
-    k = _ALIASES.get(kind.lower())
+    k = canonical_kind(kind)
     if k is None:
         raise DatasetError(f"open_trace: field 'kind': expected one of {sorted(_ALIASES)}, found {kind!r}")
     reader = {"roverd": RoverdTrace, "coloradar": ColoradarTrace, "rosbag": RosbagTrace, "dca1000": Dca1000Trace}[k]

@@ -92,6 +92,16 @@ def _pose_vel_jacobians(R_rb: np.ndarray, R: np.ndarray, vb: np.ndarray, H: list
     H[1] = np.asfortranarray(R_rb @ R.T)
 
 
+def _factor_constants(T_body_radar: np.ndarray, v_radar: np.ndarray, omega_body: np.ndarray):
+    """What every velocity factor's callback closes over: ``R_brᵀ``, ``p_br``, ``∂e/∂bias`` (constant, Fortran
+    order: ``[0 | R_brᵀ [p_br]×]``), the measurement ``z`` and the gyro reading ``ω``."""
+    R_rb = np.ascontiguousarray(T_body_radar[:3, :3], dtype=float).T.copy()
+    p_br = np.asarray(T_body_radar[:3, 3], dtype=float).copy()
+    H_bias = np.zeros((3, 6), order="F")
+    H_bias[:, 3:] = R_rb @ skew(p_br)
+    return R_rb, p_br, H_bias, np.asarray(v_radar, dtype=float).copy(), np.asarray(omega_body, dtype=float).copy()
+
+
 def radar_velocity_factor(pose_key: int, vel_key: int, bias_key: int | None, v_radar: np.ndarray,
                           cov_radar: np.ndarray, omega_body: np.ndarray, T_body_radar: np.ndarray,
                           huber_k: float | None = None, gyro_bias_fixed: np.ndarray | None = None,
@@ -105,12 +115,7 @@ def radar_velocity_factor(pose_key: int, vel_key: int, bias_key: int | None, v_r
     if yaw_key is not None:
         return yawed_velocity_factor(pose_key, vel_key, bias_key, yaw_key, v_radar, cov_radar, omega_body,
                                      T_body_radar, huber_k, gyro_bias_fixed, checked)
-    R_br = np.ascontiguousarray(T_body_radar[:3, :3], dtype=float)
-    R_rb = R_br.T.copy()
-    p_br = np.asarray(T_body_radar[:3, 3], dtype=float).copy()
-    S_p = R_rb @ skew(p_br)  # ∂e/∂b_g
-    z = np.asarray(v_radar, dtype=float).copy()
-    om = np.asarray(omega_body, dtype=float).copy()
+    R_rb, p_br, H_bias, z, om = _factor_constants(T_body_radar, v_radar, omega_body)
     model = noise_model(cov_radar, huber_k, checked)
     if bias_key is None:
         bg0 = np.zeros(3) if gyro_bias_fixed is None else np.asarray(gyro_bias_fixed, float)
@@ -135,9 +140,7 @@ def radar_velocity_factor(pose_key: int, vel_key: int, bias_key: int | None, v_r
         lever = _cross(om - bg, p_br)
         if H is not None:
             _pose_vel_jacobians(R_rb, R, vb, H)
-            Hb = np.zeros((3, 6), order="F")
-            Hb[:, 3:] = S_p
-            H[2] = Hb
+            H[2] = H_bias
         return R_rb @ (vb + lever) - z
 
     return gtsam.CustomFactor(model, [pose_key, vel_key, bias_key], err3)
@@ -164,12 +167,7 @@ def yawed_velocity_factor(pose_key: int, vel_key: int, bias_key: int | None, yaw
     ``e = R_brᵀ(R_wbᵀ v_w + (ω − b_g) × p_br) − R_z(δ) z``, ``∂e/∂δ = R_z(δ) (z_y, −z_x, 0)ᵀ``; the covariance is
     the measurement's (the turn of Σ by δ ≈ 1e-2 rad is left out). Keys ``[pose, vel(, bias), yaw]``.
     """
-    R_br = np.ascontiguousarray(T_body_radar[:3, :3], dtype=float)
-    R_rb = R_br.T.copy()
-    p_br = np.asarray(T_body_radar[:3, 3], dtype=float).copy()
-    S_p = R_rb @ skew(p_br)
-    z = np.asarray(v_radar, dtype=float).copy()
-    om = np.asarray(omega_body, dtype=float).copy()
+    R_rb, p_br, H_bias, z, om = _factor_constants(T_body_radar, v_radar, omega_body)
     bg0 = np.zeros(3) if gyro_bias_fixed is None else np.asarray(gyro_bias_fixed, float)
     model = noise_model(cov_radar, huber_k, checked)
     with_bias = bias_key is not None
@@ -184,13 +182,9 @@ def yawed_velocity_factor(pose_key: int, vel_key: int, bias_key: int | None, yaw
         lever = _cross(om - bg, p_br)
         if H is not None:
             _pose_vel_jacobians(R_rb, R, vb, H)
-            k = 2
             if with_bias:
-                Hb = np.zeros((3, 6), order="F")
-                Hb[:, 3:] = S_p
-                H[2] = Hb
-                k = 3
-            H[k] = np.asfortranarray((Rz @ np.array([z[1], -z[0], 0.0]))[:, None])
+                H[2] = H_bias
+            H[3 if with_bias else 2] = np.asfortranarray((Rz @ np.array([z[1], -z[0], 0.0]))[:, None])
         return R_rb @ (vb + lever) - Rz @ z
 
     keys = [pose_key, vel_key] + ([bias_key] if with_bias else []) + [yaw_key]
