@@ -33,6 +33,12 @@ if os.environ.get("TRACKSTART") == "on":   # H29 candidate: an unanchored IMU tr
 if os.environ.get("AMBIG"):   # H30 candidate: the runner-up basin in the iq1m-indoor velocity read-out's σ (r^AMBIG)
     network.REFINE_SETTINGS["iq1m-indoor"][("velocity", "default")]["ambiguity_power"] = float(os.environ["AMBIG"])
 
+if os.environ.get("KEPTCONFLICT") == "on":   # H35 candidate: the IMU-track conflict union on kept-prior answers too
+    network.TRACK_CONFLICT_KEPT = True
+if os.environ.get("ZSCALE"):   # H35z arm (the default since): "INDOOR,OUTDOOR" σ_z factors of the emitted Σ; 1,1 = off
+    _zi, _zo = (float(x) for x in os.environ["ZSCALE"].split(","))
+    network.EMITTED_SIGMA_AXIS_SCALE.update({"iq1m-indoor": {("velocity", "default"): (1.0, 1.0, _zi)},
+                                             "iq1m-outdoor": {("velocity", "default"): (1.0, 1.0, _zo)}})
 if os.environ.get("STILL"):
     network.IMU_STILL_REST_CELL_SHARE = None if os.environ["STILL"] == "off" else float(os.environ["STILL"])
 if os.environ.get("CUELOG"):

@@ -44,6 +44,7 @@ def frame(tmp_path_factory):
 
 def _measure(est, out, track, monkeypatch, on=True):
     monkeypatch.setattr(network, "TRACK_CONFLICT_INFLATE", on)
+    monkeypatch.setattr(network, "EMITTED_SIGMA_AXIS_SCALE", {})   # the union alone (the σ factors apply after it)
     m = est.measurement(1.0, out, 0, "refined", track, "trace-a")
     assert isinstance(m, VelocityMeasurement) and m.info["refine"] == "refined"
     return m

@@ -99,6 +99,19 @@ REFINE_COV_SCALE: dict[str, dict[tuple[str, str], float]] = {
     "iq1m-outdoor": {("velocity", "default"): 9.80},
     "coloradar": {("velocity", "default"): 8.47},
 }
+#: per-axis factors (radar x, y, z) on the σ of the Σ a refined read-out emits: ``Σ → D Σ D``, ``D = diag(f)``, applied
+#: after the IMU track has used the unscaled Σ (the track and the answers are unchanged; only the pose graph and the
+#: reported coverage see it). Keyed as :data:`REFINE_COV_SCALE` (preset → (branch, prior)); look-up
+#: :func:`emitted_sigma_axis_scale`; not listed → none. The IQ1M velocity read-outs' σ_z: fitted on the shipped file's
+#: 96 indoor + 7 outdoor-fast val traces — the factors that put both ≤1σ in 0.60–0.76 and ≤2σ in 0.90–0.98 were indoor
+#: 0.70–0.83 pooled, 0.75–0.94 dynamic, 0.72–0.95 forward, none on lateral (|e_z|/σ_z: q68 0.12, q95 1.42, a spike and a
+#: tail), outdoor-fast 0.45–0.59; x and y bands hold 1. Val after (H35z, runs/h35/RULE-z.md, decided on trajectories:
+#: indoor summed RPE 1.0018×, APE 1.0086×, outdoor-fast APE 0.91×): indoor ≤1σ / ≤2σ z 0.815 / 0.963 → 0.746 / 0.928,
+#: outdoor-fast 0.924 / 0.996 → 0.719 / 0.932, lateral 0.922 → 0.903 (benchmarks/RESULTS_model.md).
+EMITTED_SIGMA_AXIS_SCALE: dict[str, dict[tuple[str, str], tuple[float, float, float]]] = {
+    "iq1m-indoor": {("velocity", "default"): (1.0, 1.0, 0.79)},
+    "iq1m-outdoor": {("velocity", "default"): (1.0, 1.0, 0.52)},
+}
 #: the refiner's cell residual model (:meth:`~unrio.velocity.refine.SpectralRefiner.cell_scale`) with the σ measured on
 #: val cells at the true velocity (σ_uy 0.01; σ_uz 0.06, the robust core): on for the iq1m-outdoor velocity read-out
 #: (:data:`REFINE_SETTINGS`). Val, refined velocity (benchmarks/RESULTS_refine.md H21): outdoor-fast x / y RMSE 0.649 /
@@ -225,6 +238,11 @@ KEPT_PRIOR_SIGMA_MPS: tuple[float, float, float] = (0.45, 0.15, 0.0)
 #: the refined answers off by > 0.15 m/s (17 of 462, moving people pulling the fit) sat |v − track| 0.27 m/s (median)
 #: from the track at σ 0.02–0.05; the good ones 0.016 (H19, benchmarks/RESULTS_refine.md). False → off.
 TRACK_CONFLICT_INFLATE = True
+#: the same union for the answers whose refinement failed (``r.ok`` False: ``too_few_cells``, ``weak_support``,
+#: ``ill_conditioned``, ``prior_disagreement``, …), which emit the network's prior (picked or not): on held-out val5
+#: indoor-dynamic-006 a walker passing within a metre of the radar (the ADC at the rail on 5 frames of 1.5 s) gave
+#: 20 such frames off by 0.3–3.9 m/s at σ 0.02–0.2 (H35, benchmarks/RESULTS_model.md). Judged by runs/h35/RULE-kept.md.
+TRACK_CONFLICT_KEPT = False
 #: the default of the gate; a front end's IMU track uses its own ``settings.gate_chi2``
 TRACK_CONFLICT_CHI2 = ImuTrackSettings().gate_chi2
 #: the refined read-outs' per-cell at-rest threshold while their IMU track says settled
@@ -244,6 +262,16 @@ def refine_cov_scale(branch: str, prior: str = "default", radar_preset: str = "d
     key = _COV_SCALE_ALIAS.get((branch, prior), (branch, prior))
     own = REFINE_COV_SCALE.get(radar_preset, {})
     return float(own[key] if key in own else REFINE_COV_SCALE["default"].get(key, 1.0))
+
+
+def emitted_sigma_axis_scale(branch: str, prior: str = "default",
+                             radar_preset: str = "default") -> tuple[float, float, float] | None:
+    """The :data:`EMITTED_SIGMA_AXIS_SCALE` entry of the refined read-out over ``prior`` of ``branch`` on
+    ``radar_preset`` (the preset's own, else the ``"default"`` table's), None when there is none."""
+    key = _COV_SCALE_ALIAS.get((branch, prior), (branch, prior))
+    own = EMITTED_SIGMA_AXIS_SCALE.get(radar_preset, {})
+    f = own.get(key, EMITTED_SIGMA_AXIS_SCALE.get("default", {}).get(key))
+    return None if f is None else tuple(float(x) for x in f)
 
 
 def refine_settings(branch: str, prior: str = "default", radar_preset: str = "default") -> dict[str, object]:
@@ -572,6 +600,11 @@ class NetworkVelocityEstimator:
                     cov = grown[None]
                     info["refine_track_conflict"] = True
                     self.refiner(base).prior_counts["track_conflict"] += 1
+            f = emitted_sigma_axis_scale(self.branch, base, self.radar.name)
+            if f is not None:
+                d = np.asarray(f, dtype=np.float64)
+                cov = cov * d[None, :, None] * d[None, None, :]
+                info["emitted_sigma_axis_scale"] = f
             source = f"{source}:refined"
             info.update(refine=r.reason, refine_cells=r.n_cells, refine_prior=r.prior,
                         refine_tracked=tp is not None, refine_picked=r.picked)
@@ -583,6 +616,14 @@ class NetworkVelocityEstimator:
                                       f"'reject', found {KEPT_PRIOR!r}")
                 cov = cov + np.diag(np.square(np.asarray(KEPT_PRIOR_SIGMA_MPS, dtype=np.float64)))[None]
                 info["refine_kept_sigma_mps"] = tuple(float(s) for s in KEPT_PRIOR_SIGMA_MPS)
+            if (TRACK_CONFLICT_KEPT and not r.ok and tp is not None and src in ("imu", "imu-anchored")
+                    and np.all(np.isfinite(v)) and np.all(np.isfinite(cov))):
+                chi2 = getattr(getattr(track, "settings", None), "gate_chi2", TRACK_CONFLICT_CHI2)
+                grown = _conflict_union(v[0], cov[0], tp[0], tp[1], chi2)
+                if grown is not None:
+                    cov = grown[None]
+                    info["refine_track_conflict"] = True
+                    self.refiner(base).prior_counts["kept_conflict"] += 1
         m = VelocityMeasurement(float(t_s), v[0], cov[0], source, info)
         if not m.is_valid():
             return Rejection(float(t_s), "non-finite or non-PD network output", source)
