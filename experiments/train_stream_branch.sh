@@ -43,6 +43,12 @@
 #   * 2026-12-21 (H33, the IQ1M Doppler file on the same pool, on the other core):
 #       BRANCH=doppler SC=configs/train/stream-s9.yaml INIT=src/unrio/weights/unrio-doppler-iq1m.safetensors \
 #       R=runs-train/1221-s9-doppler POOL=16000 NICE=0 M2=70 M3=8 LR2=4e-5 S3=final setsid nohup bash experiments/train_stream_branch.sh > LOG 2>&1 &
+#   * 2026-12-21 (H34, fourteenth session, H32's stage-2 final weights continued on a new pool, seed 10):
+#       SC=configs/train/stream-s10.yaml INIT=runs-train/1221-s9b/s2-velocity/last.safetensors R=runs-train/1221-s10 \
+#       POOL=16000 POOLW=2 NICE=0 M2=95 M3=10 LR2=4e-5 S3=final setsid nohup bash experiments/train_stream_branch.sh > LOG 2>&1 &
+#   * 2026-12-21 (H35, fifteenth session, H34's stage-2 final weights continued on a new pool, seed 11):
+#       SC=configs/train/stream-s11.yaml INIT=runs-train/1221-s10/s2-velocity/last.safetensors R=runs-train/1221-s11 \
+#       POOL=16000 POOLW=2 NICE=0 M2=105 M3=10 LR2=4e-5 S3=final setsid nohup bash experiments/train_stream_branch.sh > LOG 2>&1 &
 cd "$(dirname "$0")/.." || exit 1
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 U=".venv/bin/unrio"; PY=.venv/bin/python; W=src/unrio/weights; R=${R:-runs-train/1220f-cr}
