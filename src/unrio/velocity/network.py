@@ -241,7 +241,8 @@ TRACK_CONFLICT_INFLATE = True
 #: the same union for the answers whose refinement failed (``r.ok`` False: ``too_few_cells``, ``weak_support``,
 #: ``ill_conditioned``, ``prior_disagreement``, …), which emit the network's prior (picked or not): on held-out val5
 #: indoor-dynamic-006 a walker passing within a metre of the radar (the ADC at the rail on 5 frames of 1.5 s) gave
-#: 20 such frames off by 0.3–3.9 m/s at σ 0.02–0.2 (H35, benchmarks/RESULTS_model.md). Judged by runs/h35/RULE-kept.md.
+#: frames off by 0.3–3.9 m/s at σ 0.02–0.2 with H34's weights (benchmarks/RESULTS_model.md, fifteenth session). Off: its
+#: rule (runs/h35/RULE-kept.md) failed, summed val RPE 1.0005× (≤ 1.00× asked), NIS > 25 424 → 414.
 TRACK_CONFLICT_KEPT = False
 #: the default of the gate; a front end's IMU track uses its own ``settings.gate_chi2``
 TRACK_CONFLICT_CHI2 = ImuTrackSettings().gate_chi2
