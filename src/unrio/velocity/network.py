@@ -592,15 +592,9 @@ class NetworkVelocityEstimator:
                     if tk is not None:
                         tk.accept(t_s, r.v, r.cov, trace_key, at_rest=r.reason == "at_rest")
             v, cov = r.v[None], r.cov[None]
-            if (TRACK_CONFLICT_INFLATE and r.ok and r.reason == "refined" and tp is not None
-                    and src in ("imu", "imu-anchored")):
-                # the gate of the track in use (its settings may not be the defaults)
-                chi2 = getattr(getattr(track, "settings", None), "gate_chi2", TRACK_CONFLICT_CHI2)
-                grown = _conflict_union(r.v, r.cov, tp[0], tp[1], chi2)
-                if grown is not None:
-                    cov = grown[None]
-                    info["refine_track_conflict"] = True
-                    self.refiner(base).prior_counts["track_conflict"] += 1
+            imu_tp = tp is not None and src in ("imu", "imu-anchored")
+            if TRACK_CONFLICT_INFLATE and r.ok and r.reason == "refined" and imu_tp:
+                cov = self._grown_on_conflict(base, v, cov, tp, track, info, "track_conflict")
             f = emitted_sigma_axis_scale(self.branch, base, self.radar.name)
             if f is not None:
                 d = np.asarray(f, dtype=np.float64)
@@ -617,18 +611,25 @@ class NetworkVelocityEstimator:
                                       f"'reject', found {KEPT_PRIOR!r}")
                 cov = cov + np.diag(np.square(np.asarray(KEPT_PRIOR_SIGMA_MPS, dtype=np.float64)))[None]
                 info["refine_kept_sigma_mps"] = tuple(float(s) for s in KEPT_PRIOR_SIGMA_MPS)
-            if (TRACK_CONFLICT_KEPT and not r.ok and tp is not None and src in ("imu", "imu-anchored")
-                    and np.all(np.isfinite(v)) and np.all(np.isfinite(cov))):
-                chi2 = getattr(getattr(track, "settings", None), "gate_chi2", TRACK_CONFLICT_CHI2)
-                grown = _conflict_union(v[0], cov[0], tp[0], tp[1], chi2)
-                if grown is not None:
-                    cov = grown[None]
-                    info["refine_track_conflict"] = True
-                    self.refiner(base).prior_counts["kept_conflict"] += 1
+            if TRACK_CONFLICT_KEPT and not r.ok and imu_tp:
+                cov = self._grown_on_conflict(base, v, cov, tp, track, info, "kept_conflict")
         m = VelocityMeasurement(float(t_s), v[0], cov[0], source, info)
         if not m.is_valid():
             return Rejection(float(t_s), "non-finite or non-PD network output", source)
         return m
+
+    def _grown_on_conflict(self, base: str, v: np.ndarray, cov: np.ndarray, tp: tuple, track: object, info: dict,
+                           counter: str) -> np.ndarray:
+        """``cov (1, 3, 3)`` grown to the union with the IMU track's prior ``tp`` when they conflict under the gate of
+        the track in use (its settings may not be the defaults; :func:`_conflict_union`), marked in ``info`` and
+        counted ``counter`` in :meth:`refine_prior_counts`; else ``cov`` unchanged."""
+        chi2 = getattr(getattr(track, "settings", None), "gate_chi2", TRACK_CONFLICT_CHI2)
+        grown = _conflict_union(v[0], cov[0], tp[0], tp[1], chi2)
+        if grown is None:
+            return cov
+        info["refine_track_conflict"] = True
+        self.refiner(base).prior_counts[counter] += 1
+        return grown[None]
 
     def __call__(self, t_s: float, iq: np.ndarray) -> Measurement:
         """One IQ frame ``(chirp, tx, rx, sample)`` → the ``default`` read-out."""
