@@ -49,6 +49,9 @@
 #   * 2026-12-21 (H35, fifteenth session, H34's stage-2 final weights continued on a new pool, seed 11):
 #       SC=configs/train/stream-s11.yaml INIT=runs-train/1221-s10/s2-velocity/last.safetensors R=runs-train/1221-s11 \
 #       POOL=16000 POOLW=2 NICE=0 M2=105 M3=10 LR2=4e-5 S3=final setsid nohup bash experiments/train_stream_branch.sh > LOG 2>&1 &
+#   * 2026-12-22 (H36, sixteenth session, H35's stage-2 final weights continued on a new pool, seed 12):
+#       SC=configs/train/stream-s12.yaml INIT=runs-train/1221-s11/s2-velocity/last.safetensors R=runs-train/1222-s12 \
+#       POOL=16000 POOLW=2 NICE=0 M2=40 M3=10 LR2=4e-5 S3=final setsid nohup bash experiments/train_stream_branch.sh > LOG 2>&1 &
 cd "$(dirname "$0")/.." || exit 1
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 U=".venv/bin/unrio"; PY=.venv/bin/python; W=src/unrio/weights; R=${R:-runs-train/1220f-cr}
