@@ -52,6 +52,9 @@
 #   * 2026-12-22 (H36, sixteenth session, H35's stage-2 final weights continued on a new pool, seed 12):
 #       SC=configs/train/stream-s12.yaml INIT=runs-train/1221-s11/s2-velocity/last.safetensors R=runs-train/1222-s12 \
 #       POOL=16000 POOLW=2 NICE=0 M2=40 M3=10 LR2=4e-5 S3=final setsid nohup bash experiments/train_stream_branch.sh > LOG 2>&1 &
+#   * 2026-12-22 (H37, sixteenth session, the same parent lightly: peak LR 1e-5 for 14 min, on H36's cached seed-12 pool):
+#       SC=configs/train/stream-s12.yaml INIT=runs-train/1221-s11/s2-velocity/last.safetensors R=runs-train/1222-s12b \
+#       POOL=16000 POOLW=2 NICE=0 M2=14 M3=10 LR2=1e-5 S3=final setsid nohup bash experiments/train_stream_branch.sh > LOG 2>&1 &
 cd "$(dirname "$0")/.." || exit 1
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 U=".venv/bin/unrio"; PY=.venv/bin/python; W=src/unrio/weights; R=${R:-runs-train/1220f-cr}
